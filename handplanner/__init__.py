@@ -1,0 +1,43 @@
+"""handplanner: grasp planning for multi-fingered hands with QM_BF.
+
+The public API is small; everything else lives in its own module:
+
+- :class:`Contacts`: contact points, outward normals and friction (``handplanner.contacts``).
+- ``handplanner.wrench``: support functions of grasp wrench spaces (pure, vectorised).
+- ``handplanner.quality``: inscribed ball, QM_BF, L1 epsilon, GWS volume, force closure.
+- ``handplanner.ows``: :class:`ObjectWrenchSpace`, the paper's task wrench space.
+- :class:`Hand` (``handplanner.hand``): a URDF hand loaded with Pinocchio.
+- :class:`GraspObject` (``handplanner.objects``): an object mesh with mass properties.
+
+Names are imported lazily so that ``import handplanner`` stays cheap.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__version__ = "0.1.0"
+
+_LAZY = {
+    "Contacts": "handplanner.contacts",
+    "QualityResult": "handplanner.quality",
+    "ObjectWrenchSpace": "handplanner.ows",
+    "Hand": "handplanner.hand",
+    "GraspObject": "handplanner.objects",
+    "HandplannerError": "handplanner.errors",
+    "InputError": "handplanner.errors",
+    "MeshError": "handplanner.errors",
+    "HandDescriptionError": "handplanner.errors",
+}
+_SUBMODULES = {"contacts", "wrench", "quality", "ows", "hand", "objects", "errors"}
+
+__all__ = sorted(_LAZY) + sorted(_SUBMODULES)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    if name in _SUBMODULES:
+        return importlib.import_module(f"handplanner.{name}")
+    raise AttributeError(f"module 'handplanner' has no attribute {name!r}")

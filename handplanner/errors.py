@@ -1,0 +1,24 @@
+"""Exception classes of handplanner.
+
+Every error that a user's input can cause is raised as a subclass of
+:class:`HandplannerError`, with a message that names the file, value or
+parameter at fault and what is wrong with it.
+"""
+
+from __future__ import annotations
+
+
+class HandplannerError(Exception):
+    """Base class of every error raised on purpose by handplanner."""
+
+
+class InputError(HandplannerError, ValueError):
+    """An argument has a wrong value (NaN, wrong shape, out of range...)."""
+
+
+class MeshError(HandplannerError, ValueError):
+    """An object mesh file cannot be loaded or is unusable."""
+
+
+class HandDescriptionError(HandplannerError, ValueError):
+    """A hand's URDF or description file is missing or inconsistent."""
