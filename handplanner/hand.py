@@ -1,0 +1,716 @@
+"""Multi-fingered hands loaded from a URDF and a hand description file.
+
+A hand is a URDF (kinematics, collision and visual geometry, loaded with
+Pinocchio, mimic joints kept as mimics) plus a TOML *hand description* beside
+it that says what the URDF cannot: which joints form which finger, where each
+fingertip's contact sphere is, the approach direction, the coupled joints,
+named preshapes, friction and force limits, and self-collision pairs to ignore.
+
+Conventions: SI units (metres, radians, newtons).  The URDF's root link is the
+hand's root frame ``h``.  A pose named ``transform_a_to_b`` is a
+:class:`pinocchio.SE3` mapping coordinates in frame ``a`` to frame ``b``
+(``p_b = transform_a_to_b * p_a``), i.e. the pose of ``a`` in ``b``.  Joint
+values cross the public API as ``dict`` keyed by joint name; configuration
+vectors ``q`` (Pinocchio order) are accepted by the hot-path methods and are
+otherwise internal.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import sys
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Mapping, Sequence
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from handplanner.errors import HandDescriptionError, InputError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+DESCRIPTION_FILE = "hand.toml"
+_LIMIT_TOL = 1e-9
+
+
+def robots_dir() -> Path:
+    """Folder holding one subfolder per known hand.
+
+    ``$HANDPLANNER_ROBOTS`` overrides the default, the ``robots/`` folder of the
+    repository (the package is installed editable, so it sits beside
+    ``handplanner/``).
+    """
+    env = os.environ.get("HANDPLANNER_ROBOTS")
+    if env:
+        return Path(env).expanduser()
+    return Path(__file__).resolve().parent.parent / "robots"
+
+
+def known_hands() -> list[str]:
+    """Names of the hands in :func:`robots_dir` (subfolders with a description file)."""
+    root = robots_dir()
+    if not root.is_dir():
+        return []
+    return sorted(p.name for p in root.iterdir() if (p / DESCRIPTION_FILE).is_file())
+
+
+def _package_share(distribution: str) -> Path:
+    """``share`` folder of a cmeel-packaged distribution such as example-robot-data.
+
+    Such packages install robot files only, under ``<site>/cmeel.prefix/share``;
+    the installed file list of the distribution tells where.
+    """
+    import importlib.metadata as md
+
+    try:
+        dist = md.distribution(distribution)
+    except md.PackageNotFoundError as exc:
+        raise HandDescriptionError(
+            f"the Python distribution {distribution!r} named in a hand description is not installed"
+        ) from exc
+    for f in dist.files or ():
+        parts = Path(str(f)).parts
+        if "share" in parts:
+            i = parts.index("share")
+            return Path(dist.locate_file(Path(*parts[: i + 1])))
+    raise HandDescriptionError(f"the distribution {distribution!r} has no share/ folder")
+
+
+@dataclass(frozen=True)
+class Finger:
+    """One finger: its independent joints (base to tip) and its fingertip.
+
+    The fingertip is a sphere of radius ``tip_radius`` (m) centred at the origin
+    ``c`` of frame ``tip_frame``; touching an object whose outward normal at the
+    contact is ``n``, the contact point is ``c - tip_radius * n``.
+    ``link_lengths`` (m, from the data sheet) run from joint ``length_from`` to
+    the far end of the stretched fingertip.
+    ``pad_direction`` is the unit vector, in the tip frame, from the sphere's
+    centre to the finger's pad (the side that closes onto objects).
+    """
+
+    name: str
+    joints: tuple[str, ...]
+    tip_frame: str
+    tip_radius: float
+    pad_direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    link_lengths: tuple[float, ...] = ()
+    length_from: str | None = None
+
+
+@dataclass(frozen=True)
+class Preshape:
+    """A named start configuration and the direction each joint closes in.
+
+    Closing motion: ``q_j(t) = clip(start_j + t * closing_j, lower_j, upper_j)``
+    with ``t >= 0`` in radians of joint travel and ``closing_j`` in {-1, 0, +1}.
+    One ``t`` per finger lets each finger stop at its own contact.
+    """
+
+    name: str
+    start: Mapping[str, float]
+    closing: Mapping[str, int]
+    hand: "Hand" = field(repr=False, compare=False)
+
+    def q(self) -> np.ndarray:
+        """Start configuration vector (Pinocchio order)."""
+        return self.hand.configuration(self.start)
+
+    def q_at(self, t: float | Mapping[str, float]) -> np.ndarray:
+        """Configuration after closing by ``t`` (rad) for every finger, or by
+        ``t[finger]`` per finger name (missing fingers stay at the start)."""
+        return self.hand.close(self, t)
+
+
+class Hand:
+    """A multi-fingered hand: Pinocchio model, coal collision model, fingertips.
+
+    Fingertip kinematics: with ``oMt(q)`` the pose of tip frame ``t`` in the root
+    frame ``h``, the contact sphere centre in the world is
+    ``c_w = transform_hand_to_world * oMt(q).translation`` and its positional
+    Jacobian is ``J_w = R_hw J_h(q)`` (3 x nv, columns in :attr:`joint_names`
+    order), ``J_h`` being the LOCAL_WORLD_ALIGNED frame Jacobian in ``h``.
+    Mimic joints (coupled distal joints) are Pinocchio mimics, so they have no
+    column: their motion is folded into the joint they follow.
+
+    Load with :meth:`Hand.load`.
+    """
+
+    def __init__(self, description_path: Path, desc: dict) -> None:
+        self.description_path = description_path
+        self._desc = desc
+        self.name: str = str(desc.get("name", description_path.parent.name))
+        self.urdf_path, self._package_dirs = self._resolve_urdf(desc)
+        self._links, self._mimics, self._all_links = _parse_urdf(self.urdf_path)
+        try:
+            self.model: pin.Model = pin.buildModelFromUrdf(str(self.urdf_path), mimic=True)
+        except Exception as exc:  # Pinocchio raises RuntimeError/ValueError on bad URDF
+            raise HandDescriptionError(f"{self.urdf_path}: Pinocchio cannot load this URDF: {exc}") from exc
+        self.data: pin.Data = self.model.createData()
+        self._index_joints()
+        self.root_frame: str = self._check_frame(desc.get("root_frame", self._root_link()), "root_frame")
+        if self.root_frame != self._root_link():
+            raise HandDescriptionError(
+                f"{description_path}: root_frame {self.root_frame!r} is not the URDF's root link "
+                f"{self._root_link()!r} (the root link is the hand's root frame)"
+            )
+        self.approach: np.ndarray = self._unit(desc.get("approach"), "approach")
+        self.mu: float = self._positive(desc.get("mu"), "mu")
+        self.max_finger_force: float = self._positive(desc.get("max_finger_force"), "max_finger_force")
+        self.fingers: tuple[Finger, ...] = self._read_fingers(desc.get("fingers"))
+        self._tip_ids = [self.model.getFrameId(f.tip_frame) for f in self.fingers]
+        self._check_coupled(desc.get("coupled", {}))
+        self.collision_model: pin.GeometryModel = self._load_geometry(pin.GeometryType.COLLISION)
+        self._visual_model: pin.GeometryModel | None = None
+        self._setup_self_collision(desc.get("self_collision", {}))
+        self._preshapes = self._read_preshapes(desc.get("preshapes"))
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def load(cls, name_or_path: str | os.PathLike) -> "Hand":
+        """Load a hand by name (a subfolder of :func:`robots_dir`) or from a path
+        to a description file or to the folder that holds one."""
+        text = str(name_or_path)
+        path = Path(text).expanduser()
+        if path.is_dir():
+            path = path / DESCRIPTION_FILE
+        elif not path.exists() and os.sep not in text and "/" not in text and not text.endswith(".toml"):
+            candidate = robots_dir() / text / DESCRIPTION_FILE
+            if not candidate.is_file():
+                raise HandDescriptionError(
+                    f"unknown hand {text!r}: known hands are {known_hands()} (subfolders of {robots_dir()} "
+                    f"with a {DESCRIPTION_FILE}); or pass a path to a description file"
+                )
+            path = candidate
+        if not path.is_file():
+            raise HandDescriptionError(f"hand description file {path} does not exist")
+        try:
+            with open(path, "rb") as f:
+                desc = tomllib.load(f)
+        except tomllib.TOMLDecodeError as exc:
+            raise HandDescriptionError(f"{path}: not valid TOML: {exc}") from exc
+        return cls(path.resolve(), desc)
+
+    def _err(self, msg: str) -> HandDescriptionError:
+        return HandDescriptionError(f"{self.description_path}: {msg}")
+
+    def _resolve_urdf(self, desc: dict) -> tuple[Path, list[str]]:
+        urdf = desc.get("urdf")
+        base = self.description_path.parent
+        dirs = [str(base)]
+        if isinstance(urdf, str):
+            path = (base / urdf).resolve()
+        elif isinstance(urdf, dict) and "package" in urdf and "path" in urdf:
+            share = _package_share(str(urdf["package"]))
+            path = share / str(urdf.get("share_subdir", urdf["package"])) / str(urdf["path"])
+            dirs.append(str(share))
+        else:
+            raise self._err(
+                "'urdf' must be a path relative to the description file, or a table "
+                "{ package = <pip distribution>, path = <path under share/<package>> }"
+            )
+        if not path.is_file():
+            raise self._err(f"URDF file {path} does not exist")
+        return path, dirs
+
+    def _root_link(self) -> str:
+        children = {c for (_p, c) in self._links.values()}
+        parents = {p for (p, _c) in self._links.values()}
+        roots = sorted(parents - children) or sorted(self._all_links - children)
+        return roots[0]
+
+    def _index_joints(self) -> None:
+        m = self.model
+        names, idx = [], []
+        self._mimic_names = set(self._mimics)
+        for j in range(1, m.njoints):
+            jm = m.joints[j]
+            nm = m.names[j]
+            if jm.shortname() == "JointModelMimic":
+                continue
+            if jm.nq != 1 or jm.nv != 1:
+                raise HandDescriptionError(
+                    f"{self.urdf_path}: joint {nm!r} ({jm.shortname()}) is not a 1-DOF revolute/prismatic "
+                    "joint; only those (and mimics) are supported"
+                )
+            names.append(nm)
+            idx.append(jm.idx_q)
+        order = np.argsort(idx)
+        self.joint_names: tuple[str, ...] = tuple(names[i] for i in order)
+        self._q_index: dict[str, int] = {names[i]: idx[i] for i in order}
+        self.lower_q = np.array(m.lowerPositionLimit, dtype=float)
+        self.upper_q = np.array(m.upperPositionLimit, dtype=float)
+        self.lower: dict[str, float] = {n: float(self.lower_q[i]) for n, i in self._q_index.items()}
+        self.upper: dict[str, float] = {n: float(self.upper_q[i]) for n, i in self._q_index.items()}
+        for n in self.joint_names:
+            if not (np.isfinite(self.lower[n]) and np.isfinite(self.upper[n]) and self.lower[n] <= self.upper[n]):
+                raise HandDescriptionError(f"{self.urdf_path}: joint {n!r} has no finite limits")
+
+    def _check_frame(self, name, what: str) -> str:
+        if not isinstance(name, str) or not self.model.existFrame(name):
+            raise self._err(f"{what}: frame {name!r} is not in the URDF {self.urdf_path.name}")
+        return name
+
+    def _check_joint(self, name, what: str) -> str:
+        if name in self._mimic_names:
+            raise self._err(
+                f"{what}: joint {name!r} is a mimic of {self._mimics[name][0]!r}; set that joint instead"
+            )
+        if name not in self._q_index:
+            raise self._err(f"{what}: unknown joint {name!r}; the hand's joints are {list(self.joint_names)}")
+        return name
+
+    def _unit(self, v, what: str) -> np.ndarray:
+        try:
+            a = np.asarray(v, dtype=float).reshape(3)
+        except (TypeError, ValueError):
+            raise self._err(f"{what} must be a 3-vector, got {v!r}") from None
+        n = np.linalg.norm(a)
+        if not np.isfinite(n) or n < 1e-12:
+            raise self._err(f"{what} must be a non-zero finite 3-vector, got {v!r}")
+        return a / n
+
+    def _positive(self, v, what: str) -> float:
+        if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise self._err(f"{what} must be a positive number, got {v!r}")
+        return float(v)
+
+    def _read_fingers(self, raw) -> tuple[Finger, ...]:
+        if not isinstance(raw, list) or not raw:
+            raise self._err("'fingers' must be a non-empty array of tables ([[fingers]])")
+        out, seen = [], set()
+        for k, f in enumerate(raw):
+            name = f.get("name") if isinstance(f, dict) else None
+            if not isinstance(name, str) or name in seen:
+                raise self._err(f"finger #{k}: missing or duplicate 'name'")
+            seen.add(name)
+            joints = f.get("joints")
+            if not isinstance(joints, list) or not joints:
+                raise self._err(f"finger {name!r}: 'joints' must be a non-empty list of joint names")
+            joints = tuple(self._check_joint(j, f"finger {name!r}") for j in joints)
+            if "tip_frame" not in f:
+                raise self._err(f"finger {name!r}: missing 'tip_frame'")
+            tip = f["tip_frame"]
+            if not isinstance(tip, str) or not self.model.existFrame(tip):
+                raise self._err(f"finger {name!r}: fingertip frame {tip!r} is not in the URDF {self.urdf_path.name}")
+            r = f.get("tip_radius")
+            if not isinstance(r, (int, float)) or not (0 < r < 0.1):
+                raise self._err(f"finger {name!r}: tip_radius must be in (0, 0.1) m, got {r!r}")
+            pad = tuple(self._unit(f.get("pad_direction", (1.0, 0.0, 0.0)), f"finger {name!r}: pad_direction"))
+            lengths = tuple(float(x) for x in f.get("link_lengths", ()))
+            length_from = f.get("length_from", joints[0])
+            self._check_joint(length_from, f"finger {name!r}: length_from")
+            out.append(Finger(name, joints, tip, float(r), pad, lengths, length_from))
+        used = [j for f in out for j in f.joints]
+        dup = sorted({j for j in used if used.count(j) > 1})
+        if dup:
+            raise self._err(f"joints {dup} belong to more than one finger")
+        return tuple(out)
+
+    def _check_coupled(self, raw) -> None:
+        """The description's coupled joints must be the URDF's mimic joints."""
+        if not isinstance(raw, dict):
+            raise self._err("'coupled' must be a table { mimic_joint = { joint = ..., multiplier = ... } }")
+        for mimic, spec in raw.items():
+            if mimic not in self._mimics:
+                raise self._err(f"coupled joint {mimic!r} is not a mimic joint of the URDF {self.urdf_path.name}")
+            src, mult, off = self._mimics[mimic]
+            if spec.get("joint") != src or abs(float(spec.get("multiplier", 1.0)) - mult) > 1e-12 or abs(
+                float(spec.get("offset", 0.0)) - off
+            ) > 1e-12:
+                raise self._err(
+                    f"coupled joint {mimic!r}: description says {spec}, the URDF says it follows {src!r} "
+                    f"with multiplier {mult} and offset {off}"
+                )
+        missing = sorted(set(self._mimics) - set(raw))
+        if missing:
+            raise self._err(f"the URDF's mimic joints {missing} are not listed under [coupled]")
+        self.coupled: dict[str, tuple[str, float, float]] = dict(self._mimics)
+
+    def _load_geometry(self, kind) -> pin.GeometryModel:
+        try:
+            return pin.buildGeomFromUrdf(self.model, str(self.urdf_path), kind, None, self._package_dirs)
+        except Exception as exc:
+            raise HandDescriptionError(f"{self.urdf_path}: cannot load the {kind} geometry: {exc}") from exc
+
+    @property
+    def visual_model(self) -> pin.GeometryModel:
+        """Visual geometry (loaded on first use: meshes are slow to read)."""
+        if self._visual_model is None:
+            self._visual_model = self._load_geometry(pin.GeometryType.VISUAL)
+        return self._visual_model
+
+    # ------------------------------------------------------------ self-collision
+    def _geometry_link(self, g: pin.GeometryObject) -> str:
+        return self.model.frames[g.parentFrame].name
+
+    def _setup_self_collision(self, raw) -> None:
+        gm = self.collision_model
+        self.geometry_links: tuple[str, ...] = tuple(self._geometry_link(g) for g in gm.geometryObjects)
+        with_geom = set(self.geometry_links)
+        parent_of = {child: parent for (parent, child) in self._links.values()}
+
+        def geometric_parent(link: str) -> str | None:
+            p = parent_of.get(link)
+            while p is not None and p not in with_geom:
+                p = parent_of.get(p)
+            return p
+
+        # Links joined by a joint touch by construction; links without geometry
+        # (e.g. between the two intersecting base axes) are skipped so that the
+        # nearest links with geometry count as adjacent.
+        skip = {frozenset((l, geometric_parent(l))) for l in with_geom if geometric_parent(l)}
+        ignore = raw.get("ignore", []) if isinstance(raw, dict) else None
+        if not isinstance(ignore, list):
+            raise self._err("[self_collision] ignore must be a list of [link, link] pairs")
+        for pair in ignore:
+            if not (isinstance(pair, list) and len(pair) == 2):
+                raise self._err(f"[self_collision] ignore: {pair!r} is not a [link, link] pair")
+            for l in pair:
+                if l not in self._all_links:
+                    raise self._err(f"[self_collision] ignore: unknown link {l!r}")
+            skip.add(frozenset(pair))
+        for i, j in itertools.combinations(range(len(gm.geometryObjects)), 2):
+            a, b = self.geometry_links[i], self.geometry_links[j]
+            if a != b and frozenset((a, b)) not in skip:
+                gm.addCollisionPair(pin.CollisionPair(i, j))
+        self.collision_data: pin.GeometryData = pin.GeometryData(gm)
+
+    def self_collision(self, q: np.ndarray | Mapping[str, float]) -> list[tuple[str, str]]:
+        """Link pairs in collision at ``q`` (empty list: no self-collision)."""
+        q = self._as_q(q)
+        pin.computeCollisions(self.model, self.data, self.collision_model, self.collision_data, q, False)
+        out = []
+        for k, res in enumerate(self.collision_data.collisionResults):
+            if res.isCollision():
+                p = self.collision_model.collisionPairs[k]
+                pair = (self.geometry_links[p.first], self.geometry_links[p.second])
+                if pair not in out:
+                    out.append(pair)
+        return out
+
+    # -------------------------------------------------------------- preshapes
+    def _read_preshapes(self, raw) -> dict[str, Preshape]:
+        if not isinstance(raw, dict) or not raw:
+            raise self._err("[preshapes] must define at least one named preshape")
+        out = {}
+        for name, spec in raw.items():
+            where = f"preshape {name!r}"
+            start = spec.get("start", {}) if isinstance(spec, dict) else None
+            closing = spec.get("closing", {}) if isinstance(spec, dict) else None
+            if not isinstance(start, dict) or not isinstance(closing, dict):
+                raise self._err(f"{where}: needs tables 'start' and 'closing' keyed by joint name")
+            for j, v in start.items():
+                self._check_joint(j, where)
+                if not isinstance(v, (int, float)) or not math.isfinite(v):
+                    raise self._err(f"{where}: start value of {j!r} must be a number, got {v!r}")
+                lo, hi = self.lower[j], self.upper[j]
+                if not (lo - _LIMIT_TOL <= v <= hi + _LIMIT_TOL):
+                    raise self._err(f"{where}: start value {v} rad of joint {j!r} is outside its limits [{lo}, {hi}]")
+            for j, d in closing.items():
+                self._check_joint(j, where)
+                if d not in (-1, 0, 1):
+                    raise self._err(f"{where}: closing direction of {j!r} must be -1, 0 or +1, got {d!r}")
+            full_start = self.joint_values(self.neutral())
+            full_start.update({j: float(v) for j, v in start.items()})
+            full_closing = {j: int(closing.get(j, 0)) for j in self.joint_names}
+            out[name] = Preshape(name, full_start, full_closing, self)
+        return out
+
+    @property
+    def preshapes(self) -> tuple[str, ...]:
+        """Names of the preshapes."""
+        return tuple(self._preshapes)
+
+    def preshape(self, name: str) -> Preshape:
+        """The preshape called ``name``."""
+        try:
+            return self._preshapes[name]
+        except KeyError:
+            raise InputError(f"hand {self.name!r} has no preshape {name!r}; it has {list(self._preshapes)}") from None
+
+    def close(self, preshape: Preshape | str, t: float | Mapping[str, float]) -> np.ndarray:
+        """q after closing ``preshape`` by ``t`` rad (all fingers) or ``t[finger]``.
+
+        Joints of no finger (e.g. a palm joint) move with the largest ``t``.
+        """
+        ps = self.preshape(preshape) if isinstance(preshape, str) else preshape
+        q = self.configuration(ps.start)
+        if isinstance(t, Mapping):
+            unknown = set(t) - {f.name for f in self.fingers}
+            if unknown:
+                raise InputError(f"close(): unknown fingers {sorted(unknown)}")
+            per_joint = {j: float(t.get(f.name, 0.0)) for f in self.fingers for j in f.joints}
+            t_other = max([float(v) for v in t.values()] or [0.0])
+        else:
+            per_joint, t_other = {}, float(t)
+        for j in self.joint_names:
+            d = ps.closing[j]
+            if d:
+                i = self._q_index[j]
+                q[i] = q[i] + d * per_joint.get(j, t_other)
+        return np.clip(q, self.lower_q, self.upper_q)
+
+    # --------------------------------------------------------- configurations
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    def neutral(self) -> np.ndarray:
+        """Zero joint values, clipped into the joint limits."""
+        return np.clip(np.zeros(self.model.nq), self.lower_q, self.upper_q)
+
+    def configuration(
+        self, values: Mapping[str, float] | None = None, base: np.ndarray | Mapping[str, float] | None = None
+    ) -> np.ndarray:
+        """q from joint values by name (rad); unspecified joints take ``base``
+        (default :meth:`neutral`).  Raises InputError for an unknown or mimic
+        joint, a non-finite value or a value outside the joint's limits."""
+        q = self.neutral() if base is None else self._as_q(base).copy()
+        for j, v in (values or {}).items():
+            if j in self._mimic_names:
+                raise InputError(f"joint {j!r} is a mimic of {self._mimics[j][0]!r}: set {self._mimics[j][0]!r} instead")
+            if j not in self._q_index:
+                raise InputError(f"hand {self.name!r} has no joint {j!r}; its joints are {list(self.joint_names)}")
+            v = float(v)
+            lo, hi = self.lower[j], self.upper[j]
+            if not math.isfinite(v) or not (lo - _LIMIT_TOL <= v <= hi + _LIMIT_TOL):
+                raise InputError(f"joint {j!r}: value {v} rad is outside its limits [{lo:.4f}, {hi:.4f}] rad")
+            q[self._q_index[j]] = min(max(v, lo), hi)
+        return q
+
+    def joint_values(self, q: np.ndarray) -> dict[str, float]:
+        """Joint values by name (rad) of configuration ``q``; mimics excluded."""
+        q = self._as_q(q)
+        return {j: float(q[i]) for j, i in self._q_index.items()}
+
+    def mimic_values(self, q: np.ndarray) -> dict[str, float]:
+        """Values (rad) of the coupled (mimic) joints, derived from ``q``."""
+        q = self._as_q(q)
+        return {m: mult * float(q[self._q_index[src]]) + off for m, (src, mult, off) in self._mimics.items()}
+
+    def joint_index(self, name: str) -> int:
+        """Index of joint ``name`` in q (and in Jacobian columns)."""
+        return self._q_index[name]
+
+    def _as_q(self, q) -> np.ndarray:
+        if isinstance(q, Mapping):
+            return self.configuration(q)
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.model.nq,):
+            raise InputError(f"q must have shape ({self.model.nq},), got {q.shape}")
+        return q
+
+    # --------------------------------------------------------------- kinematics
+    def fingertip_frames(self, q, transform_hand_to_world: pin.SE3 | None = None) -> list[pin.SE3]:
+        """Pose of each fingertip frame (sphere centre) in the world."""
+        q = self._as_q(q)
+        pin.forwardKinematics(self.model, self.data, q)
+        T = transform_hand_to_world if transform_hand_to_world is not None else pin.SE3.Identity()
+        return [T * pin.updateFramePlacement(self.model, self.data, fid) for fid in self._tip_ids]
+
+    def fingertip_positions(self, q, transform_hand_to_world: pin.SE3 | None = None) -> np.ndarray:
+        """Centres of the fingertip spheres in the world, shape (n_fingers, 3), m."""
+        q = self._as_q(q)
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, q)
+        p = np.array([pin.updateFramePlacement(model, data, fid).translation for fid in self._tip_ids])
+        if transform_hand_to_world is not None:
+            p = p @ transform_hand_to_world.rotation.T + transform_hand_to_world.translation
+        return p
+
+    def fingertip_surface_frames(self, q, transform_hand_to_world: pin.SE3 | None = None) -> list[pin.SE3]:
+        """Frames on each fingertip's pad: the tip frame moved by ``tip_radius``
+        along ``pad_direction`` (the point that touches the object in a pinch)."""
+        out = []
+        for f, T in zip(self.fingers, self.fingertip_frames(q, transform_hand_to_world)):
+            out.append(T * pin.SE3(np.eye(3), f.tip_radius * np.asarray(f.pad_direction)))
+        return out
+
+    def fingertip_jacobians(self, q, transform_hand_to_world: pin.SE3 | None = None) -> np.ndarray:
+        """Positional Jacobians of the fingertip sphere centres in the world,
+        shape (n_fingers, 3, nq); column k is d c / d q_k with q_k the joint
+        ``joint_names[k]`` (mimic joints folded into the joint they follow)."""
+        q = self._as_q(q)
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        J = np.array(
+            [pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3] for fid in self._tip_ids]
+        )
+        if transform_hand_to_world is not None:
+            J = np.einsum("ij,fjk->fik", transform_hand_to_world.rotation, J)
+        return J
+
+    def frame_placement(self, q, frame: str) -> pin.SE3:
+        """Pose of URDF frame ``frame`` in the hand's root frame."""
+        q = self._as_q(q)
+        pin.forwardKinematics(self.model, self.data, q)
+        return pin.updateFramePlacement(self.model, self.data, self.model.getFrameId(frame))
+
+    # ------------------------------------------------------------ hand / object
+    def object_distance(self, geometry: coal.CollisionGeometry | object, **kw) -> "HandObjectDistance":
+        """A reusable distance query between this hand and one object geometry
+        (see :class:`HandObjectDistance`)."""
+        return HandObjectDistance(self, geometry, **kw)
+
+    def __repr__(self) -> str:
+        return f"Hand({self.name!r}, {len(self.fingers)} fingers, {len(self.joint_names)} joints)"
+
+
+class HandObjectDistance:
+    """Distances from every hand collision geometry to one object (m).
+
+    ``d_i = dist(G_i(q), O)`` for collision geometry ``G_i`` (negative when
+    penetrating), with the object placed by ``transform_hand_to_object``
+    (object frame <- hand root frame).
+
+    A triangle mesh is queried in two stages, because coal's shape-vs-mesh
+    distance costs 0.1-1 ms on a 10k-triangle mesh: first the distance to the
+    mesh's convex hull (GJK, a few us, a lower bound since the mesh lies inside
+    its hull, and exact for a convex mesh); then, only for the geometries whose
+    lower bound is below ``max_distance`` and only if the mesh is not convex,
+    the exact distance to the mesh's BVH.  Geometries farther than
+    ``max_distance`` therefore report a lower bound (>= ``max_distance``).
+
+    Args:
+        hand: the hand.
+        geometry: a ``trimesh.Trimesh``, a ``(vertices, faces)`` pair, or a coal
+            geometry (primitive, ``Convex`` or BVH; a BVH without a hull is
+            queried directly).
+        convex: whether the mesh is convex (then the hull is exact); ``None``
+            asks trimesh.
+    """
+
+    def __init__(self, hand: Hand, geometry, convex: bool | None = None) -> None:
+        self.hand = hand
+        self.mesh_geometry: coal.CollisionGeometry | None = None
+        self.hull_geometry: coal.CollisionGeometry | None = None
+        if isinstance(geometry, coal.CollisionGeometry):
+            self.hull_geometry = geometry  # primitive, Convex or BVH: exact in one stage
+            self.convex = True
+        else:
+            verts, faces, is_convex = _mesh_arrays(geometry)
+            self.mesh_geometry = _bvh(verts, faces)
+            self.hull_geometry = _hull(verts)
+            self.convex = bool(is_convex if convex is None else convex)
+        gm = pin.GeometryModel()
+        for g in hand.collision_model.geometryObjects:
+            gm.addGeometryObject(pin.GeometryObject(g))
+        self._n = len(hand.collision_model.geometryObjects)
+        self._obj = gm.addGeometryObject(pin.GeometryObject("object", 0, 0, pin.SE3.Identity(), self.hull_geometry))
+        for i in range(self._n):
+            gm.addCollisionPair(pin.CollisionPair(i, self._obj))
+        self.geometry_model = gm
+        self.geometry_data = pin.GeometryData(gm)
+        self.geometry_names = tuple(g.name for g in hand.collision_model.geometryObjects)
+        self.geometry_links = hand.geometry_links
+        self._req = coal.DistanceRequest()
+        self._res = coal.DistanceResult()
+        self._mesh_tf = coal.Transform3s()
+        self._out = np.empty(self._n)
+
+    def compute(self, q, transform_hand_to_object: pin.SE3, max_distance: float = math.inf) -> np.ndarray:
+        """Distance (m) from each collision geometry (order of
+        ``hand.collision_model``) to the object; see the class docstring."""
+        hand = self.hand
+        q = hand._as_q(q)
+        gd = self.geometry_data
+        pin.forwardKinematics(hand.model, hand.data, q)
+        pin.updateGeometryPlacements(hand.model, hand.data, self.geometry_model, gd)
+        transform_object_to_hand = transform_hand_to_object.inverse()
+        gd.oMg[self._obj] = transform_object_to_hand
+        pin.computeDistances(self.geometry_model, gd)
+        out = self._out
+        for i, r in enumerate(gd.distanceResults):
+            out[i] = r.min_distance
+        if self.mesh_geometry is not None and not self.convex:
+            near = np.flatnonzero(out < max_distance)
+            if near.size:
+                self._mesh_tf.setRotation(transform_object_to_hand.rotation)
+                self._mesh_tf.setTranslation(transform_object_to_hand.translation)
+                objs = self.geometry_model.geometryObjects
+                for i in near:
+                    self._res.clear()
+                    oMg = gd.oMg[int(i)]
+                    tf = coal.Transform3s(oMg.rotation, oMg.translation)
+                    out[i] = coal.distance(objs[int(i)].geometry, tf, self.mesh_geometry, self._mesh_tf, self._req, self._res)
+        return out.copy()
+
+    def minimum(self, q, transform_hand_to_object: pin.SE3) -> tuple[float, str]:
+        """Smallest hand-object distance (m) and the link that achieves it."""
+        d = self.compute(q, transform_hand_to_object)
+        i = int(np.argmin(d))
+        return float(d[i]), self.geometry_links[i]
+
+
+# ---------------------------------------------------------------- helpers
+def _mesh_arrays(geometry):
+    try:
+        import trimesh
+    except ImportError:  # pragma: no cover
+        trimesh = None
+    if trimesh is not None and isinstance(geometry, trimesh.Trimesh):
+        return np.asarray(geometry.vertices, float), np.asarray(geometry.faces, np.int64), geometry.is_convex
+    try:
+        verts, faces = geometry
+        verts = np.asarray(verts, float).reshape(-1, 3)
+        faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    except (TypeError, ValueError):
+        raise InputError("object geometry must be a trimesh.Trimesh, a (vertices, faces) pair or a coal geometry") from None
+    is_convex = None
+    if trimesh is not None:
+        is_convex = trimesh.Trimesh(verts, faces, process=False).is_convex
+    return verts, faces, bool(is_convex)
+
+
+def _bvh(verts: np.ndarray, faces: np.ndarray) -> coal.BVHModelOBBRSS:
+    bvh = coal.BVHModelOBBRSS()
+    bvh.beginModel(len(faces), len(verts))
+    bvh.addVertices(verts)
+    bvh.addTriangles(faces)
+    bvh.endModel()
+    return bvh
+
+
+def _hull(verts: np.ndarray) -> coal.CollisionGeometry:
+    pts = coal.StdVec_Vec3s()
+    pts.extend(list(verts))
+    try:  # with its triangles, GJK's support function hill-climbs over neighbours
+        return coal.Convex.convexHull(pts, True, None)
+    except RuntimeError:  # coal caps a vertex's neighbour count (e.g. fan-triangulated caps)
+        return coal.Convex.convexHull(pts, False, None)
+
+
+def _parse_urdf(urdf: Path):
+    """Joint tree ``{joint: (parent_link, child_link)}``, mimic joints
+    ``{joint: (followed_joint, multiplier, offset)}`` and link names, read from the URDF XML
+    with errors that name the file (Pinocchio's would not)."""
+    try:
+        root = ET.parse(urdf).getroot()
+    except ET.ParseError as exc:
+        raise HandDescriptionError(f"{urdf}: malformed URDF (XML error: {exc})") from exc
+    if root.tag != "robot":
+        raise HandDescriptionError(f"{urdf}: malformed URDF (root element is <{root.tag}>, not <robot>)")
+    links = {l.get("name") for l in root.findall("link")}
+    joints, mimics = {}, {}
+    for j in root.findall("joint"):
+        name = j.get("name")
+        p, c = j.find("parent"), j.find("child")
+        if p is None or c is None or p.get("link") not in links or c.get("link") not in links:
+            raise HandDescriptionError(f"{urdf}: malformed URDF (joint {name!r} has a missing or unknown parent/child link)")
+        joints[name] = (p.get("link"), c.get("link"))
+        m = j.find("mimic")
+        if m is not None:
+            mimics[name] = (m.get("joint"), float(m.get("multiplier", 1.0)), float(m.get("offset", 0.0)))
+    for name, (src, _m, _o) in mimics.items():
+        if src not in joints:
+            raise HandDescriptionError(f"{urdf}: mimic joint {name!r} follows unknown joint {src!r}")
+    return joints, mimics, links

@@ -1,0 +1,253 @@
+"""Tests of handplanner.hand against independent computations.
+
+Every test runs on both hands (the DLR Hand II model built in robots/ and
+example-robot-data's Allegro hand) through the same loading mechanism.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import coal
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.optimize import least_squares
+
+from handplanner.errors import HandDescriptionError, InputError
+from handplanner.hand import Hand, known_hands, robots_dir
+
+HANDS = ["dlr_hand_ii", "allegro_right"]
+
+
+@pytest.fixture(scope="module", params=HANDS)
+def hand(request) -> Hand:
+    return Hand.load(request.param)
+
+
+def _random_q(hand: Hand, rng) -> np.ndarray:
+    return rng.uniform(hand.lower_q, hand.upper_q)
+
+
+def test_known_hands_and_unknown_name():
+    assert set(HANDS) <= set(known_hands())
+    with pytest.raises(HandDescriptionError, match="dlr_hand_ii"):
+        Hand.load("no_such_hand")
+
+
+def test_load_by_path_and_folder():
+    h = Hand.load(robots_dir() / "dlr_hand_ii")
+    assert h.name == "dlr_hand_ii"
+    assert Hand.load(robots_dir() / "dlr_hand_ii" / "hand.toml").joint_names == h.joint_names
+
+
+def test_dlr_figures():
+    h = Hand.load("dlr_hand_ii")
+    assert len(h.joint_names) == 13  # 4 x 3 + palm
+    assert len(h.coupled) == 4
+    assert h.max_finger_force == 30.0
+    assert h.model.nq == 13
+    for f in h.fingers:
+        assert h.lower[f.joints[0]] == pytest.approx(np.radians(-30)) and h.upper[f.joints[0]] == pytest.approx(np.radians(30))
+        assert h.lower[f.joints[1]] == pytest.approx(np.radians(-20)) and h.upper[f.joints[1]] == pytest.approx(np.radians(86))
+        assert h.upper[f.joints[2]] == pytest.approx(np.radians(105))
+
+
+def test_stretched_finger_length(hand):
+    q = hand.configuration({j: 0.0 for f in hand.fingers for j in f.joints[f.joints.index(f.length_from):]},
+                           base=hand.preshape("open").q())
+    pin.forwardKinematics(hand.model, hand.data, q)
+    for f, c in zip(hand.fingers, hand.fingertip_positions(q)):
+        base = hand.data.oMi[hand.model.getJointId(f.length_from)].translation
+        assert np.linalg.norm(c - base) + f.tip_radius == pytest.approx(sum(f.link_lengths), abs=1e-9)
+
+
+def test_distal_follows_medial(hand):
+    if not hand.coupled:
+        pytest.skip("hand has no coupled joints")
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = _random_q(hand, rng)
+        for mimic, (src, mult, off) in hand.coupled.items():
+            jm, js = hand.model.getJointId(mimic), hand.model.getJointId(src)
+            pin.forwardKinematics(hand.model, hand.data, q)
+            # relative rotation across the mimic joint, measured from the poses
+            parent = hand.model.parents[jm]
+            R_rel = hand.data.oMi[parent].rotation.T @ hand.data.oMi[jm].rotation
+            R_rel = hand.model.jointPlacements[jm].rotation.T @ R_rel
+            angle = np.arctan2(R_rel[0, 2], R_rel[0, 0])  # rotation about y
+            assert angle == pytest.approx(mult * q[hand.joint_index(src)] + off, abs=1e-9)
+            assert hand.mimic_values(q)[mimic] == pytest.approx(angle, abs=1e-9)
+            assert js != jm
+
+
+def test_joint_limits(hand):
+    j = hand.joint_names[1]
+    with pytest.raises(InputError, match=j.replace(".", r"\.")):
+        hand.configuration({j: hand.upper[j] + 0.01})
+    with pytest.raises(InputError, match="no joint"):
+        hand.configuration({"bogus": 0.0})
+    for name in hand.preshapes:
+        q = hand.preshape(name).q()
+        assert np.all(q >= hand.lower_q - 1e-12) and np.all(q <= hand.upper_q + 1e-12)
+        vals = hand.joint_values(q)
+        assert set(vals) == set(hand.joint_names)
+        np.testing.assert_array_equal(hand.configuration(vals), q)
+
+
+def test_mimic_joints_cannot_be_set():
+    h = Hand.load("dlr_hand_ii")
+    with pytest.raises(InputError, match="index_medial_flex"):
+        h.configuration({"index_distal_flex": 0.1})
+
+
+def test_closing_motion(hand):
+    ps = hand.preshape("pinch")
+    q0 = ps.q()
+    np.testing.assert_allclose(ps.q_at(0.0), q0)
+    q1 = ps.q_at({"index": 0.05})
+    for j in hand.joint_names:
+        i = hand.joint_index(j)
+        moved = 0.05 * ps.closing[j] if j in hand.fingers[1].joints else 0.0
+        expected = np.clip(q0[i] + moved, hand.lower_q[i], hand.upper_q[i])
+        assert q1[i] == pytest.approx(expected)
+
+
+def test_fingertip_jacobians_finite_differences(hand):
+    rng = np.random.default_rng(1)
+    T = pin.SE3(pin.rpy.rpyToMatrix(0.3, -0.2, 1.0), np.array([0.1, -0.2, 0.3]))
+    eps = 1e-6
+    for _ in range(3):
+        q = rng.uniform(hand.lower_q + 0.01, hand.upper_q - 0.01)
+        J = hand.fingertip_jacobians(q, T)
+        p0 = hand.fingertip_positions(q, T)
+        for k in range(hand.nq):
+            dq = np.zeros(hand.nq)
+            dq[k] = eps
+            fd = (hand.fingertip_positions(q + dq, T) - hand.fingertip_positions(q - dq, T)) / (2 * eps)
+            np.testing.assert_allclose(J[:, :, k], fd, atol=1e-7)
+        # world positions agree with the frame poses composed by hand
+        for f, c, Tf in zip(hand.fingers, p0, hand.fingertip_frames(q)):
+            np.testing.assert_allclose(c, T.rotation @ Tf.translation + T.translation, atol=1e-12)
+
+
+def test_collision_model(hand):
+    gm = hand.collision_model
+    assert len(gm.geometryObjects) > len(hand.fingers)
+    assert len(gm.collisionPairs) > 0
+    for f in hand.fingers:
+        tips = [g for g in gm.geometryObjects if isinstance(g.geometry, coal.Sphere)
+                and hand.model.frames[g.parentFrame].parentJoint == hand.model.frames[hand.model.getFrameId(f.tip_frame)].parentJoint]
+        assert tips and tips[0].geometry.radius == pytest.approx(f.tip_radius)
+    assert hand.self_collision(hand.preshape("open").q()) == []
+
+
+def test_crossed_fingers_collide(hand):
+    index, middle = hand.fingers[1], hand.fingers[2]
+    ii = [hand.joint_index(j) for j in index.joints + middle.joints]
+    q0 = hand.preshape("open").q()
+
+    def gap(x):
+        q = q0.copy()
+        q[ii] = x
+        p = hand.fingertip_positions(q)
+        return [np.linalg.norm(p[1] - p[2])]
+
+    lo, hi = hand.lower_q[ii], hand.upper_q[ii]
+    sol = least_squares(gap, np.clip(q0[ii] + 0.3, lo, hi), bounds=(lo, hi))
+    q = q0.copy()
+    q[ii] = sol.x
+    p = hand.fingertip_positions(q)
+    # independent check: the two tip spheres overlap
+    assert np.linalg.norm(p[1] - p[2]) < index.tip_radius + middle.tip_radius
+    pairs = hand.self_collision(q)
+    links = {hand.model.frames[hand.model.getFrameId(f.tip_frame)].name for f in (index, middle)}
+    assert any(a in links or b in links for a, b in pairs), pairs
+
+
+def test_dlr_pinch_closes_in_front_of_palm():
+    h = Hand.load("dlr_hand_ii")
+    ps = h.preshape("pinch")
+    p = h.fingertip_positions(ps.q())
+    assert np.linalg.norm(p[0] - p[1]) > 0.15  # open aperture (m)
+    ts = np.linspace(0, 2, 41)
+    best = min((np.linalg.norm(np.subtract(*h.fingertip_positions(ps.q_at({"thumb": a, "index": b}))[:2])), a, b)
+               for a in ts for b in ts)
+    assert best[0] < 2 * h.fingers[0].tip_radius  # tips meet
+    mid = h.fingertip_positions(ps.q_at({"thumb": best[1], "index": best[2]}))[:2].mean(axis=0)
+    assert mid @ h.approach > 0.03  # in front of the palm's inner face (x = 0)
+
+
+def test_object_distance(hand):
+    q = hand.preshape("power").q()
+    center = hand.fingertip_positions(q)[1] + np.array([0.045, 0.0, 0.0])  # a gap: a BVH has no inside
+    R = 0.02
+    transform_object_to_hand = pin.SE3(np.eye(3), center)
+    sphere = hand.object_distance(coal.Sphere(R))
+    d = sphere.compute(q, transform_object_to_hand.inverse())
+    tip_index = [i for i, g in enumerate(hand.collision_model.geometryObjects)
+                 if hand.model.frames[g.parentFrame].name == hand.model.frames[hand.model.getFrameId(hand.fingers[1].tip_frame)].name]
+    expected = np.linalg.norm(hand.fingertip_positions(q)[1] - center) - R - hand.fingers[1].tip_radius
+    assert d[tip_index[0]] == pytest.approx(expected, abs=1e-6)
+    # a faceted mesh, queried through its hull, agrees with coal on its BVH
+    import trimesh
+    mesh = trimesh.creation.icosphere(2, radius=R)
+    md = hand.object_distance(mesh).compute(q, transform_object_to_hand.inverse())
+    bvh = coal.BVHModelOBBRSS()
+    bvh.beginModel(len(mesh.faces), len(mesh.vertices))
+    bvh.addVertices(np.asarray(mesh.vertices, float))
+    bvh.addTriangles(np.asarray(mesh.faces, np.int64))
+    bvh.endModel()
+    gd = pin.GeometryData(hand.collision_model)
+    pin.updateGeometryPlacements(hand.model, hand.data, hand.collision_model, gd, q)
+    for i in tip_index:
+        g = hand.collision_model.geometryObjects[i].geometry
+        ref = coal.distance(g, coal.Transform3s(gd.oMg[i].rotation, gd.oMg[i].translation), bvh,
+                            coal.Transform3s(np.eye(3), center), coal.DistanceRequest(), coal.DistanceResult())
+        assert md[i] == pytest.approx(ref, abs=1e-6)
+
+
+# ----------------------------------------------------------- malformed input
+def _copy_dlr(tmp_path: Path) -> Path:
+    src = robots_dir() / "dlr_hand_ii"
+    dst = tmp_path / "hand"
+    dst.mkdir()
+    for name in ("hand.toml", "dlr_hand_ii.urdf"):
+        shutil.copy(src / name, dst / name)
+    return dst
+
+
+@pytest.mark.parametrize(
+    "old, new, message",
+    [
+        ('tip_frame = "index_tip"', 'tip_frame = "index_nail"', "index_nail"),
+        ('joints = ["index_abduction"', 'joints = ["index_twist"', "index_twist"),
+        ("thumb_base_flex = -0.349", "thumb_base_flex = -0.9", "outside its limits"),
+        ('urdf = "dlr_hand_ii.urdf"', 'urdf = "missing.urdf"', "missing.urdf"),
+        ('tip_frame = "ring_tip"\n', "\n", "missing 'tip_frame'"),
+        ("max_finger_force = 30.0", "max_finger_force = -1", "max_finger_force"),
+        ("[preshapes.open]", "[preshapes.open\n", "not valid TOML"),
+    ],
+)
+def test_malformed_description(tmp_path, old, new, message):
+    folder = _copy_dlr(tmp_path)
+    toml = folder / "hand.toml"
+    text = toml.read_text()
+    assert old in text
+    toml.write_text(text.replace(old, new, 1))
+    with pytest.raises(HandDescriptionError, match=message):
+        Hand.load(folder)
+
+
+def test_malformed_urdf(tmp_path):
+    folder = _copy_dlr(tmp_path)
+    urdf = folder / "dlr_hand_ii.urdf"
+    urdf.write_text(urdf.read_text().replace("</robot>", ""))
+    with pytest.raises(HandDescriptionError, match="malformed URDF"):
+        Hand.load(folder)
+
+
+def test_missing_description(tmp_path):
+    with pytest.raises(HandDescriptionError, match="does not exist"):
+        Hand.load(tmp_path / "nothing.toml")
