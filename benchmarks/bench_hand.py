@@ -13,6 +13,7 @@ import numpy as np
 import pinocchio as pin
 import trimesh
 
+from handplanner import GraspObject
 from handplanner.hand import Hand
 
 
@@ -35,6 +36,8 @@ def main() -> None:
         "non-convex (2 boxes)": trimesh.util.concatenate(
             [trimesh.creation.box([0.08, 0.08, 0.08]).subdivide().subdivide().subdivide(),
              trimesh.creation.box([0.03, 0.03, 0.16]).subdivide().subdivide().subdivide()]),
+        "torus R=5cm r=2cm": trimesh.creation.torus(0.05, 0.02, major_sections=100, minor_sections=50),
+        "mug (library, subdivided)": GraspObject.load("mug").mesh.subdivide(),
     }
     for name in ["dlr_hand_ii", "allegro_right"]:
         hand = Hand.load(name)
@@ -47,15 +50,18 @@ def main() -> None:
         ps = hand.preshape("power")
         for mname, mesh in meshes.items():
             query = hand.object_distance(mesh)
+            query.compute(ps.q(), pin.SE3.Identity(), 0.01)  # compile the kernels outside the timing
             centre = np.array([0.06, 0.0, 0.12])
             pose = pin.SE3(np.eye(3), centre).inverse()  # transform_hand_to_object
             cases = [(ps.q_at(t), pose, 0.01) for t in np.linspace(0, 1.2, 200)]
             us = per_call_us(query.compute, cases)
-            rows.append((name, f"object distances, {mname} ({len(mesh.faces)} tris, convex={query.convex})", us, 200))
-    print(f"{'hand':<14} {'operation':<62} {'us/config':>10} {'target':>7}")
+            near = np.mean([np.sum(query.compute(*c) < c[2]) for c in cases])
+            rows.append((name, f"object distances, {mname} ({len(mesh.faces)} tris, convex={query.convex}, "
+                               f"{near:.1f} geometries < max_distance)", us, 200))
+    print(f"{'hand':<14} {'operation':<96} {'us/config':>10} {'target':>7}")
     for hand_name, op, us, target in rows:
         tgt = f"<= {target}" if target else ""
-        print(f"{hand_name:<14} {op:<62} {us:>10.1f} {tgt:>7}")
+        print(f"{hand_name:<14} {op:<96} {us:>10.1f} {tgt:>7}")
 
 
 if __name__ == "__main__":

@@ -29,6 +29,9 @@ from typing import Iterable, Mapping, Sequence
 import coal
 import numpy as np
 import pinocchio as pin
+from numba import njit
+
+from handplanner import _mesh_kernels as _mk
 
 from handplanner.errors import HandDescriptionError, InputError
 
@@ -568,54 +571,124 @@ class Hand:
 class HandObjectDistance:
     """Distances from every hand collision geometry to one object (m).
 
-    ``d_i = dist(G_i(q), O)`` for collision geometry ``G_i`` (negative when
-    penetrating), with the object placed by ``transform_hand_to_object``
-    (object frame <- hand root frame).
+    ``d_i = dist(G_i(q), O)`` for collision geometry ``G_i``, with the object
+    placed by ``transform_hand_to_object`` (object frame <- hand root frame).
 
-    A triangle mesh is queried in two stages, because coal's shape-vs-mesh
-    distance costs 0.1-1 ms on a 10k-triangle mesh: first the distance to the
-    mesh's convex hull (GJK, a few us, a lower bound since the mesh lies inside
-    its hull, and exact for a convex mesh); then, only for the geometries whose
-    lower bound is below ``max_distance`` and only if the mesh is not convex,
-    the exact distance to the mesh's BVH.  Geometries farther than
-    ``max_distance`` therefore report a lower bound (>= ``max_distance``).
+    **A convex triangle mesh** is queried through its coal convex hull (GJK,
+    exact; negative: minus the penetration depth).
+
+    **A non-convex triangle mesh** (``trimesh.Trimesh``, ``(vertices, faces)``
+    or a :class:`~handplanner.objects.GraspObject`) is queried by numba kernels
+    on an AABB tree of its triangles for primitive hand geometries (spheres,
+    capsules, cylinders, boxes).  With ``max_distance`` = m:
+
+    - ``0 < d_i < m``: the exact distance from ``G_i`` to the mesh surface
+      (closed form for spheres, capsules and cylinders touched on their lateral
+      surface; GJK to 1e-9 m for boxes and cylinder caps).
+    - ``d_i == m``: the distance is ``>= m`` (a lower bound; the search stops
+      there).  ``max_distance=inf`` makes every value exact.
+    - ``d_i <= 0``: ``G_i`` touches or crosses the surface (the search stops at
+      the first triangle that proves it: the value is a witness, not a
+      penetration depth).
+    - A geometry wholly inside a watertight mesh gets ``-(distance to the
+      surface)``, exact above ``-m``, else ``-m``.
+
+    Other hand geometries (meshes) on a non-convex mesh use coal: GJK on the
+    convex hull (a lower bound), then coal's BVH distance for those nearer
+    than ``max_distance``.
+
+    **A coal geometry** (primitive, ``Convex`` or BVH) is queried with coal,
+    exactly, in one stage (a BVH knows no inside).
 
     Args:
         hand: the hand.
-        geometry: a ``trimesh.Trimesh``, a ``(vertices, faces)`` pair, or a coal
-            geometry (primitive, ``Convex`` or BVH; a BVH without a hull is
-            queried directly).
-        convex: whether the mesh is convex (then the hull is exact); ``None``
-            asks trimesh.
+        geometry: a mesh (see above) or a coal geometry.
+        convex: whether the mesh is convex; ``None`` asks trimesh.
     """
 
     def __init__(self, hand: Hand, geometry, convex: bool | None = None) -> None:
         self.hand = hand
-        self.mesh_geometry: coal.CollisionGeometry | None = None
+        self._mesh_geometry: coal.CollisionGeometry | None = None
         self.hull_geometry: coal.CollisionGeometry | None = None
-        if isinstance(geometry, coal.CollisionGeometry):
-            self.hull_geometry = geometry  # primitive, Convex or BVH: exact in one stage
-            self.convex = True
-        else:
-            verts, faces, is_convex = _mesh_arrays(geometry)
-            self.mesh_geometry = _bvh(verts, faces)
-            self.hull_geometry = _hull(verts)
-            self.convex = bool(is_convex if convex is None else convex)
-        gm = pin.GeometryModel()
-        for g in hand.collision_model.geometryObjects:
-            gm.addGeometryObject(pin.GeometryObject(g))
-        self._n = len(hand.collision_model.geometryObjects)
-        self._obj = gm.addGeometryObject(pin.GeometryObject("object", 0, 0, pin.SE3.Identity(), self.hull_geometry))
-        for i in range(self._n):
-            gm.addCollisionPair(pin.CollisionPair(i, self._obj))
-        self.geometry_model = gm
-        self.geometry_data = pin.GeometryData(gm)
+        self._n = n = len(hand.collision_model.geometryObjects)
         self.geometry_names = tuple(g.name for g in hand.collision_model.geometryObjects)
         self.geometry_links = hand.geometry_links
         self._req = coal.DistanceRequest()
         self._res = coal.DistanceResult()
+        self._out = np.empty(n)
+        self._kernel = None
+        if isinstance(geometry, coal.CollisionGeometry):
+            self.hull_geometry = geometry  # primitive, Convex or BVH: exact in one stage
+            self.convex = True
+            self._verts = None
+        else:
+            verts, faces, is_convex, mesh = _mesh_arrays(geometry)
+            self._verts, self._faces = verts, faces
+            self.convex = bool(is_convex if convex is None else convex)
+            self.hull_geometry = _hull(verts)
+            tris = verts[faces]
+            bvh = _mk.build_bvh(tris.min(axis=1), tris.max(axis=1), tris.mean(axis=1), _mk.LEAF_SIZE)
+            self._bvh = bvh[:6]
+            self._tris = np.ascontiguousarray(tris[bvh[6]].reshape(-1, 9))
+            self._bounds = np.array([verts.min(axis=0), verts.max(axis=0)])
+            self._watertight = bool(mesh is not None and mesh.is_watertight and mesh.is_winding_consistent)
+            self._order = bvh[6]
+            self._fn7 = None
+            if self._watertight:  # pseudo-normals, original face order, for the inside test
+                self._fn7 = _mk.feature_normals(
+                    np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64),
+                    np.asarray(mesh.face_normals, float), np.asarray(mesh.face_angles, float),
+                    np.asarray(mesh.faces_unique_edges), len(mesh.edges_unique))
+                if mesh.volume < 0:  # inward winding: flip the normals
+                    self._fn7 = -self._fn7
+            if not self.convex:  # a convex mesh is exact through its coal hull (GJK, a few us)
+                self._setup_primitives()
+        gm = pin.GeometryModel()
+        for g in hand.collision_model.geometryObjects:
+            gm.addGeometryObject(pin.GeometryObject(g))
+        self._obj = gm.addGeometryObject(pin.GeometryObject("object", 0, 0, pin.SE3.Identity(), self.hull_geometry))
+        coal_pairs = range(n) if self._kernel is None else np.flatnonzero(self._kinds == _K_OTHER)
+        for i in coal_pairs:
+            gm.addCollisionPair(pin.CollisionPair(int(i), self._obj))
+        self._coal_pairs = [int(i) for i in coal_pairs]
+        self.geometry_model = gm
+        self.geometry_data = pin.GeometryData(gm)
         self._mesh_tf = coal.Transform3s()
-        self._out = np.empty(self._n)
+
+    @property
+    def mesh_geometry(self) -> coal.BVHModelOBBRSS | None:
+        """coal BVH of the mesh (built on first use), None for a coal geometry."""
+        if self._mesh_geometry is None and self._verts is not None:
+            self._mesh_geometry = _bvh(self._verts, self._faces)
+        return self._mesh_geometry
+
+    def _setup_primitives(self) -> None:
+        """Kind, parameters and enclosing capsule (in the geometry frame) of each geometry."""
+        n = self._n
+        kinds = np.full(n, _K_OTHER, np.int64)
+        prms = np.zeros((n, 3))
+        seg_local = np.zeros((n, 2, 3))
+        rhos = np.zeros(n)
+        for i, go in enumerate(self.hand.collision_model.geometryObjects):
+            g = go.geometry
+            if isinstance(g, coal.Sphere):
+                kinds[i], prms[i, 0], rhos[i] = _K_SPHERE, g.radius, g.radius
+            elif isinstance(g, (coal.Cylinder, coal.Capsule)):
+                kinds[i] = _K_CYLINDER if isinstance(g, coal.Cylinder) else _K_CAPSULE
+                prms[i, :2] = g.radius, g.halfLength
+                seg_local[i, 0, 2], seg_local[i, 1, 2] = -g.halfLength, g.halfLength
+                rhos[i] = g.radius
+            elif isinstance(g, coal.Box):
+                h = np.asarray(g.halfSide, float)
+                k = int(np.argmax(h))
+                kinds[i], prms[i] = _K_BOX, h
+                seg_local[i, 0, k], seg_local[i, 1, k] = -h[k], h[k]
+                rhos[i] = float(np.sqrt(np.sum(np.delete(h, k) ** 2)))
+            if kinds[i] != _K_OTHER and g.getSweptSphereRadius() != 0.0:
+                kinds[i] = _K_OTHER  # inflated primitives: left to coal
+        self._kinds, self._prms, self._seg_local, self._rhos = kinds, prms, seg_local, rhos
+        self._prim = kinds != _K_OTHER
+        self._kernel = True
 
     def compute(self, q, transform_hand_to_object: pin.SE3, max_distance: float = math.inf) -> np.ndarray:
         """Distance (m) from each collision geometry (order of
@@ -626,23 +699,61 @@ class HandObjectDistance:
         pin.forwardKinematics(hand.model, hand.data, q)
         pin.updateGeometryPlacements(hand.model, hand.data, self.geometry_model, gd)
         transform_object_to_hand = transform_hand_to_object.inverse()
-        gd.oMg[self._obj] = transform_object_to_hand
-        pin.computeDistances(self.geometry_model, gd)
         out = self._out
-        for i, r in enumerate(gd.distanceResults):
-            out[i] = r.min_distance
-        if self.mesh_geometry is not None and not self.convex:
-            near = np.flatnonzero(out < max_distance)
-            if near.size:
-                self._mesh_tf.setRotation(transform_object_to_hand.rotation)
-                self._mesh_tf.setTranslation(transform_object_to_hand.translation)
-                objs = self.geometry_model.geometryObjects
-                for i in near:
-                    self._res.clear()
-                    oMg = gd.oMg[int(i)]
-                    tf = coal.Transform3s(oMg.rotation, oMg.translation)
-                    out[i] = coal.distance(objs[int(i)].geometry, tf, self.mesh_geometry, self._mesh_tf, self._req, self._res)
+        if self._kernel is not None:
+            M = np.array([m.homogeneous for m in gd.oMg[: self._n]])
+            Rho, pho = transform_hand_to_object.rotation, transform_hand_to_object.translation
+            Rs = np.ascontiguousarray(np.einsum("ij,gjk->gik", Rho, M[:, :3, :3]))
+            cs = M[:, :3, 3] @ Rho.T + pho
+            seg = np.einsum("gij,gsj->gsi", Rs, self._seg_local) + cs[:, None, :]
+            limit = np.full(self._n, float(max_distance))
+            out[:] = _links_mesh_distance(self._kinds, Rs, cs, self._prms, np.ascontiguousarray(seg.reshape(-1, 6)),
+                                          self._rhos, self._prim, limit, self._tris, *self._bvh)
+            if self._watertight:
+                self._inside(out, Rs, cs, seg, max_distance)
+        if self._coal_pairs:
+            gd.oMg[self._obj] = transform_object_to_hand
+            pin.computeDistances(self.geometry_model, gd)
+            for k, i in enumerate(self._coal_pairs):
+                out[i] = gd.distanceResults[k].min_distance
+            if self._verts is not None and not self.convex:
+                for i in self._coal_pairs:
+                    if out[i] < max_distance:
+                        out[i] = self._coal_distance(i, self.mesh_geometry, transform_object_to_hand)
         return out.copy()
+
+    def _inside_mask(self, points: np.ndarray) -> np.ndarray:
+        """Whether each point is inside the (watertight) mesh."""
+        if not self._watertight or len(points) == 0:
+            return np.zeros(len(points), bool)
+        sd = _mk.closest_points(np.ascontiguousarray(points), self._tris, self._fn7, *self._bvh, self._order)[2]
+        return sd < 0.0
+
+    def _inside(self, out, Rs, cs, seg, max_distance) -> None:
+        """Geometries apart from the surface whose centre is inside the mesh are
+        wholly inside: report minus their distance to the surface (exact above
+        ``-max_distance``, else ``-max_distance``)."""
+        lo, hi = self._bounds
+        cand = np.flatnonzero(self._prim & (out > 0.0) & np.all((cs > lo) & (cs < hi), axis=1))
+        if cand.size == 0:
+            return
+        inside = cand[self._inside_mask(cs[cand])]
+        if inside.size == 0:
+            return
+        todo = np.zeros(self._n, bool)
+        todo[inside] = True
+        d = _links_mesh_distance(self._kinds, Rs, cs, self._prms, np.ascontiguousarray(seg.reshape(-1, 6)),
+                                 self._rhos, todo, np.full(self._n, float(max_distance)), self._tris, *self._bvh)
+        out[inside] = -d[inside]
+
+    def _coal_distance(self, i: int, geometry, transform_object_to_hand: pin.SE3) -> float:
+        self._mesh_tf.setRotation(transform_object_to_hand.rotation)
+        self._mesh_tf.setTranslation(transform_object_to_hand.translation)
+        self._res.clear()
+        oMg = self.geometry_data.oMg[i]
+        tf = coal.Transform3s(oMg.rotation, oMg.translation)
+        g = self.geometry_model.geometryObjects[i].geometry
+        return coal.distance(g, tf, geometry, self._mesh_tf, self._req, self._res)
 
     def minimum(self, q, transform_hand_to_object: pin.SE3) -> tuple[float, str]:
         """Smallest hand-object distance (m) and the link that achieves it."""
@@ -653,22 +764,25 @@ class HandObjectDistance:
 
 # ---------------------------------------------------------------- helpers
 def _mesh_arrays(geometry):
-    try:
-        import trimesh
-    except ImportError:  # pragma: no cover
-        trimesh = None
-    if trimesh is not None and isinstance(geometry, trimesh.Trimesh):
-        return np.asarray(geometry.vertices, float), np.asarray(geometry.faces, np.int64), geometry.is_convex
+    """(vertices, faces, is_convex, trimesh.Trimesh or None) of a mesh-like object."""
+    import trimesh
+
+    from handplanner.objects import GraspObject
+
+    if isinstance(geometry, GraspObject):
+        geometry = geometry.mesh
+    if isinstance(geometry, trimesh.Trimesh):
+        return (np.asarray(geometry.vertices, float), np.asarray(geometry.faces, np.int64),
+                bool(geometry.is_convex), geometry)
     try:
         verts, faces = geometry
         verts = np.asarray(verts, float).reshape(-1, 3)
         faces = np.asarray(faces, np.int64).reshape(-1, 3)
     except (TypeError, ValueError):
-        raise InputError("object geometry must be a trimesh.Trimesh, a (vertices, faces) pair or a coal geometry") from None
-    is_convex = None
-    if trimesh is not None:
-        is_convex = trimesh.Trimesh(verts, faces, process=False).is_convex
-    return verts, faces, bool(is_convex)
+        raise InputError("object geometry must be a trimesh.Trimesh, a GraspObject, a (vertices, faces) pair "
+                         "or a coal geometry") from None
+    mesh = trimesh.Trimesh(verts, faces, process=False)
+    return verts, faces, bool(mesh.is_convex), mesh
 
 
 def _bvh(verts: np.ndarray, faces: np.ndarray) -> coal.BVHModelOBBRSS:
@@ -687,6 +801,419 @@ def _hull(verts: np.ndarray) -> coal.CollisionGeometry:
         return coal.Convex.convexHull(pts, True, None)
     except RuntimeError:  # coal caps a vertex's neighbour count (e.g. fan-triangulated caps)
         return coal.Convex.convexHull(pts, False, None)
+
+# ------------------------------------------------- hand geometry vs triangle mesh
+# Exact distance from a primitive hand geometry (sphere, capsule, cylinder, box) to a
+# triangle mesh, with an AABB tree of the mesh (handplanner._mesh_kernels.build_bvh).
+# Each primitive G is enclosed in a capsule cap(S, rho) (segment S, radius rho; equal
+# to G for a sphere or a capsule), so dist(S, T) - rho <= dist(G, T) for every
+# triangle T.  That bound prunes tree nodes and triangles; it is exact for a sphere
+# and a capsule, and for a cylinder (radius rho) whenever a closest pair of (S, T)
+# has its point strictly inside S (the offset by rho perpendicular to the axis then
+# lands on the lateral surface).  Otherwise (boxes, cylinder caps) GJK on the
+# primitive and the triangle decides, to 1e-9 m; for boxes, separating-axis gaps
+# (box axes, world axes, triangle normal) tighten the bounds.
+_K_SPHERE, _K_CYLINDER, _K_BOX, _K_CAPSULE, _K_OTHER = 0, 1, 2, 3, -1
+_GJK_TOL = 1e-9  # m: GJK stops when its upper and lower bounds are this close
+_GJK_MAX_ITER = 128
+
+
+@njit(cache=True, inline="always")
+def _clamp01(x):
+    return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+
+
+@njit(cache=True, inline="always")
+def _seg_seg2(p1x, p1y, p1z, q1x, q1y, q1z, p2x, p2y, p2z, q2x, q2y, q2z):
+    """Squared distance of segments p1q1 and p2q2 and the parameter on the first
+    (Ericson, Real-Time Collision Detection 5.1.9)."""
+    d1x, d1y, d1z = q1x - p1x, q1y - p1y, q1z - p1z
+    d2x, d2y, d2z = q2x - p2x, q2y - p2y, q2z - p2z
+    rx, ry, rz = p1x - p2x, p1y - p2y, p1z - p2z
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    if a <= 1e-30 and e <= 1e-30:
+        s = 0.0
+        t = 0.0
+    elif a <= 1e-30:
+        s = 0.0
+        t = _clamp01(f / e)
+    else:
+        c = d1x * rx + d1y * ry + d1z * rz
+        if e <= 1e-30:
+            t = 0.0
+            s = _clamp01(-c / a)
+        else:
+            b = d1x * d2x + d1y * d2y + d1z * d2z
+            denom = a * e - b * b
+            s = _clamp01((b * f - c * e) / denom) if denom > 1e-14 * a * e else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                t = 0.0
+                s = _clamp01(-c / a)
+            elif t > 1.0:
+                t = 1.0
+                s = _clamp01((b - c) / a)
+    dx = p1x + d1x * s - (p2x + d2x * t)
+    dy = p1y + d1y * s - (p2y + d2y * t)
+    dz = p1z + d1z * s - (p2z + d2z * t)
+    return dx * dx + dy * dy + dz * dz, s
+
+
+@njit(cache=True, inline="always")
+def _seg_tri(ax, ay, az, bx, by, bz, t):
+    """Distance from segment ab to triangle t (9 floats) and the parameter in [0, 1]
+    of a closest point on ab (0 when they intersect, at the crossing)."""
+    Ax, Ay, Az = t[0], t[1], t[2]
+    e1x, e1y, e1z = t[3] - Ax, t[4] - Ay, t[5] - Az
+    e2x, e2y, e2z = t[6] - Ax, t[7] - Ay, t[8] - Az
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    da = (ax - Ax) * nx + (ay - Ay) * ny + (az - Az) * nz
+    db = (bx - Ax) * nx + (by - Ay) * ny + (bz - Az) * nz
+    if da * db <= 0.0 and da != db:
+        s = da / (da - db)
+        px, py, pz = ax + s * (bx - ax), ay + s * (by - ay), az + s * (bz - az)
+        inside = True
+        for k in range(3):
+            ux, uy, uz = t[3 * k], t[3 * k + 1], t[3 * k + 2]
+            k2 = (k + 1) % 3
+            vx, vy, vz = t[3 * k2] - ux, t[3 * k2 + 1] - uy, t[3 * k2 + 2] - uz
+            wx, wy, wz = px - ux, py - uy, pz - uz
+            cx = vy * wz - vz * wy
+            cy = vz * wx - vx * wz
+            cz = vx * wy - vy * wx
+            if cx * nx + cy * ny + cz * nz < 0.0:
+                inside = False
+                break
+        if inside:
+            return 0.0, s
+    qx, qy, qz, _r = _mk._closest_on_triangle(ax, ay, az, t)
+    best = (qx - ax) ** 2 + (qy - ay) ** 2 + (qz - az) ** 2
+    best_s = 0.0
+    qx, qy, qz, _r = _mk._closest_on_triangle(bx, by, bz, t)
+    d2 = (qx - bx) ** 2 + (qy - by) ** 2 + (qz - bz) ** 2
+    if d2 < best:
+        best = d2
+        best_s = 1.0
+    for k in range(3):
+        k2 = (k + 1) % 3
+        d2, s = _seg_seg2(ax, ay, az, bx, by, bz, t[3 * k], t[3 * k + 1], t[3 * k + 2],
+                          t[3 * k2], t[3 * k2 + 1], t[3 * k2 + 2])
+        if d2 < best:
+            best = d2
+            best_s = s
+    return math.sqrt(best), best_s
+
+
+@njit(cache=True, inline="always")
+def _support(kind, R, c, prm, dx, dy, dz):
+    """Support point of the primitive (pose R, c; parameters prm) in direction d."""
+    lx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+    ly = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+    lz = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+    if kind == _K_BOX:
+        x = prm[0] if lx >= 0.0 else -prm[0]
+        y = prm[1] if ly >= 0.0 else -prm[1]
+        z = prm[2] if lz >= 0.0 else -prm[2]
+    else:  # cylinder (radius prm[0], half length prm[1]); spheres and capsules need no GJK
+        rr = math.sqrt(lx * lx + ly * ly)
+        if rr > 0.0:
+            x = prm[0] * lx / rr
+            y = prm[0] * ly / rr
+        else:
+            x = 0.0
+            y = 0.0
+        z = prm[1] if lz >= 0.0 else -prm[1]
+    return (c[0] + R[0, 0] * x + R[0, 1] * y + R[0, 2] * z,
+            c[1] + R[1, 0] * x + R[1, 1] * y + R[1, 2] * z,
+            c[2] + R[2, 0] * x + R[2, 1] * y + R[2, 2] * z)
+
+
+@njit(cache=True)
+def _simplex_closest(Y, n, t9):
+    """Closest point to the origin of the simplex Y[:n]; Y reduced in place to the
+    smallest sub-simplex holding it.  Returns (n, vx, vy, vz); n == 4 means the
+    origin is inside the tetrahedron."""
+    if n == 1:
+        return 1, Y[0, 0], Y[0, 1], Y[0, 2]
+    if n == 2:
+        ex, ey, ez = Y[1, 0] - Y[0, 0], Y[1, 1] - Y[0, 1], Y[1, 2] - Y[0, 2]
+        ee = ex * ex + ey * ey + ez * ez
+        u = -(Y[0, 0] * ex + Y[0, 1] * ey + Y[0, 2] * ez) / ee if ee > 0.0 else 0.0
+        if u <= 0.0:
+            return 1, Y[0, 0], Y[0, 1], Y[0, 2]
+        if u >= 1.0:
+            Y[0, :] = Y[1, :]
+            return 1, Y[0, 0], Y[0, 1], Y[0, 2]
+        return 2, Y[0, 0] + u * ex, Y[0, 1] + u * ey, Y[0, 2] + u * ez
+    if n == 3:
+        for i in range(3):
+            for k in range(3):
+                t9[3 * i + k] = Y[i, k]
+        qx, qy, qz, reg = _mk._closest_on_triangle(0.0, 0.0, 0.0, t9)
+        return _reduce_tri(Y, 0, 1, 2, reg), qx, qy, qz
+    # tetrahedron: the origin is inside unless it is beyond some face
+    faces = ((0, 1, 2, 3), (0, 1, 3, 2), (0, 2, 3, 1), (1, 2, 3, 0))
+    best = np.inf
+    bi = -1
+    breg = 0
+    bx = by = bz = 0.0
+    inside = True
+    for f in range(4):
+        i, j, k, l = faces[f]
+        e1x, e1y, e1z = Y[j, 0] - Y[i, 0], Y[j, 1] - Y[i, 1], Y[j, 2] - Y[i, 2]
+        e2x, e2y, e2z = Y[k, 0] - Y[i, 0], Y[k, 1] - Y[i, 1], Y[k, 2] - Y[i, 2]
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        so = -(Y[i, 0] * nx + Y[i, 1] * ny + Y[i, 2] * nz)
+        sl = (Y[l, 0] - Y[i, 0]) * nx + (Y[l, 1] - Y[i, 1]) * ny + (Y[l, 2] - Y[i, 2]) * nz
+        if not (so * sl > 0.0):
+            inside = False
+        for q in range(3):
+            t9[q] = Y[i, q]
+            t9[3 + q] = Y[j, q]
+            t9[6 + q] = Y[k, q]
+        qx, qy, qz, reg = _mk._closest_on_triangle(0.0, 0.0, 0.0, t9)
+        d2 = qx * qx + qy * qy + qz * qz
+        if d2 < best:
+            best = d2
+            bi = f
+            breg = reg
+            bx, by, bz = qx, qy, qz
+    if inside:
+        return 4, 0.0, 0.0, 0.0
+    i, j, k, _l = faces[bi]
+    return _reduce_tri(Y, i, j, k, breg), bx, by, bz
+
+
+@njit(cache=True, inline="always")
+def _reduce_tri(Y, i, j, k, reg):
+    """Keep in Y the vertices of triangle (Y[i], Y[j], Y[k]) of feature ``reg``."""
+    if reg == _mk.FACE:
+        keep = (i, j, k)
+        m = 3
+    elif reg == _mk.VA:
+        keep = (i, i, i)
+        m = 1
+    elif reg == _mk.VB:
+        keep = (j, j, j)
+        m = 1
+    elif reg == _mk.VC:
+        keep = (k, k, k)
+        m = 1
+    elif reg == _mk.EAB:
+        keep = (i, j, j)
+        m = 2
+    elif reg == _mk.EBC:
+        keep = (j, k, k)
+        m = 2
+    else:
+        keep = (k, i, i)
+        m = 2
+    a0, a1, a2 = Y[keep[0], 0], Y[keep[0], 1], Y[keep[0], 2]
+    b0, b1, b2 = Y[keep[1], 0], Y[keep[1], 1], Y[keep[1], 2]
+    c0, c1, c2 = Y[keep[2], 0], Y[keep[2], 1], Y[keep[2], 2]
+    Y[0, 0], Y[0, 1], Y[0, 2] = a0, a1, a2
+    Y[1, 0], Y[1, 1], Y[1, 2] = b0, b1, b2
+    Y[2, 0], Y[2, 1], Y[2, 2] = c0, c1, c2
+    return m
+
+
+@njit(cache=True)
+def _gjk_triangle(kind, R, c, prm, t, best, Y, t9):
+    """GJK distance from the primitive to triangle t (0 if they intersect); returns
+    a value >= best (a lower bound) as soon as the distance is known to be >= best."""
+    vx, vy, vz = c[0] - t[0], c[1] - t[1], c[2] - t[2]
+    n = 0
+    for _it in range(_GJK_MAX_ITER):
+        vv = vx * vx + vy * vy + vz * vz
+        if vv <= 1e-28:
+            return 0.0
+        px, py, pz = _support(kind, R, c, prm, -vx, -vy, -vz)
+        # triangle support in direction v
+        s0 = t[0] * vx + t[1] * vy + t[2] * vz
+        s1 = t[3] * vx + t[4] * vy + t[5] * vz
+        s2 = t[6] * vx + t[7] * vy + t[8] * vz
+        m = 0 if (s0 >= s1 and s0 >= s2) else (1 if s1 >= s2 else 2)
+        wx, wy, wz = px - t[3 * m], py - t[3 * m + 1], pz - t[3 * m + 2]
+        vw = vx * wx + vy * wy + vz * wz
+        nv = math.sqrt(vv)
+        if vw > 0.0 and vw >= best * nv:
+            return vw / nv  # lower bound already >= best
+        if vv - vw <= _GJK_TOL * nv:
+            return nv
+        Y[n, 0], Y[n, 1], Y[n, 2] = wx, wy, wz
+        n, vx, vy, vz = _simplex_closest(Y, n + 1, t9)
+        if n == 4:
+            return 0.0
+    return math.sqrt(vx * vx + vy * vy + vz * vz)
+
+
+@njit(cache=True, inline="always")
+def _node_bound(bmin, bmax, lox, loy, loz, hix, hiy, hiz, ax, ay, az, sx, sy, sz, ss, rho):
+    """Lower bound of the distance from the capsule (segment a + u s, radius rho,
+    AABB lo..hi) to the box bmin..bmax: the larger of the AABB-AABB distance and
+    the distance from the segment to the box's circumscribed sphere, minus rho."""
+    d2 = 0.0
+    if hix < bmin[0]:
+        d2 += (bmin[0] - hix) ** 2
+    elif lox > bmax[0]:
+        d2 += (lox - bmax[0]) ** 2
+    if hiy < bmin[1]:
+        d2 += (bmin[1] - hiy) ** 2
+    elif loy > bmax[1]:
+        d2 += (loy - bmax[1]) ** 2
+    if hiz < bmin[2]:
+        d2 += (bmin[2] - hiz) ** 2
+    elif loz > bmax[2]:
+        d2 += (loz - bmax[2]) ** 2
+    mx = 0.5 * (bmin[0] + bmax[0])
+    my = 0.5 * (bmin[1] + bmax[1])
+    mz = 0.5 * (bmin[2] + bmax[2])
+    hr = 0.5 * math.sqrt((bmax[0] - bmin[0]) ** 2 + (bmax[1] - bmin[1]) ** 2 + (bmax[2] - bmin[2]) ** 2)
+    u = _clamp01(((mx - ax) * sx + (my - ay) * sy + (mz - az) * sz) / ss) if ss > 0.0 else 0.0
+    lb2 = math.sqrt((ax + u * sx - mx) ** 2 + (ay + u * sy - my) ** 2 + (az + u * sz - mz) ** 2) - hr - rho
+    return max(math.sqrt(d2), lb2)
+
+
+@njit(cache=True, inline="always")
+def _obb_aabb_gap(R, c, hs, bmin, bmax):
+    """Separating-axis lower bound of the distance between the box (pose R, c,
+    half sides hs) and the axis-aligned box bmin..bmax: the largest gap between
+    their projections on the world axes and on the box's axes."""
+    gap = 0.0
+    for k in range(3):
+        e = abs(R[k, 0]) * hs[0] + abs(R[k, 1]) * hs[1] + abs(R[k, 2]) * hs[2]
+        g = max(bmin[k] - (c[k] + e), (c[k] - e) - bmax[k])
+        if g > gap:
+            gap = g
+    for j in range(3):
+        ax, ay, az = R[0, j], R[1, j], R[2, j]
+        m = 0.5 * ((bmin[0] + bmax[0]) * ax + (bmin[1] + bmax[1]) * ay + (bmin[2] + bmax[2]) * az)
+        rad = 0.5 * (abs(ax) * (bmax[0] - bmin[0]) + abs(ay) * (bmax[1] - bmin[1]) + abs(az) * (bmax[2] - bmin[2]))
+        cc = c[0] * ax + c[1] * ay + c[2] * az
+        g = max((m - rad) - (cc + hs[j]), (cc - hs[j]) - (m + rad))
+        if g > gap:
+            gap = g
+    return gap
+
+
+@njit(cache=True, inline="always")
+def _obb_tri_gap(R, c, hs, t):
+    """Separating-axis lower bound of the distance between the box and triangle t,
+    on the box's axes and the triangle's normal."""
+    gap = 0.0
+    for j in range(3):
+        ax, ay, az = R[0, j], R[1, j], R[2, j]
+        p0 = t[0] * ax + t[1] * ay + t[2] * az
+        p1 = t[3] * ax + t[4] * ay + t[5] * az
+        p2 = t[6] * ax + t[7] * ay + t[8] * az
+        cc = c[0] * ax + c[1] * ay + c[2] * az
+        g = max(min(p0, p1, p2) - (cc + hs[j]), (cc - hs[j]) - max(p0, p1, p2))
+        if g > gap:
+            gap = g
+    e1x, e1y, e1z = t[3] - t[0], t[4] - t[1], t[5] - t[2]
+    e2x, e2y, e2z = t[6] - t[0], t[7] - t[1], t[8] - t[2]
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if nn > 0.0:
+        nx, ny, nz = nx / nn, ny / nn, nz / nn
+        rad = (abs(nx * R[0, 0] + ny * R[1, 0] + nz * R[2, 0]) * hs[0]
+               + abs(nx * R[0, 1] + ny * R[1, 1] + nz * R[2, 1]) * hs[1]
+               + abs(nx * R[0, 2] + ny * R[1, 2] + nz * R[2, 2]) * hs[2])
+        g = abs((c[0] - t[0]) * nx + (c[1] - t[1]) * ny + (c[2] - t[2]) * nz) - rad
+        if g > gap:
+            gap = g
+    return gap
+
+
+@njit(cache=True)
+def _links_mesh_distance(kinds, Rs, cs, prms, seg, rhos, todo, limit, tris,
+                         node_min, node_max, node_left, node_right, node_start, node_count):
+    """Distance of each primitive ``todo[g]`` to the mesh, exact when below
+    ``limit[g]``; otherwise ``limit[g]`` (the distance is then >= limit[g]).
+
+    kinds (n,), Rs (n, 3, 3) and cs (n, 3) poses in the mesh frame, prms (n, 3)
+    (sphere: r; cylinder/capsule: r, half length; box: half sides), seg (n, 6)
+    and rhos (n,) the enclosing capsules.
+    """
+    n = kinds.shape[0]
+    out = np.full(n, np.nan)
+    stack = np.empty(256, dtype=np.int64)
+    stack_lb = np.empty(256)
+    Y = np.empty((4, 3))
+    t9 = np.empty(9)
+    for g in range(n):
+        if not todo[g]:
+            continue
+        kind = kinds[g]
+        R = Rs[g]
+        c = cs[g]
+        prm = prms[g]
+        ax, ay, az, bx, by, bz = seg[g, 0], seg[g, 1], seg[g, 2], seg[g, 3], seg[g, 4], seg[g, 5]
+        rho = rhos[g]
+        lox, loy, loz = min(ax, bx) - rho, min(ay, by) - rho, min(az, bz) - rho
+        hix, hiy, hiz = max(ax, bx) + rho, max(ay, by) + rho, max(az, bz) + rho
+        sx, sy, sz = bx - ax, by - ay, bz - az
+        ss = sx * sx + sy * sy + sz * sz
+        best = limit[g]
+        stack[0] = 0
+        stack_lb[0] = -np.inf
+        sp = 1
+        while sp > 0:
+            sp -= 1
+            node = stack[sp]
+            if stack_lb[sp] >= best:
+                continue
+            cnt = node_count[node]
+            if cnt > 0:
+                st = node_start[node]
+                for i in range(st, st + cnt):
+                    tr = tris[i]
+                    D, s = _seg_tri(ax, ay, az, bx, by, bz, tr)
+                    d = D - rho
+                    if d >= best:
+                        continue
+                    if kind == _K_BOX and _obb_tri_gap(R, c, prm, tr) >= best:
+                        continue
+                    if kind == _K_BOX or (kind == _K_CYLINDER and not (0.0 < s < 1.0)):
+                        d = _gjk_triangle(kind, R, c, prm, tr, best, Y, t9)
+                    if d < best:
+                        best = d
+                if best <= 0.0:
+                    break  # touching or crossing the surface: no need for the minimum
+            else:
+                l = node_left[node]
+                r = node_right[node]
+                lb_l = _node_bound(node_min[l], node_max[l], lox, loy, loz, hix, hiy, hiz,
+                                   ax, ay, az, sx, sy, sz, ss, rho)
+                lb_r = _node_bound(node_min[r], node_max[r], lox, loy, loz, hix, hiy, hiz,
+                                   ax, ay, az, sx, sy, sz, ss, rho)
+                if kind == _K_BOX:
+                    lb_l = max(lb_l, _obb_aabb_gap(R, c, prm, node_min[l], node_max[l]))
+                    lb_r = max(lb_r, _obb_aabb_gap(R, c, prm, node_min[r], node_max[r]))
+                # push the farther child first: the nearer is searched first
+                if lb_l < lb_r:
+                    far, far_lb, near, near_lb = r, lb_r, l, lb_l
+                else:
+                    far, far_lb, near, near_lb = l, lb_l, r, lb_r
+                if far_lb < best:
+                    stack[sp] = far
+                    stack_lb[sp] = far_lb
+                    sp += 1
+                if near_lb < best:
+                    stack[sp] = near
+                    stack_lb[sp] = near_lb
+                    sp += 1
+        out[g] = best
+    return out
+
 
 
 def _parse_urdf(urdf: Path):

@@ -251,3 +251,103 @@ def test_malformed_urdf(tmp_path):
 def test_missing_description(tmp_path):
     with pytest.raises(HandDescriptionError, match="does not exist"):
         Hand.load(tmp_path / "nothing.toml")
+
+
+# ------------------------------------------- hand-object distance fast path
+def _coal_mesh_reference(hand, q, transform_object_to_hand, mesh):
+    """coal's exact distance from every collision geometry to the mesh's BVH."""
+    bvh = coal.BVHModelOBBRSS()
+    bvh.beginModel(len(mesh.faces), len(mesh.vertices))
+    bvh.addVertices(np.asarray(mesh.vertices, float))
+    bvh.addTriangles(np.asarray(mesh.faces, np.int64))
+    bvh.endModel()
+    gd = pin.GeometryData(hand.collision_model)
+    pin.updateGeometryPlacements(hand.model, hand.data, hand.collision_model, gd, q)
+    tf_o = coal.Transform3s(transform_object_to_hand.rotation, transform_object_to_hand.translation)
+    return np.array([
+        coal.distance(g.geometry, coal.Transform3s(gd.oMg[i].rotation, gd.oMg[i].translation), bvh, tf_o,
+                      coal.DistanceRequest(), coal.DistanceResult())
+        for i, g in enumerate(hand.collision_model.geometryObjects)])
+
+
+def _nonconvex_meshes():
+    import trimesh
+
+    from handplanner import GraspObject
+    return {
+        "torus": trimesh.creation.torus(0.05, 0.02, major_sections=40, minor_sections=20),
+        "mug": GraspObject.load("mug").mesh,
+        "two boxes": trimesh.util.concatenate([trimesh.creation.box([0.08, 0.08, 0.08]).subdivide(),
+                                               trimesh.creation.box([0.03, 0.03, 0.16]).subdivide()]),
+    }
+
+
+@pytest.mark.parametrize("mesh_name", ["torus", "mug", "two boxes"])
+def test_nonconvex_fast_path_matches_coal(hand, mesh_name):
+    """Random hand poses around a non-convex mesh: exact where exactness is claimed
+    (0 < d < max_distance, and everywhere with max_distance = inf), a lower bound
+    (d == max_distance) otherwise, and a non-positive value only where coal sees
+    contact (or the geometry lies inside the mesh)."""
+    mesh = _nonconvex_meshes()[mesh_name]
+    query = hand.object_distance(mesh)
+    assert not query.convex and query._kernel is not None
+    rng = np.random.default_rng(7)
+    max_d = 0.015
+    n_exact = n_bound = 0
+    for _ in range(15):
+        q = _random_q(hand, rng)
+        R = pin.rpy.rpyToMatrix(*rng.uniform(-np.pi, np.pi, 3))
+        T = pin.SE3(R, np.array([0.06, 0.0, 0.1]) + rng.normal(0, 0.03, 3))  # object in the hand frame
+        ref = _coal_mesh_reference(hand, q, T, mesh)
+        d_all = query.compute(q, T.inverse())
+        d = query.compute(q, T.inverse(), max_d)
+        inside = mesh.contains(np.array([gd.translation for gd in _placements(hand, q, T)]))
+        for i in range(len(ref)):
+            if ref[i] > 1e-6 and not inside[i]:
+                assert d_all[i] == pytest.approx(ref[i], abs=2e-6)  # coal's GJK tolerance
+                if ref[i] < max_d - 1e-6:
+                    assert d[i] == pytest.approx(ref[i], abs=2e-6)
+                    n_exact += 1
+                elif ref[i] > max_d + 1e-6:
+                    assert d[i] == max_d and d[i] <= ref[i]
+                    n_bound += 1
+            elif ref[i] > 1e-6 and inside[i]:
+                assert d_all[i] == pytest.approx(-ref[i], abs=2e-6)  # wholly inside: minus the distance
+            elif ref[i] <= 0.0:
+                assert d[i] <= 1e-9
+    assert n_exact > 5 and n_bound > 5
+
+
+def _placements(hand, q, transform_object_to_hand):
+    """Pose of every collision geometry in the object frame."""
+    gd = pin.GeometryData(hand.collision_model)
+    pin.updateGeometryPlacements(hand.model, hand.data, hand.collision_model, gd, q)
+    return [transform_object_to_hand.inverse() * gd.oMg[i] for i in range(len(hand.collision_model.geometryObjects))]
+
+
+def test_fast_path_kernels_against_coal_primitives():
+    """The numba cylinder/box-vs-triangle distances (closed form and GJK) against
+    coal on single triangles in random poses, cap cases included."""
+    from handplanner import hand as H
+
+    rng = np.random.default_rng(3)
+    Y, t9 = np.empty((4, 3)), np.empty(9)
+    for kind, geom, prm in [(H._K_CYLINDER, coal.Cylinder(0.012, 0.03), [0.012, 0.015, 0.0]),
+                            (H._K_BOX, coal.Box(0.02, 0.05, 0.03), [0.01, 0.025, 0.015])]:
+        prm = np.array(prm)
+        for _ in range(300):
+            tri = rng.normal(0, 0.04, 9)
+            R = pin.rpy.rpyToMatrix(*rng.uniform(-np.pi, np.pi, 3))
+            c = rng.normal(0, 0.03, 3)
+            one = coal.BVHModelOBBRSS()
+            one.beginModel(1, 3)
+            one.addVertices(tri.reshape(3, 3))
+            one.addTriangles(np.array([[0, 1, 2]]))
+            one.endModel()
+            ref = coal.distance(geom, coal.Transform3s(R, c), one, coal.Transform3s(),
+                                coal.DistanceRequest(), coal.DistanceResult())
+            d = H._gjk_triangle(kind, np.ascontiguousarray(R), c, prm, tri, np.inf, Y, t9)
+            if ref > 1e-6:
+                assert d == pytest.approx(ref, abs=2e-6)
+            else:
+                assert d <= 1e-6
