@@ -53,7 +53,8 @@ def _contact_force(vx, vy, vz, ax, ay, az, mu, caps):
     ty = vy - vn * ay
     tz = vz - vn * az
     s = math.sqrt(tx * tx + ty * ty + tz * tz)
-    if s <= mu * vn:  # v inside the cone: P(v) = v
+    # vn >= 0 matters for mu = 0: then s <= mu * vn also holds for v = -|v| a
+    if vn >= 0.0 and s <= mu * vn:  # v inside the cone: P(v) = v
         nv = math.sqrt(vx * vx + vy * vy + vz * vz)
         if nv > 0.0:
             return nv, vx / nv, vy / nv, vz / nv

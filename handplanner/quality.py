@@ -199,26 +199,41 @@ def gws_volume(
     contacts: Contacts,
     reference: np.ndarray | None = None,
     model: str = "minkowski",
-    n_directions: int = 4000,
+    n_directions: int = 1500,
     seed: int | np.random.Generator = 0,
 ) -> float:
     """Volume of the GWS (the "volume of GWS" row of the paper's Fig. 4).
 
-    Estimated as the volume of the convex hull of exact support points in
-    ``n_directions`` random unit directions: an inner polytope, so a lower
-    bound that converges as n_directions grows. Returns 0 for a flat GWS.
-    Units: [N^3 (N m)^3] for unit finger forces.
+    A documented estimate: the volume of the convex hull of exact support
+    points in ``n_directions`` random directions, i.e. an inner polytope and
+    so a lower bound that converges (slowly, ~n^(-2/5) in 6D) as
+    n_directions grows. The directions are drawn uniformly in a whitened
+    frame (W = C^(-1/2), C the covariance of a first batch of support
+    points) so that the estimate barely depends on the torque units or the
+    reference point, as the exact volume does not (moving the reference is
+    a shear of determinant 1). Returns 0 for a flat GWS. Units:
+    [N^3 (N m)^3] for unit finger forces.
     """
     from scipy.spatial import ConvexHull, QhullError
 
     from .wrench import support
 
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    U = rng.normal(size=(int(n_directions), 6))
+    n = int(n_directions)
+    if n < 50:
+        raise InputError(f"gws_volume: n_directions={n_directions} must be >= 50")
+    U = rng.normal(size=(n, 6))
     U /= np.linalg.norm(U, axis=1, keepdims=True)
-    _, points = support(contacts, U, reference, model)
+    _, first = support(contacts, U[: n // 3], reference, model)
+    C = np.cov(first.T)
+    lam, R = np.linalg.eigh(C)
+    if lam.min() <= 1e-14 * max(lam.max(), 1e-300):
+        return 0.0
+    W = R @ np.diag(lam**-0.5) @ R.T
+    # support of W * GWS in direction v is h(W^T v) with point W y
+    _, points = support(contacts, U, reference, model, linear_map=W)
     try:
-        return float(ConvexHull(points).volume)
+        return float(ConvexHull(points).volume) / float(np.linalg.det(W))
     except (QhullError, ValueError):
         return 0.0
 

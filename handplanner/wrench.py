@@ -57,7 +57,7 @@ def cone_projection(v: np.ndarray, normals: np.ndarray, mu: float | np.ndarray) 
     vt = v - vn[..., None] * a
     s = np.linalg.norm(vt, axis=-1)
     mu = np.broadcast_to(mu, vn.shape)
-    inside = s <= mu * vn
+    inside = (vn >= 0) & (s <= mu * vn)  # vn >= 0 matters for mu = 0
     polar = mu * s <= -vn
     with np.errstate(invalid="ignore", divide="ignore"):
         t = np.where(s[..., None] > 0, vt / np.where(s > 0, s, 1.0)[..., None], 0.0)
