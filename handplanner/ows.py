@@ -151,9 +151,16 @@ class ObjectWrenchSpace:
                 raise InputError(f"ObjectWrenchSpace: samples={samples} must be >= 1 or None")
             points, normals = _sample_surface(tri, n, seed)
         directions = friction_cone_directions(-normals, mu, cone_edges)  # (p, e, 3)
-        forces = directions.reshape(-1, 3)
-        arms = np.repeat(points - reference, directions.shape[1], axis=0)
-        wrenches = np.hstack([forces, np.cross(arms, forces)])
+        # one buffer, torques written component-wise: several times faster than repeat/cross/hstack
+        wrenches = np.empty(directions.shape[:2] + (6,))
+        wrenches[..., :3] = directions
+        arm = (points - reference)[:, None, :]
+        ax, ay, az = arm[..., 0], arm[..., 1], arm[..., 2]
+        dx, dy, dz = directions[..., 0], directions[..., 1], directions[..., 2]
+        wrenches[..., 3] = ay * dz - az * dy
+        wrenches[..., 4] = az * dx - ax * dz
+        wrenches[..., 5] = ax * dy - ay * dx
+        wrenches = wrenches.reshape(-1, 6)
         force_radius = 1.0
         com = None
         if mass is not None and mass > 0 and gravity > 0:
@@ -164,7 +171,9 @@ class ObjectWrenchSpace:
             g_torques = np.cross(np.broadcast_to(com - reference, g_forces.shape), g_forces)
             wrenches = np.vstack([wrenches, np.hstack([g_forces, g_torques])])
             force_radius = max(1.0, weight)
-        return cls.from_samples(wrenches, reference, force_radius, mu=mu, mass=mass, sample_points=points)
+        return cls.from_samples(
+            wrenches, reference, force_radius, mu=mu, mass=mass, sample_points=points, _validated=True
+        )
 
     @classmethod
     def from_samples(
@@ -175,33 +184,34 @@ class ObjectWrenchSpace:
         mu: float = 0.5,
         mass: float | None = None,
         sample_points: np.ndarray | None = None,
+        _validated: bool = False,
     ) -> "ObjectWrenchSpace":
         """Fit the enclosing ellipsoid (section IV-A.2-5) to given wrench samples."""
         samples = np.asarray(samples, dtype=float)
         if samples.ndim != 2 or samples.shape[1] != 6 or samples.shape[0] < 1:
             raise InputError(f"ObjectWrenchSpace: samples must have shape (m, 6), got {samples.shape}")
-        if not np.all(np.isfinite(samples)):
-            raise InputError("ObjectWrenchSpace: samples contain NaN or inf")
-        fmax = float(np.max(np.linalg.norm(samples[:, :3], axis=1)))
-        if force_radius is None:
-            force_radius = max(fmax, 1e-300)
-        if fmax > force_radius * (1 + 1e-9):
-            raise InputError(
-                f"ObjectWrenchSpace: force_radius={force_radius} is smaller than the largest sampled force {fmax}"
-            )
+        if not _validated:  # from_mesh builds finite samples of known force radius
+            if not np.all(np.isfinite(samples)):
+                raise InputError("ObjectWrenchSpace: samples contain NaN or inf")
+            fmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", samples[:, :3], samples[:, :3]))))
+            if force_radius is None:
+                force_radius = max(fmax, 1e-300)
+            if fmax > force_radius * (1 + 1e-9):
+                raise InputError(
+                    f"ObjectWrenchSpace: force_radius={force_radius} is smaller than the largest sampled force {fmax}"
+                )
         torques = samples[:, 3:]
         mean = torques.mean(axis=0)
         centred = torques - mean
         cov = centred.T @ centred / len(torques)
         lam, R = np.linalg.eigh(cov)
         # scale of the problem: torques of unit forces at the object's size
-        size = float(np.max(np.linalg.norm(torques, axis=1), initial=0.0))
-        size = max(size, float(np.max(np.abs(samples[:, :3]))) * 1e-6, 1e-300)
+        size = max(float(np.max(np.abs(torques))), float(force_radius) * 1e-6, 1e-300)
         floor = max(float(lam.max()) * EIGENVALUE_FLOOR, (size * 1e-6) ** 2)
         lam = np.maximum(lam, floor)
         # largest squared Mahalanobis distance of a sample: the enclosing scale
-        z = centred @ R / np.sqrt(lam)
-        sigma = float(np.max(np.sum(z * z, axis=1)))
+        z = centred @ (R / np.sqrt(lam))
+        sigma = float(np.max(np.einsum("ij,ij->i", z, z)))
         sigma = max(sigma, 1e-300)
         semi = np.sqrt(sigma * lam)
         if np.linalg.det(R) < 0:  # keep a proper rotation

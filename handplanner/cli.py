@@ -1,0 +1,95 @@
+"""The ``handplanner`` command line: a thin layer over the public API."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from .errors import HandplannerError
+
+
+def _cmd_fig4(args: argparse.Namespace) -> None:
+    from . import paper
+
+    print(paper.table()[1])
+
+
+def _cmd_ows(args: argparse.Namespace) -> None:
+    from .objects import GraspObject
+    from .ows import ObjectWrenchSpace
+
+    obj = GraspObject.load(args.object, scale=args.scale)
+    mass = obj.mass if args.gravity else None
+    ows = ObjectWrenchSpace.from_mesh(obj, mu=args.mu, samples=args.samples, mass=mass, seed=args.seed)
+    np.set_printoptions(precision=6, suppress=True)
+    print(f"object            {obj.name}  ({len(obj.mesh.vertices)} vertices, mass {obj.mass:.4g} kg)")
+    print(f"reference (COM)   {ows.reference} m")
+    print(f"samples           {len(ows)} disturbance wrenches (mu {args.mu})")
+    print(f"force radius c    {ows.force_radius:.6g} N")
+    print(f"torque mean       {ows.torque_mean} N m")
+    print(f"torque semi-axes  {ows.torque_semi_axes} N m   (sigma {ows.sigma:.6g})")
+    print(f"torque axes (columns)\n{ows.torque_axes}")
+    print("ellipsoid Q (w - c)^T Q (w - c) <= 1:")
+    print(ows.ellipsoid)
+
+
+def _cmd_objects(args: argparse.Namespace) -> None:
+    from .objects import GraspObject, library_objects
+
+    print(f"{'name':18s} {'faces':>7s} {'mass kg':>8s} {'mu':>5s} {'longest axis m':>15s}")
+    for name in library_objects():
+        obj = GraspObject.load(name)
+        print(f"{name:18s} {len(obj.mesh.faces):7d} {obj.mass:8.3f} {obj.mu:5.2f} {obj.longest_axis:15.3f}")
+
+
+def _cmd_hands(args: argparse.Namespace) -> None:
+    from .hand import Hand, known_hands
+
+    for name in known_hands():
+        hand = Hand.load(name)
+        fingers = ", ".join(f.name for f in hand.fingers)
+        print(f"{name:16s} {len(hand.joint_names):3d} joints; fingers: {fingers}; preshapes: {', '.join(hand.preshapes)}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="handplanner",
+        description="Grasp planning with the QM_BF quality measure (Borst, Fischer, Hirzinger).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("fig4", help="reproduce the paper's Fig. 4 (which measures match intuition)")
+    p.set_defaults(func=_cmd_fig4)
+
+    p = sub.add_parser("ows", help="object wrench space and its enclosing ellipsoid for a mesh")
+    p.add_argument("object", help="mesh file (STL, OBJ, PLY, OFF, GLB) or a bundled object's name")
+    p.add_argument("--mu", type=float, default=0.5, help="disturbance friction coefficient (default 0.5)")
+    p.add_argument("--samples", type=int, default=None, help="area-weighted surface samples (default: the vertices)")
+    p.add_argument("--gravity", action="store_true", help="merge the gravity wrench space (eq. 5) for the object's mass")
+    p.add_argument("--scale", type=float, default=1.0, help="scale the mesh into metres (e.g. 0.001 for mm)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the surface sampling")
+    p.set_defaults(func=_cmd_ows)
+
+    p = sub.add_parser("objects", help="list the bundled objects")
+    p.set_defaults(func=_cmd_objects)
+
+    p = sub.add_parser("hands", help="list the known hands")
+    p.set_defaults(func=_cmd_hands)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``handplanner`` command; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except HandplannerError as exc:
+        print(f"handplanner: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

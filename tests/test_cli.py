@@ -1,0 +1,35 @@
+"""The command line is a thin layer: its output matches the API's values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handplanner import GraspObject
+from handplanner.cli import main
+from handplanner.ows import ObjectWrenchSpace
+
+
+def test_ows_command_prints_the_api_ellipsoid(capsys):
+    assert main(["ows", "cube", "--mu", "0.3"]) == 0
+    out = capsys.readouterr().out
+    ows = ObjectWrenchSpace.from_mesh(GraspObject.load("cube"), mu=0.3)
+    assert f"{len(ows)} disturbance wrenches" in out
+    assert f"{ows.sigma:.6g}" in out
+    for t in ows.torque_semi_axes:
+        assert f"{t:.6f}"[:6] in out
+
+
+def test_unknown_object_is_a_clear_error_not_a_trace(capsys):
+    assert main(["ows", "no_such_object.stl"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("handplanner: error:") and "no_such_object" in err
+
+
+def test_help_explains_every_subcommand(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    for name in ("fig4", "ows", "objects", "hands"):
+        assert name in out
