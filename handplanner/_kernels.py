@@ -31,8 +31,6 @@ STATUS_NOT_FORCE_CLOSURE = 2
 STATUS_DEGENERATE = 3
 STATUS_NUMERICAL = 4
 
-_KEY_BASE = 32768  # point indices fit in 15 bits: four of them make a ridge key
-
 
 # ---------------------------------------------------------------------------
 # Support functions
@@ -53,7 +51,7 @@ def _contact_force(vx, vy, vz, ax, ay, az, mu, caps):
     ty = vy - vn * ay
     tz = vz - vn * az
     s = math.sqrt(tx * tx + ty * ty + tz * tz)
-    # vn >= 0 matters for mu = 0: then s <= mu * vn also holds for v = -|v| a
+    # vn >= 0 matters for mu = 0 only: v along -a gives s = 0 <= mu vn = -0.0
     if vn >= 0.0 and s <= mu * vn:  # v inside the cone: P(v) = v
         nv = math.sqrt(vx * vx + vy * vy + vz * vz)
         if nv > 0.0:
@@ -451,55 +449,318 @@ def _facet_plane(X, verts, hint, z, n_out, Q):
 
 
 @njit(cache=True)
-def _heap_push(hk, hi, hg, size, key, idx, gen):
-    if size >= hk.shape[0]:
-        cap = 2 * hk.shape[0]
-        hk = _grow1(hk, cap)
-        hi = _grow1(hi, cap)
-        hg = _grow1(hg, cap)
-    pos = size
-    hk[pos] = key
-    hi[pos] = idx
-    hg[pos] = gen
-    while pos > 0:
-        parent = (pos - 1) // 2
-        if hk[parent] <= hk[pos]:
-            break
-        hk[parent], hk[pos] = hk[pos], hk[parent]
-        hi[parent], hi[pos] = hi[pos], hi[parent]
-        hg[parent], hg[pos] = hg[pos], hg[parent]
-        pos = parent
-    return hk, hi, hg, size + 1
-
-
-@njit(cache=True)
-def _heap_pop(hk, hi, hg, size):
-    key, idx, gen = hk[0], hi[0], hg[0]
-    size -= 1
-    hk[0], hi[0], hg[0] = hk[size], hi[size], hg[size]
-    pos = 0
-    while True:
-        left = 2 * pos + 1
-        if left >= size:
-            break
-        child = left
-        if left + 1 < size and hk[left + 1] < hk[left]:
-            child = left + 1
-        if hk[child] >= hk[pos]:
-            break
-        hk[child], hk[pos] = hk[pos], hk[child]
-        hi[child], hi[pos] = hi[pos], hi[child]
-        hg[child], hg[pos] = hg[pos], hg[child]
-        pos = child
-    return key, idx, gen, size
-
-
-@njit(cache=True)
 def _ratio(d, hT):
     """Largest k with k * TWS inside the half-space n.x <= d, given h_TWS(n)."""
     if hT > 1e-300:
         return d / hT
     return np.inf if d >= 0.0 else -np.inf
+
+
+@njit(cache=True)
+def _initial_points(P, AX, MU, model, Minv, center, samples, init_dirs, X, best_dir):
+    """Support points of the initial directions into X; returns (npts, upper)."""
+    u_buf = np.zeros(6)
+    w_buf = np.zeros(6)
+    y = np.zeros(6)
+    n = np.zeros(6)
+    upper = np.inf
+    for t in range(init_dirs.shape[0]):
+        nn = math.sqrt(_dot6(init_dirs[t], init_dirs[t]))
+        for a in range(6):
+            n[a] = init_dirs[t, a] / nn
+        h = _mapped_support(n, P, AX, MU, model, Minv, u_buf, w_buf, y)
+        hT = _tws_support_exact(n, center, samples)
+        if hT > 1e-300:
+            r = h / hT
+            if r < upper:
+                upper = r
+                best_dir[:] = n
+        X[t] = y
+    return init_dirs.shape[0], upper
+
+
+@njit(cache=True)
+def _hpush(hk, hi, size, key, idx):
+    """Push onto the binary min-heap (hk keys, hi facets); grows the arrays."""
+    if size >= hk.shape[0]:
+        hk = _grow1(hk, 2 * hk.shape[0])
+        hi = _grow1(hi, 2 * hi.shape[0])
+    pos = size
+    while pos > 0:
+        parent = (pos - 1) >> 1
+        if hk[parent] <= key:
+            break
+        hk[pos] = hk[parent]
+        hi[pos] = hi[parent]
+        pos = parent
+    hk[pos] = key
+    hi[pos] = idx
+    return hk, hi, size + 1
+
+
+@njit(cache=True)
+def _hpop(hk, hi, size):
+    """Drop the minimum of the heap; returns the new size."""
+    size -= 1
+    key = hk[size]
+    idx = hi[size]
+    pos = 0
+    while True:
+        child = 2 * pos + 1
+        if child >= size:
+            break
+        if child + 1 < size and hk[child + 1] < hk[child]:
+            child += 1
+        if hk[child] >= key:
+            break
+        hk[pos] = hk[child]
+        hi[pos] = hi[child]
+        pos = child
+    if size > 0:
+        hk[pos] = key
+        hi[pos] = idx
+    return size
+
+
+@njit(cache=True)
+def _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples):
+    """Least exact ratio over the live facets (those kept out of the heap too)."""
+    best = np.inf
+    for f in range(nslots):
+        if FALIVE[f] and FKEY[f] < best:
+            if not FEXACT[f]:
+                FKEY[f] = _ratio(FD[f], _tws_support_exact(FN[f], center, samples))
+                FEXACT[f] = True
+                if FKEY[f] >= best:
+                    continue
+            best = FKEY[f]
+    return best
+
+
+@njit(cache=True)
+def _visible(FNB, FN, FD, FSTAMP, FDIST, stamp, X, pidx, f0, dist0, eps, stack, visl, hor_f, hor_j, hor_g):
+    """Facets visible from X[pidx] (n.p - d > eps), a connected set grown from f0.
+
+    Returns (nvis, nhor): the visible facets in visl and the horizon ridges
+    (visible f, position j of its vertex off the ridge, invisible g across);
+    nhor = -1 when the horizon arrays are too short (grow and call again).
+    Tested facets keep n.p - d in FDIST for the planes of the new facets.
+    """
+    p0, p1, p2, p3, p4, p5 = X[pidx, 0], X[pidx, 1], X[pidx, 2], X[pidx, 3], X[pidx, 4], X[pidx, 5]
+    cap = hor_f.shape[0]
+    nvis = 0
+    nhor = 0
+    sp = 1
+    stack[0] = f0
+    FSTAMP[f0] = stamp
+    FDIST[f0] = dist0
+    while sp > 0:
+        sp -= 1
+        f = stack[sp]
+        visl[nvis] = f
+        nvis += 1
+        for j in range(6):
+            g = FNB[f, j]
+            if FSTAMP[g] != stamp:
+                FSTAMP[g] = stamp
+                dg = (FN[g, 0] * p0 + FN[g, 1] * p1 + FN[g, 2] * p2 + FN[g, 3] * p3
+                      + FN[g, 4] * p4 + FN[g, 5] * p5) - FD[g]
+                FDIST[g] = dg
+                if dg > eps:
+                    stack[sp] = g
+                    sp += 1
+                    continue
+            elif FDIST[g] > eps:
+                continue  # visible: on the stack or done
+            if nhor >= cap:
+                return nvis, -1
+            hor_f[nhor] = f
+            hor_j[nhor] = j
+            hor_g[nhor] = g
+            nhor += 1
+    return nvis, nhor
+
+
+@njit(cache=True)
+def _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newN, newD, tolv, Qwork):
+    """Planes of the facets conv(R + {p}) over the horizon ridges R = F_f cap F_g.
+
+    Such a facet contains R, so its normal is orthogonal to aff(R) like n_f
+    and n_g: it lies in span(n_f, n_g), and vanishing on p - r (r in R) gives
+    n ~ b n_f + a n_g with a = n_f.p - d_f > 0, b = -(n_g.p - d_g) >= 0
+    (outward for free): 12 flops instead of a Gram-Schmidt. Six dot products
+    check it against the facet's vertices; a plane that drifts (nearly
+    parallel n_f, n_g, or round-off inherited over generations) is recomputed
+    from the points. The offset is the largest n.x of the vertices.
+    Returns False when a plane cannot be computed.
+    """
+    verts = np.empty(6, dtype=np.int64)
+    nrm = np.empty(6)
+    hint = np.empty(6)
+    for t in range(nhor):
+        f = hor_f[t]
+        g = hor_g[t]
+        jt = hor_j[t]
+        q = 0
+        for a in range(6):
+            if a != jt:
+                verts[q] = FV[f, a]
+                q += 1
+        verts[5] = pidx
+        wa = FDIST[f]
+        wb = -FDIST[g]
+        nn = 0.0
+        for a in range(6):
+            v = wb * FN[f, a] + wa * FN[g, a]
+            nrm[a] = v
+            nn += v * v
+        good = nn > 0.0
+        d = 0.0
+        if good:
+            nn = 1.0 / math.sqrt(nn)
+            smin = np.inf
+            smax = -np.inf
+            for k in range(6):
+                vk = verts[k]
+                s = (nrm[0] * X[vk, 0] + nrm[1] * X[vk, 1] + nrm[2] * X[vk, 2]
+                     + nrm[3] * X[vk, 3] + nrm[4] * X[vk, 4] + nrm[5] * X[vk, 5])
+                smin = min(smin, s)
+                smax = max(smax, s)
+            good = (smax - smin) * nn <= tolv
+            if good:
+                for a in range(6):
+                    newN[t, a] = nrm[a] * nn
+                d = smax * nn
+        if not good:
+            for a in range(6):
+                hint[a] = FN[g, a]
+            ok, d = _facet_plane(X, verts, hint, z, nrm, Qwork)
+            if not ok:
+                return False
+            for a in range(6):
+                newN[t, a] = nrm[a]
+        newD[t] = d
+    return True
+
+
+@njit(cache=True)
+def _pair_new(FV, hor_f, hor_j, nhor, stamp, HT_STAMP, HT_KEY, HT_T, HT_M, pair_t):
+    """Neighbours among the new facets.
+
+    Two new facets meet across a ridge through p, named by the 4 vertices of
+    their horizon ridges they share (facet vertex lists are sorted, so the
+    four come sorted: a 64-bit key of 16-bit indices). Open addressing in a
+    table of >= 8 nhor slots, emptied by the stamp. pair_t[t, m] is the new
+    facet across the ridge of t that omits its horizon vertex m. Returns
+    False unless every such ridge has exactly two facets.
+    """
+    mask = HT_STAMP.shape[0] - 1
+    verts = np.empty(5, dtype=np.int64)
+    npair = 0
+    for t in range(nhor):
+        f = hor_f[t]
+        jt = hor_j[t]
+        q = 0
+        for a in range(6):
+            if a != jt:
+                verts[q] = FV[f, a]
+                q += 1
+        for m in range(5):
+            key = 0
+            for a in range(5):
+                if a != m:
+                    key = (key << 16) | verts[a]
+            s = ((key * 0x5851F42D4C957F2D) >> 32) & mask
+            while True:
+                if HT_STAMP[s] != stamp:
+                    HT_STAMP[s] = stamp
+                    HT_KEY[s] = key
+                    HT_T[s] = t
+                    HT_M[s] = m
+                    pair_t[t, m] = -1
+                    break
+                if HT_KEY[s] == key:
+                    t2 = HT_T[s]
+                    if t2 < 0:
+                        return False  # a third facet on one ridge
+                    pair_t[t, m] = t2
+                    pair_t[t2, HT_M[s]] = t
+                    HT_T[s] = -1
+                    npair += 1
+                    break
+                s = (s + 1) & mask
+    return 2 * npair == 5 * nhor
+
+
+@njit(cache=True)
+def _commit(FV, FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, nslots, free, nfree, hk, hi, hsize,
+            pidx, stamp, hor_f, hor_j, hor_g, nhor, visl, nvis, newN, newD, pair_t, slots,
+            center, samples, lazy, thr):
+    """Replace the visible facets by the new ones (capacities checked by the caller).
+
+    New facets whose ratio already meets the stopping threshold thr never
+    enter the heap (see weakest_region). Returns (nslots, nfree, hsize).
+    """
+    for t in range(nhor):
+        if nfree > 0:
+            nfree -= 1
+            slots[t] = free[nfree]
+        else:
+            slots[t] = nslots
+            nslots += 1
+    for t in range(nhor):
+        s = slots[t]
+        f = hor_f[t]
+        jt = hor_j[t]
+        g = hor_g[t]
+        q = 0
+        for a in range(6):
+            if a != jt:
+                FV[s, q] = FV[f, a]
+                q += 1
+        FV[s, 5] = pidx
+        hE = 1.0
+        for a in range(6):
+            FN[s, a] = newN[t, a]
+            hE += center[a] * newN[t, a]
+        d = newD[t]
+        FD[s] = d
+        FALIVE[s] = True
+        FSTAMP[s] = stamp
+        FNB[s, 5] = g
+        for a in range(6):
+            if FNB[g, a] == f:
+                FNB[g, a] = s
+                break
+        key = _ratio(d, hE)
+        FEXACT[s] = not lazy
+        if lazy and d < 0.0:
+            # h_E >= h_T bounds the ratio from below only for d >= 0
+            key = _ratio(d, _tws_support_exact(FN[s], center, samples))
+            FEXACT[s] = True
+        FKEY[s] = key
+        if not (thr > 0.0 and key >= thr):
+            pos = hsize
+            hsize += 1
+            while pos > 0:
+                parent = (pos - 1) >> 1
+                if hk[parent] <= key:
+                    break
+                hk[pos] = hk[parent]
+                hi[pos] = hi[parent]
+                pos = parent
+            hk[pos] = key
+            hi[pos] = s
+    for t in range(nhor):
+        s = slots[t]
+        for m in range(5):
+            FNB[s, m] = slots[pair_t[t, m]]
+    for t in range(nvis):
+        f = visl[t]
+        FALIVE[f] = False
+        free[nfree] = f
+        nfree += 1
+    return nslots, nfree, hsize
 
 
 @njit(cache=True)
@@ -512,41 +773,46 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     least ratio offset / h_T(normal) bounds k* from below; the support value
     in that facet's normal bounds it from above; the support point is added
     and the facet disappears. Stops when upper - lower <= max(tol_rel*upper,
-    tol_abs).
+    tol_abs), i.e. lower >= thr(upper) = upper - max(tol_rel*upper, tol_abs).
+
+    The polytope is an incremental (beneath-beyond) hull with simplicial
+    facets and neighbour lists. Per new facet the work is O(1) flops: its
+    plane follows from the two facets at its horizon ridge (_new_planes), its
+    neighbours from a hash of ridge keys (_pair_new). The hot loops live in
+    helpers whose arrays are never rebound, so that numba emits no
+    reference counting inside them.
+
+    The certificate is that of the plain algorithm: lower is always the
+    least exact ratio over ALL live facets of conv(support points), a subset
+    of the GWS. A facet whose ratio is already >= thr never enters the heap:
+    thr only falls (upper only falls), so such a facet can never be the one
+    to refine, and the live facets are scanned (_alive_min) whenever the
+    heap alone would decide the stop.
 
     With ``samples`` (m, 6) the TWS is their convex hull (h_T = max over the
     samples); the ellipsoid (center + unit ball) then encloses them and its
-    ratio is a cheap lower bound used to evaluate the exact ratio lazily.
+    ratio d / h_E <= d / h_T (for d >= 0) is a cheap lower bound used to
+    evaluate the exact ratio lazily.
 
-    Returns (lower, upper, direction (6,), iterations, status, n_points, n_facets).
+    Returns (lower, upper, direction (6,), iterations, status, n_points,
+    n_facets, created, heap_size). STATUS_NOT_FORCE_CLOSURE when upper <=
+    tol_abs (no certified force closure, whatever the sign of lower).
     """
     n_init = init_dirs.shape[0]
+    # point indices are packed in 16 bits (four make a sub-ridge key)
+    max_iter = min(max_iter, 65536 - 8 - n_init)
     pcap = n_init + max_iter + 8
-    X = np.empty((pcap, 6))
+    X0 = np.empty((pcap, 6))
+    best_dir = np.zeros(6)
+    npts, upper = _initial_points(P, AX, MU, model, Minv, center, samples, init_dirs, X0, best_dir)
+    lower = -np.inf
     u_buf = np.zeros(6)
     w_buf = np.zeros(6)
     y = np.zeros(6)
-    best_dir = np.zeros(6)
-    upper = np.inf
-    lower = -np.inf
-    npts = 0
-    for t in range(n_init):
-        n = init_dirs[t].copy()
-        nn = math.sqrt(_dot6(n, n))
-        for a in range(6):
-            n[a] /= nn
-        h = _mapped_support(n, P, AX, MU, model, Minv, u_buf, w_buf, y)
-        hT = _tws_support_exact(n, center, samples)
-        if hT > 1e-300:
-            r = h / hT
-            if r < upper:
-                upper = r
-                best_dir[:] = n
-        X[npts] = y
-        npts += 1
+    nq = np.zeros(6)
     scale = 0.0
     for t in range(npts):
-        scale = max(scale, math.sqrt(_dot6(X[t], X[t])))
+        scale = max(scale, math.sqrt(_dot6(X0[t], X0[t])))
     if scale == 0.0:
         return 0.0, 0.0, best_dir, 0, STATUS_DEGENERATE, npts, 0, 0, 0
     eps = 1e-11 * scale
@@ -554,11 +820,13 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     # --- initial simplex: greedy, affinely independent ------------------
     simplex = np.empty(7, dtype=np.int64)
     basis = np.zeros((6, 6))
+    e = np.zeros(6)
     simplex[0] = 0
     dmax = -1.0
     for t in range(1, npts):
-        e = X[t] - X[0]
-        d2 = _dot6(e, e)
+        d2 = 0.0
+        for a in range(6):
+            d2 += (X0[t, a] - X0[0, a]) ** 2
         if d2 > dmax:
             dmax = d2
             simplex[1] = t
@@ -567,7 +835,8 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
         if step > 1:
             dmax = -1.0
             for t in range(npts):
-                e = X[t] - X[0]
+                for a in range(6):
+                    e[a] = X0[t, a] - X0[0, a]
                 for _pass in range(2):
                     for j in range(rank):
                         c = _dot6(e, basis[j])
@@ -577,7 +846,8 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
                 if d2 > dmax:
                     dmax = d2
                     simplex[step] = t
-        e = X[simplex[step]] - X[0]
+        for a in range(6):
+            e[a] = X0[simplex[step], a] - X0[0, a]
         for _pass in range(2):
             for j in range(rank):
                 c = _dot6(e, basis[j])
@@ -616,30 +886,43 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
                 best_dir[:] = n
         return 0.0, max(upper, 0.0), best_dir, 0, STATUS_DEGENERATE, npts, 0, 0, 0
 
+    # Renumber the points: simplex first, then the other initial points in
+    # their order. Every point is then inserted with an index larger than all
+    # hull vertices, so facet vertex lists stay sorted by appending it.
+    X = np.empty((pcap, 6))
+    used = np.zeros(npts, dtype=np.bool_)
+    for j in range(7):
+        X[j] = X0[simplex[j]]
+        used[simplex[j]] = True
+    q = 7
+    for t in range(npts):
+        if not used[t]:
+            X[q] = X0[t]
+            q += 1
+
     # --- facet storage ----------------------------------------------------
-    fcap = 256
-    FV = np.empty((fcap, 6), dtype=np.int64)
-    FN = np.empty((fcap, 6))
-    FD = np.empty(fcap)
-    FNB = np.empty((fcap, 6), dtype=np.int64)
+    fcap = 4096
+    FV = np.empty((fcap, 6), dtype=np.int32)  # sorted vertex indices
+    FN = np.empty((fcap, 6))  # unit outward normal
+    FD = np.empty(fcap)  # offset: n.x <= d on the polytope
+    FNB = np.empty((fcap, 6), dtype=np.int32)  # FNB[f, j]: neighbour opposite FV[f, j]
     FALIVE = np.zeros(fcap, dtype=np.bool_)
-    FGEN = np.zeros(fcap, dtype=np.int64)
-    FHT = np.empty(fcap)  # exact h_T of the normal, or nan when not yet evaluated
-    FVIS = np.zeros(fcap, dtype=np.int64)
-    FTEST = np.zeros(fcap, dtype=np.int64)
+    FKEY = np.empty(fcap)  # ratio d / h(n): h_T exact, or the ellipsoid's h_E >= h_T
+    FEXACT = np.zeros(fcap, dtype=np.bool_)  # FKEY uses the exact h_T
+    FSTAMP = np.zeros(fcap, dtype=np.int64)  # last insertion that tested the facet
+    FDIST = np.empty(fcap)  # n.p - d for the point of that insertion
     nslots = 0
     free = np.empty(fcap, dtype=np.int64)
     nfree = 0
-    hk = np.empty(1024)
-    hi = np.empty(1024, dtype=np.int64)
-    hg = np.empty(1024, dtype=np.int64)
+    hk = np.empty(8192)
+    hi = np.empty(8192, dtype=np.int64)
     hsize = 0
     lazy = samples.shape[0] > 0
 
     z = np.zeros(6)
     for j in range(7):
-        z += X[simplex[j]]
-    z /= 7.0
+        for a in range(6):
+            z[a] += X[j, a] / 7.0
     verts = np.empty(6, dtype=np.int64)
     nrm = np.zeros(6)
     hint = np.zeros(6)
@@ -648,287 +931,215 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
         q = 0
         for m in range(7):
             if m != j:
-                verts[q] = simplex[m]
+                verts[q] = m
                 q += 1
         for a in range(6):
-            hint[a] = X[simplex[j]][a] - z[a]
-            hint[a] = -hint[a]
+            hint[a] = z[a] - X[j, a]
         ok, d = _facet_plane(X, verts, hint, z, nrm, Qwork)
         if not ok:
             return 0.0, upper, best_dir, 0, STATUS_NUMERICAL, npts, 0, 0, 0
         f = nslots
         nslots += 1
-        FV[f] = verts
-        FN[f] = nrm
+        for a in range(6):
+            FV[f, a] = verts[a]
+            FNB[f, a] = verts[a]  # the facet opposite simplex vertex m is facet m
+            FN[f, a] = nrm[a]
         FD[f] = d
         FALIVE[f] = True
-        q = 0
-        for m in range(7):
-            if m != j:
-                FNB[f, q] = m  # the facet opposite simplex vertex m is facet m
-                q += 1
         hE = _dot6(center, nrm) + 1.0
-        if lazy:
-            FHT[f] = np.nan
-        else:
-            FHT[f] = hE
-        hk, hi, hg, hsize = _heap_push(hk, hi, hg, hsize, _ratio(d, hE), f, FGEN[f])
+        FKEY[f] = _ratio(d, hE)
+        FEXACT[f] = not lazy
+        if lazy and d < 0.0:
+            FKEY[f] = _ratio(d, _tws_support_exact(nrm, center, samples))
+            FEXACT[f] = True
+        hk, hi, hsize = _hpush(hk, hi, hsize, FKEY[f], f)
 
-    # --- insertion of a point beyond a known visible facet ----------------
+    # --- work arrays of one insertion -------------------------------------
     stamp = 0
-    stack = np.empty(64, dtype=np.int64)
-    visl = np.empty(64, dtype=np.int64)
-    hor_f = np.empty(64, dtype=np.int64)
-    hor_j = np.empty(64, dtype=np.int64)
-    hor_g = np.empty(64, dtype=np.int64)
-    newN = np.empty((64, 6))
-    newD = np.empty(64)
-    newV = np.empty((64, 6), dtype=np.int64)
-    keys_buf = np.empty(512, dtype=np.int64)
-    kt = np.empty(512, dtype=np.int64)
-    km = np.empty(512, dtype=np.int64)
-    four = np.empty(4, dtype=np.int64)
-    slots_buf = np.empty(256, dtype=np.int64)
+    stack = np.empty(fcap, dtype=np.int64)
+    visl = np.empty(fcap, dtype=np.int64)
+    hcap0 = 512
+    hor_f = np.empty(hcap0, dtype=np.int64)
+    hor_j = np.empty(hcap0, dtype=np.int64)
+    hor_g = np.empty(hcap0, dtype=np.int64)
+    newN = np.empty((hcap0, 6))
+    newD = np.empty(hcap0)
+    pair_t = np.empty((hcap0, 5), dtype=np.int64)
+    slots = np.empty(hcap0, dtype=np.int64)
+    tcap = 8 * hcap0
+    HT_STAMP = np.zeros(tcap, dtype=np.int64)
+    HT_KEY = np.empty(tcap, dtype=np.int64)
+    HT_T = np.empty(tcap, dtype=np.int64)
+    HT_M = np.empty(tcap, dtype=np.int64)
     status = STATUS_CONVERGED
     iterations = 0
     created = 7
-    nvis_total = 0
+    tolv = 1e-13 * scale  # accepted spread of a derived plane over its vertices
+    thr = upper - max(tol_rel * abs(upper), tol_abs)  # lower >= thr: converged
+    pending = 7  # index of the next initial point to insert
+    dist0 = 0.0
 
-    in_simplex = np.zeros(npts, dtype=np.bool_)
-    for j in range(7):
-        in_simplex[simplex[j]] = True
-
-    pending = 0  # index of the next initial point to insert
     while True:
-        # choose the point to insert and its first visible facet
         f0 = -1
         pidx = -1
-        if pending < npts:
+        initial = pending < npts
+        if initial:
             # initial points: find a visible facet by a scan (few facets yet)
             while pending < npts and f0 < 0:
-                if not in_simplex[pending]:
-                    bestv = eps
-                    for f in range(nslots):
-                        if FALIVE[f]:
-                            v = _dot6(FN[f], X[pending]) - FD[f]
-                            if v > bestv:
-                                bestv = v
-                                f0 = f
-                    if f0 >= 0:
-                        pidx = pending
+                bestv = eps
+                for f in range(nslots):
+                    if FALIVE[f]:
+                        v = (FN[f, 0] * X[pending, 0] + FN[f, 1] * X[pending, 1] + FN[f, 2] * X[pending, 2]
+                             + FN[f, 3] * X[pending, 3] + FN[f, 4] * X[pending, 4] + FN[f, 5] * X[pending, 5]) - FD[f]
+                        if v > bestv:
+                            bestv = v
+                            f0 = f
+                if f0 >= 0:
+                    pidx = pending
+                    dist0 = bestv
+                else:
+                    # inside: drop it, keeping indices dense and increasing
+                    for t in range(pending + 1, npts):
+                        X[t - 1] = X[t]
+                    npts -= 1
+                    continue
                 pending += 1
             if f0 < 0:
-                continue  # every remaining initial point was inside
+                continue
         else:
-            # weakest region: the facet of least ratio, exact values lazily
+            # Weakest region: the facet of least ratio, exact h_T lazily.
+            # Facets whose ratio already met the stopping threshold were
+            # never pushed (the threshold only falls, as upper does): when
+            # they are all that is left, or when we stop, the live facets
+            # are scanned so that lower is still the minimum over all.
             found = False
+            key = np.inf
+            f = -1
             while hsize > 0:
-                key, f, gen, hsize = _heap_pop(hk, hi, hg, hsize)
-                if (not FALIVE[f]) or gen != FGEN[f]:
+                key = hk[0]
+                f = hi[0]
+                if (not FALIVE[f]) or FKEY[f] != key:
+                    hsize = _hpop(hk, hi, hsize)  # stale: the facet is gone
                     continue
-                if np.isnan(FHT[f]):
-                    FHT[f] = _tws_support_exact(FN[f], center, samples)
-                    hk, hi, hg, hsize = _heap_push(hk, hi, hg, hsize, _ratio(FD[f], FHT[f]), f, gen)
+                if not FEXACT[f]:
+                    FKEY[f] = _ratio(FD[f], _tws_support_exact(FN[f], center, samples))
+                    FEXACT[f] = True
+                    hsize = _hpop(hk, hi, hsize)
+                    hk, hi, hsize = _hpush(hk, hi, hsize, FKEY[f], f)
                     continue
                 found = True
+                break
+            if not found or key >= thr:
+                lower = _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples)
+                if not found and not (lower >= thr):
+                    status = STATUS_NUMERICAL  # an empty heap below thr: cannot happen
+                    break
+            else:
                 lower = key
-                # keep it in the heap: it stays the minimum if we stop here
-                hk, hi, hg, hsize = _heap_push(hk, hi, hg, hsize, key, f, gen)
-                break
-            if not found:
-                status = STATUS_NUMERICAL
-                break
             if upper - lower <= max(tol_rel * abs(upper), tol_abs):
-                status = STATUS_CONVERGED
+                # k* <= upper <= tol_abs is no certified force closure: the
+                # sign of a lower bound within round-off of 0 must not decide
+                status = STATUS_NOT_FORCE_CLOSURE if upper <= tol_abs else STATUS_CONVERGED
                 break
             if iterations >= max_iter:
                 status = STATUS_MAX_ITER
                 break
-            n = FN[f]
-            h = _mapped_support(n, P, AX, MU, model, Minv, u_buf, w_buf, y)
-            r = _ratio(h, FHT[f])
+            for a in range(6):
+                nq[a] = FN[f, a]
+            h = _mapped_support(nq, P, AX, MU, model, Minv, u_buf, w_buf, y)
+            r = _ratio(h, _tws_support_exact(nq, center, samples))
             if r < upper:
                 upper = r
-                best_dir[:] = n
+                best_dir[:] = nq
+                thr = upper - max(tol_rel * abs(upper), tol_abs)
             iterations += 1
             if upper <= tol_abs:
                 # a direction in which the grasp cannot push: not force closure
                 status = STATUS_NOT_FORCE_CLOSURE
                 break
             if upper - lower <= max(tol_rel * abs(upper), tol_abs):
+                # lower was the heap's: include the facets kept out of it
+                lower = _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples)
                 status = STATUS_CONVERGED
                 break
-            if _dot6(n, y) - FD[f] <= eps:
-                status = STATUS_CONVERGED
+            dist0 = _dot6(nq, y) - FD[f]
+            if dist0 <= eps:
+                status = STATUS_CONVERGED  # f is (to round-off) a facet of the GWS
                 break
             X[npts] = y
             pidx = npts
             npts += 1
+            pending = npts  # (not an initial point to scan for)
             f0 = f
 
         # ---- beneath-beyond update ----
-        stamp += 1
-        p = X[pidx]
-        nvis = 0
-        nhor = 0
-        sp = 0
-        stack[sp] = f0
-        sp += 1
-        FVIS[f0] = stamp
-        while sp > 0:
-            sp -= 1
-            f = stack[sp]
-            if nvis >= visl.shape[0]:
-                visl = _grow1(visl, 2 * visl.shape[0])
-            visl[nvis] = f
-            nvis += 1
-            for j in range(6):
-                g = FNB[f, j]
-                if FVIS[g] == stamp:
-                    continue
-                if FTEST[g] != stamp:
-                    if _dot6(FN[g], p) - FD[g] > eps:
-                        FVIS[g] = stamp
-                        if sp >= stack.shape[0]:
-                            stack = _grow1(stack, 2 * stack.shape[0])
-                        stack[sp] = g
-                        sp += 1
-                        continue
-                    FTEST[g] = stamp
-                if nhor >= hor_f.shape[0]:
-                    cap = 2 * hor_f.shape[0]
-                    hor_f = _grow1(hor_f, cap)
-                    hor_j = _grow1(hor_j, cap)
-                    hor_g = _grow1(hor_g, cap)
-                    newN = _grow2(newN, cap)
-                    newD = _grow1(newD, cap)
-                    newV = _grow2(newV, cap)
-                hor_f[nhor] = f
-                hor_j[nhor] = j
-                hor_g[nhor] = g
-                nhor += 1
-        # new facets, computed before anything is changed
-        failed = False
-        for t in range(nhor):
-            f = hor_f[t]
-            for a in range(6):
-                verts[a] = FV[f, a]
-            verts[hor_j[t]] = pidx
-            ok, d = _facet_plane(X, verts, FN[f], z, nrm, Qwork)
-            if not ok:
-                failed = True
+        while True:
+            stamp += 1
+            nvis, nhor = _visible(FNB, FN, FD, FSTAMP, FDIST, stamp, X, pidx, f0, dist0, eps,
+                                  stack, visl, hor_f, hor_j, hor_g)
+            if nhor >= 0:
                 break
-            newV[t] = verts
-            newN[t] = nrm
-            newD[t] = d
-        # neighbours among the new facets: they pair up across ridges that
-        # contain p, identified by the 4 horizon vertices they share
-        nkeys = 5 * nhor
-        if nkeys > keys_buf.shape[0]:
-            keys_buf = np.empty(2 * nkeys, dtype=np.int64)
-            kt = np.empty(2 * nkeys, dtype=np.int64)
-            km = np.empty(2 * nkeys, dtype=np.int64)
-        keys = keys_buf[:nkeys]
-        if not failed:
-            c = 0
-            for t in range(nhor):
-                jt = hor_j[t]
-                for m in range(6):
-                    if m == jt:
-                        continue
-                    q = 0
-                    for a in range(6):
-                        if a != m and a != jt:
-                            four[q] = newV[t, a]
-                            q += 1
-                    four.sort()
-                    keys[c] = ((four[0] * _KEY_BASE + four[1]) * _KEY_BASE + four[2]) * _KEY_BASE + four[3]
-                    kt[c] = t
-                    km[c] = m
-                    c += 1
-            order = np.argsort(keys)
-            i = 0
-            while i < nkeys:
-                if i + 1 >= nkeys or keys[order[i]] != keys[order[i + 1]]:
-                    failed = True
-                    break
-                if i + 2 < nkeys and keys[order[i + 2]] == keys[order[i]]:
-                    failed = True
-                    break
-                i += 2
-        if failed:
+            cap = 2 * hor_f.shape[0]
+            hor_f = np.empty(cap, dtype=np.int64)
+            hor_j = np.empty(cap, dtype=np.int64)
+            hor_g = np.empty(cap, dtype=np.int64)
+            newN = np.empty((cap, 6))
+            newD = np.empty(cap)
+            pair_t = np.empty((cap, 5), dtype=np.int64)
+            slots = np.empty(cap, dtype=np.int64)
+        if 8 * nhor > HT_STAMP.shape[0]:
+            tcap = HT_STAMP.shape[0]
+            while tcap < 8 * nhor:
+                tcap *= 2
+            HT_STAMP = np.zeros(tcap, dtype=np.int64)
+            HT_KEY = np.empty(tcap, dtype=np.int64)
+            HT_T = np.empty(tcap, dtype=np.int64)
+            HT_M = np.empty(tcap, dtype=np.int64)
+        # everything is computed before anything is changed
+        ok = _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newN, newD, tolv, Qwork)
+        if ok:
+            ok = _pair_new(FV, hor_f, hor_j, nhor, stamp, HT_STAMP, HT_KEY, HT_T, HT_M, pair_t)
+        if not ok:
             status = STATUS_NUMERICAL
-            if pidx == npts - 1 and pending >= npts:
-                npts -= 1
-            if pending < npts:
-                continue  # skip this initial point
-            break
-        # commit: allocate slots (reuse facets freed before this step)
-        if nhor > slots_buf.shape[0]:
-            slots_buf = np.empty(2 * nhor, dtype=np.int64)
-        slots = slots_buf
-        for t in range(nhor):
-            if nfree > 0:
-                nfree -= 1
-                slots[t] = free[nfree]
-            else:
-                if nslots >= FV.shape[0]:
-                    cap = 2 * FV.shape[0]
-                    FV = _grow2(FV, cap)
-                    FN = _grow2(FN, cap)
-                    FD = _grow1(FD, cap)
-                    FNB = _grow2(FNB, cap)
-                    FALIVE = _grow1(FALIVE, cap)
-                    FGEN = _grow1(FGEN, cap)
-                    FHT = _grow1(FHT, cap)
-                    FVIS = _grow1(FVIS, cap)
-                    FTEST = _grow1(FTEST, cap)
-                    FALIVE[nslots:] = False
-                    FGEN[nslots:] = 0
-                    FVIS[nslots:] = 0
-                    FTEST[nslots:] = 0
-                    free = _grow1(free, cap)
-                slots[t] = nslots
-                nslots += 1
-        for t in range(nhor):
-            s = slots[t]
-            FV[s] = newV[t]
-            FN[s] = newN[t]
-            FD[s] = newD[t]
-            FGEN[s] += 1
-            FALIVE[s] = True
-            FVIS[s] = 0
-            FTEST[s] = 0
-            g = hor_g[t]
-            FNB[s, hor_j[t]] = g
-            for a in range(6):
-                if FNB[g, a] == hor_f[t]:
-                    FNB[g, a] = s
-                    break
-        i = 0
-        while i < nkeys:
-            e1 = order[i]
-            e2 = order[i + 1]
-            FNB[slots[kt[e1]], km[e1]] = slots[kt[e2]]
-            FNB[slots[kt[e2]], km[e2]] = slots[kt[e1]]
-            i += 2
+            if not initial:
+                npts -= 1  # an iteration point: drop it and stop (bracket valid)
+                break
+            # an initial point: drop it and go on with the next
+            for t in range(pidx + 1, npts):
+                X[t - 1] = X[t]
+            npts -= 1
+            pending -= 1
+            status = STATUS_CONVERGED
+            continue
+        # capacities, so that the commit cannot run out
+        if nslots + nhor > FV.shape[0]:
+            cap = 2 * FV.shape[0]
+            while cap < nslots + nhor:
+                cap *= 2
+            FV = _grow2(FV, cap)
+            FN = _grow2(FN, cap)
+            FD = _grow1(FD, cap)
+            FNB = _grow2(FNB, cap)
+            FALIVE = _grow1(FALIVE, cap)
+            FKEY = _grow1(FKEY, cap)
+            FEXACT = _grow1(FEXACT, cap)
+            FSTAMP = _grow1(FSTAMP, cap)
+            FDIST = _grow1(FDIST, cap)
+            FALIVE[nslots:] = False
+            FSTAMP[nslots:] = 0
+            free = _grow1(free, cap)
+            stack = np.empty(cap, dtype=np.int64)
+            visl = _grow1(visl, cap)  # holds this insertion's visible facets
+        if hsize + nhor > hk.shape[0]:
+            cap = 2 * hk.shape[0]
+            while cap < hsize + nhor:
+                cap *= 2
+            hk = _grow1(hk, cap)
+            hi = _grow1(hi, cap)
+        nslots, nfree, hsize = _commit(FV, FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, nslots, free, nfree,
+                                       hk, hi, hsize, pidx, stamp, hor_f, hor_j, hor_g, nhor, visl, nvis,
+                                       newN, newD, pair_t, slots, center, samples, lazy, thr)
         created += nhor
-        nvis_total += nvis
-        for t in range(nvis):
-            f = visl[t]
-            FALIVE[f] = False
-            if nfree >= free.shape[0]:
-                free = _grow1(free, 2 * free.shape[0])
-            free[nfree] = f
-            nfree += 1
-        for t in range(nhor):
-            s = slots[t]
-            hE = _dot6(center, FN[s]) + 1.0
-            if lazy:
-                FHT[s] = np.nan
-            else:
-                FHT[s] = hE
-            hk, hi, hg, hsize = _heap_push(hk, hi, hg, hsize, _ratio(FD[s], hE), s, FGEN[s])
 
     nf = 0
     for f in range(nslots):
