@@ -1146,3 +1146,118 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
         if FALIVE[f]:
             nf += 1
     return lower, upper, best_dir, iterations, status, npts, nf, created, hsize
+
+
+# ---------------------------------------------------------------------------
+# Object wrench space sampling
+# ---------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def ows_wrenches(points, normals, reference, mu, edges):
+    """Disturbance wrenches of unit forces at surface points (section IV-A.1).
+
+    For each point p with outward normal n: the force along the inward axis
+    a = -n and ``edges`` rays on the cone of half-angle atan(mu) around it
+    (only the axis when mu = 0); torques (p - r) x f. Returns (m, 6) rows in
+    the order point-major, the axis first.
+    """
+    npts = points.shape[0]
+    per = 1 if mu == 0.0 else 1 + edges
+    out = np.empty((npts * per, 6))
+    alpha = math.atan(mu)
+    ca = math.cos(alpha)
+    sa = math.sin(alpha)
+    cth = np.empty(edges)
+    sth = np.empty(edges)
+    for j in range(edges):
+        th = 2.0 * math.pi * j / edges
+        cth[j] = math.cos(th)
+        sth[j] = math.sin(th)
+    for i in range(npts):
+        ax, ay, az = -normals[i, 0], -normals[i, 1], -normals[i, 2]
+        na = math.sqrt(ax * ax + ay * ay + az * az)
+        ax /= na
+        ay /= na
+        az /= na
+        # e1 = a x helper, e2 = a x e1: an orthonormal frame around a
+        if abs(ax) < 0.9:
+            e1x, e1y, e1z = 0.0, az, -ay
+        else:
+            e1x, e1y, e1z = -az, 0.0, ax
+        n1 = math.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+        e1x /= n1
+        e1y /= n1
+        e1z /= n1
+        e2x = ay * e1z - az * e1y
+        e2y = az * e1x - ax * e1z
+        e2z = ax * e1y - ay * e1x
+        px = points[i, 0] - reference[0]
+        py = points[i, 1] - reference[1]
+        pz = points[i, 2] - reference[2]
+        for j in range(per):
+            if j == 0:
+                fx, fy, fz = ax, ay, az
+            else:
+                c = cth[j - 1]
+                s = sth[j - 1]
+                fx = ca * ax + sa * (c * e1x + s * e2x)
+                fy = ca * ay + sa * (c * e1y + s * e2y)
+                fz = ca * az + sa * (c * e1z + s * e2z)
+            row = i * per + j
+            out[row, 0] = fx
+            out[row, 1] = fy
+            out[row, 2] = fz
+            out[row, 3] = py * fz - pz * fy
+            out[row, 4] = pz * fx - px * fz
+            out[row, 5] = px * fy - py * fx
+    return out
+
+
+@njit(cache=True)
+def torque_statistics(samples):
+    """Mean (3,) and covariance (3, 3) of the samples' torques, one pass each."""
+    m = samples.shape[0]
+    mean = np.zeros(3)
+    for i in range(m):
+        for a in range(3):
+            mean[a] += samples[i, 3 + a]
+    for a in range(3):
+        mean[a] /= m
+    cov = np.zeros((3, 3))
+    for i in range(m):
+        d0 = samples[i, 3] - mean[0]
+        d1 = samples[i, 4] - mean[1]
+        d2 = samples[i, 5] - mean[2]
+        cov[0, 0] += d0 * d0
+        cov[0, 1] += d0 * d1
+        cov[0, 2] += d0 * d2
+        cov[1, 1] += d1 * d1
+        cov[1, 2] += d1 * d2
+        cov[2, 2] += d2 * d2
+    cov[1, 0] = cov[0, 1]
+    cov[2, 0] = cov[0, 2]
+    cov[2, 1] = cov[1, 2]
+    for a in range(3):
+        for b in range(3):
+            cov[a, b] /= m
+    return mean, cov
+
+
+@njit(cache=True)
+def max_quadratic_form(samples, mean, M):
+    """max_i (t_i - mean)^T M (t_i - mean) over the samples' torques."""
+    best = 0.0
+    for i in range(samples.shape[0]):
+        d0 = samples[i, 3] - mean[0]
+        d1 = samples[i, 4] - mean[1]
+        d2 = samples[i, 5] - mean[2]
+        q = (
+            M[0, 0] * d0 * d0
+            + M[1, 1] * d1 * d1
+            + M[2, 2] * d2 * d2
+            + 2.0 * (M[0, 1] * d0 * d1 + M[0, 2] * d0 * d2 + M[1, 2] * d1 * d2)
+        )
+        if q > best:
+            best = q
+    return best

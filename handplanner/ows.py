@@ -150,17 +150,15 @@ class ObjectWrenchSpace:
             if n < 1:
                 raise InputError(f"ObjectWrenchSpace: samples={samples} must be >= 1 or None")
             points, normals = _sample_surface(tri, n, seed)
-        directions = friction_cone_directions(-normals, mu, cone_edges)  # (p, e, 3)
-        # one buffer, torques written component-wise: several times faster than repeat/cross/hstack
-        wrenches = np.empty(directions.shape[:2] + (6,))
-        wrenches[..., :3] = directions
-        arm = (points - reference)[:, None, :]
-        ax, ay, az = arm[..., 0], arm[..., 1], arm[..., 2]
-        dx, dy, dz = directions[..., 0], directions[..., 1], directions[..., 2]
-        wrenches[..., 3] = ay * dz - az * dy
-        wrenches[..., 4] = az * dx - ax * dz
-        wrenches[..., 5] = ax * dy - ay * dx
-        wrenches = wrenches.reshape(-1, 6)
+        from . import _kernels
+
+        wrenches = _kernels.ows_wrenches(
+            np.ascontiguousarray(points, dtype=float),
+            np.ascontiguousarray(normals, dtype=float),
+            reference,
+            mu,
+            int(cone_edges),
+        )
         force_radius = 1.0
         com = None
         if mass is not None and mass > 0 and gravity > 0:
@@ -172,7 +170,14 @@ class ObjectWrenchSpace:
             wrenches = np.vstack([wrenches, np.hstack([g_forces, g_torques])])
             force_radius = max(1.0, weight)
         return cls.from_samples(
-            wrenches, reference, force_radius, mu=mu, mass=mass, sample_points=points, _validated=True
+            wrenches,
+            reference,
+            force_radius,
+            mu=mu,
+            mass=mass,
+            sample_points=points,
+            length_scale=float(np.max(tri.extents)),
+            _validated=True,
         )
 
     @classmethod
@@ -184,9 +189,15 @@ class ObjectWrenchSpace:
         mu: float = 0.5,
         mass: float | None = None,
         sample_points: np.ndarray | None = None,
+        length_scale: float | None = None,
         _validated: bool = False,
     ) -> "ObjectWrenchSpace":
-        """Fit the enclosing ellipsoid (section IV-A.2-5) to given wrench samples."""
+        """Fit the enclosing ellipsoid (section IV-A.2-5) to given wrench samples.
+
+        ``length_scale`` [m] (the object's size) sets the floor of the torque
+        ellipsoid's semi-axes, c * length_scale * 1e-6, for objects whose
+        sampled torques span fewer than three dimensions.
+        """
         samples = np.asarray(samples, dtype=float)
         if samples.ndim != 2 or samples.shape[1] != 6 or samples.shape[0] < 1:
             raise InputError(f"ObjectWrenchSpace: samples must have shape (m, 6), got {samples.shape}")
@@ -200,19 +211,19 @@ class ObjectWrenchSpace:
                 raise InputError(
                     f"ObjectWrenchSpace: force_radius={force_radius} is smaller than the largest sampled force {fmax}"
                 )
-        torques = samples[:, 3:]
-        mean = torques.mean(axis=0)
-        centred = torques - mean
-        cov = centred.T @ centred / len(torques)
+        from . import _kernels
+
+        samples = np.ascontiguousarray(samples)
+        mean, cov = _kernels.torque_statistics(samples)
         lam, R = np.linalg.eigh(cov)
         # scale of the problem: torques of unit forces at the object's size
-        size = max(float(np.max(np.abs(torques))), float(force_radius) * 1e-6, 1e-300)
-        floor = max(float(lam.max()) * EIGENVALUE_FLOOR, (size * 1e-6) ** 2)
+        if length_scale is None:
+            length_scale = float(np.sqrt(np.max(np.diag(cov)))) / float(force_radius) or 1e-3
+        floor = max(float(lam.max()) * EIGENVALUE_FLOOR, (float(force_radius) * length_scale * 1e-6) ** 2)
         lam = np.maximum(lam, floor)
         # largest squared Mahalanobis distance of a sample: the enclosing scale
-        z = centred @ (R / np.sqrt(lam))
-        sigma = float(np.max(np.einsum("ij,ij->i", z, z)))
-        sigma = max(sigma, 1e-300)
+        sigma = _kernels.max_quadratic_form(samples, mean, (R / lam) @ R.T)
+        sigma = max(float(sigma), 1e-300)
         semi = np.sqrt(sigma * lam)
         if np.linalg.det(R) < 0:  # keep a proper rotation
             R = R.copy()
@@ -287,31 +298,6 @@ class ObjectWrenchSpace:
 
     def __len__(self) -> int:
         return len(self.samples)
-
-
-def friction_cone_directions(axes: np.ndarray, mu: float, edges: int = 8) -> np.ndarray:
-    """Unit force directions: each cone's axis and ``edges`` boundary rays.
-
-    Args:
-        axes: (p, 3) unit cone axes (here the inward normals -n).
-        mu: friction coefficient; mu = 0 gives the axes alone.
-
-    Returns:
-        (p, 1 + edges, 3) unit vectors (p, 1, 3) when mu = 0.
-    """
-    axes = np.asarray(axes, dtype=float)
-    axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
-    if mu == 0:
-        return axes[:, None, :]
-    helper = np.where(np.abs(axes[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
-    e1 = np.cross(axes, helper)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(axes, e1)
-    alpha = np.arctan(mu)
-    theta = 2 * np.pi * np.arange(edges) / edges
-    ring = np.cos(theta)[None, :, None] * e1[:, None, :] + np.sin(theta)[None, :, None] * e2[:, None, :]
-    rays = np.cos(alpha) * axes[:, None, :] + np.sin(alpha) * ring
-    return np.concatenate([axes[:, None, :], rays], axis=1)
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:

@@ -322,6 +322,21 @@ def test_ellipsoid_k3_minimises_the_volume():
     assert np.allclose(np.sort(np.linalg.eigvalsh(ows.ellipsoid[3:, 3:])), np.sort(1 / (2 * t**2)))
 
 
+def test_ows_samples_are_unit_cone_forces_with_their_torques():
+    mesh = champagne_like_mesh()
+    r = np.array([0.01, -0.02, 0.05])
+    mu, edges = 0.4, 6
+    ows = ObjectWrenchSpace.from_mesh(mesh, mu=mu, reference=r, cone_edges=edges)
+    w = ows.samples.reshape(len(mesh.vertices), 1 + edges, 6)
+    f, t = w[..., :3], w[..., 3:]
+    assert np.allclose(np.linalg.norm(f, axis=-1), 1.0)
+    inward = -np.asarray(mesh.vertex_normals)
+    cos = np.einsum("pek,pk->pe", f, inward)
+    assert np.allclose(cos[:, 0], 1.0)  # the axis
+    assert np.allclose(cos[:, 1:], 1 / np.sqrt(1 + mu**2))  # rays on the cone, angle atan(mu)
+    assert np.allclose(t, np.cross(np.asarray(mesh.vertices)[:, None, :] - r, f))
+
+
 def test_ows_sampling_is_deterministic():
     mesh = champagne_like_mesh()
     a = ObjectWrenchSpace.from_mesh(mesh, samples=300, seed=7)
