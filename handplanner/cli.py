@@ -10,6 +10,62 @@ import numpy as np
 from .errors import HandplannerError
 
 
+def _cmd_plan(args: argparse.Namespace) -> None:
+    import json
+    import time
+
+    from .hand import Hand
+    from .objects import GraspObject
+    from .planner import plan
+
+    obj = GraspObject.load(args.object, scale=args.scale)
+    hand = Hand.load(args.hand)
+    interactive = sys.stderr.isatty()
+    t0 = time.perf_counter()
+
+    def progress(state: dict) -> None:
+        line = (
+            f"\rsearching {state['elapsed']:5.1f}/{args.time:.0f} s  candidates {state['evaluated']:6d}  "
+            f"valid {state['valid']:5d}  distinct {state['distinct']:3d}  best QM_BF {state['best']:.4f}"
+        )
+        if interactive:
+            print(line, end="", file=sys.stderr, flush=True)
+
+    grasps = plan(
+        obj, hand, n=args.n, time_budget=args.time, seed=args.seed, mu=args.mu,
+        preshapes=args.preshape, progress=progress, exact_hull=args.exact,
+    )
+    if interactive:
+        print(file=sys.stderr)
+    elapsed = time.perf_counter() - t0
+    print(
+        f"{obj.name} with {hand.name}: {len(grasps)} distinct valid grasps from {grasps.evaluated} candidates "
+        f"in {elapsed:.1f} s (first valid after "
+        + (f"{grasps.time_to_first:.2f} s)" if grasps.time_to_first is not None else "-)")
+    )
+    if not grasps:
+        print(grasps.message)
+    else:
+        print(f"{'rank':>4s} {'QM_BF':>8s} {'QM_BF hull':>10s} {'ball':>8s} {'eps L1':>8s}  {'preshape':10s} {'found at':>8s}  contacts per finger")
+        print("     (QM_BF: multiples of a unit disturbance resisted with unit finger forces; ball, eps: N per unit finger force)")
+        for i, g in enumerate(grasps, 1):
+            q = g.qualities
+            per = ", ".join(f"{k} {v}" for k, v in g.contacts_per_finger().items())
+            print(
+                f"{i:4d} {q['qm_bf']:8.4f} {q.get('qm_bf_hull', float('nan')):10.4f} {q['inscribed_ball']:8.4f} "
+                f"{q['epsilon_l1']:8.4f}  "
+                f"{g.preshape:10s} {g.stats.get('time', 0.0):7.2f}s  {per}"
+            )
+    if args.out:
+        doc = {"object": {"name": obj.name, "path": str(obj.path) if obj.path else None, "scale": obj.scale},
+               "hand": hand.name, "seed": args.seed, "grasps": [g.to_dict() for g in grasps]}
+        with open(args.out, "w") as fh:
+            json.dump(doc, fh, indent=1)
+        print(f"wrote {len(grasps)} grasps to {args.out}")
+    if args.show:
+        print("--show: the meshcat viewer arrives with issue 6; the grasps are in --out's JSON meanwhile")
+
+
 def _cmd_fig4(args: argparse.Namespace) -> None:
     from . import paper
 
@@ -59,6 +115,20 @@ def build_parser() -> argparse.ArgumentParser:
         description="Grasp planning with the QM_BF quality measure (Borst, Fischer, Hirzinger).",
     )
     sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("plan", help="plan grasps on an object, ranked by QM_BF")
+    p.add_argument("object", help="mesh file (STL, OBJ, PLY, OFF, GLB) or a bundled object's name (handplanner objects)")
+    p.add_argument("--hand", default="dlr_hand_ii", help="dlr_hand_ii (default), allegro_right, or a hand.toml path")
+    p.add_argument("-n", type=int, default=10, help="number of distinct grasps wanted (default 10)")
+    p.add_argument("--time", type=float, default=10.0, help="search time budget in seconds (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--mu", type=float, default=None, help="contact friction (default: the object's, else the hand's)")
+    p.add_argument("--preshape", action="append", default=None, help="preshape to search (repeatable; default precision4)")
+    p.add_argument("--scale", type=float, default=1.0, help="scale the mesh into metres (e.g. 0.001 for mm)")
+    p.add_argument("--out", default=None, help="write the grasps as JSON (with the object's path and scale)")
+    p.add_argument("--exact", action="store_true", help="also rank-check with QM_BF on the exact OWS hull (slower)")
+    p.add_argument("--show", action="store_true", help="open the viewer (issue 6)")
+    p.set_defaults(func=_cmd_plan)
 
     p = sub.add_parser("fig4", help="reproduce the paper's Fig. 4 (which measures match intuition)")
     p.set_defaults(func=_cmd_fig4)

@@ -1,0 +1,238 @@
+"""Contact generation: close each finger along its preshape until it touches.
+
+From a hand pose relative to the object and a preshape, every finger moves
+along the preshape's closing motion q(t) = clip(start + t * closing) until
+its fingertip sphere touches the object surface (the signed distance from
+the sphere's centre to the surface equals the tip radius, found on a grid of
+t and refined by bisection to ``resolution`` of fingertip travel) or a joint
+limit stops it (such a finger is left at its preshape, out of the way). A
+touching fingertip's contact is the closest surface point
+to its sphere's centre, with the object's outward normal there.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .contacts import Contacts
+from .hand import Hand, Preshape
+
+#: Grid steps along the closing motion before bisection.
+GRID_STEPS = 24
+#: Contact tolerance: a fingertip touches when its gap is at most this [m].
+TOUCH_TOLERANCE = 2e-4
+#: When the distal link touches first, its sphere may be this far off [m].
+MAX_TIP_GAP = 1e-3
+
+
+def finger_geometries(hand: Hand) -> tuple[np.ndarray, np.ndarray]:
+    """For each collision geometry: its finger's index (-1 for the palm),
+    whether it is that finger's fingertip sphere, and whether it moves with
+    the fingertip (the distal link, whose rim may meet a surface a fraction
+    of a millimetre before the sphere does)."""
+    model = hand.model
+    joint_finger = {}
+    for k, f in enumerate(hand.fingers):
+        for j in f.joints:
+            joint_finger[model.getJointId(j)] = k
+    finger = np.full(len(hand.collision_model.geometryObjects), -1)
+    tip = np.zeros(len(finger), dtype=bool)
+    tip_side = np.zeros(len(finger), dtype=bool)
+    tips = {f.tip_frame: k for k, f in enumerate(hand.fingers)}
+    tip_joints = {model.frames[model.getFrameId(f.tip_frame)].parentJoint for f in hand.fingers}
+    for i, g in enumerate(hand.collision_model.geometryObjects):
+        j = g.parentJoint
+        tip_side[i] = j in tip_joints
+        while j > 0 and j not in joint_finger:
+            j = model.parents[j]  # mimic (distal) joints hang below a finger joint
+        finger[i] = joint_finger.get(j, -1)
+        tip[i] = tips.get(hand.geometry_links[i], -2) == finger[i]
+    return finger, tip, tip_side
+
+
+@dataclass
+class Closure:
+    """The result of closing a preshape at one hand pose.
+
+    Attributes:
+        q: final configuration (Pinocchio order).
+        t: closing parameter reached by each finger [rad of joint travel].
+        touching: finger names whose tip touches the object.
+        contacts: their contacts (object frame), or None when none touches.
+        gaps: per finger, sphere-to-surface gap at the end [m] (<= tolerance
+            for touching fingers).
+        link_contacts: per finger whose first touch was another of its links
+            (a phalanx), that link's name; "palm" when the palm touches.
+    """
+
+    q: np.ndarray
+    t: dict[str, float]
+    touching: tuple[str, ...]
+    contacts: Contacts | None
+    gaps: dict[str, float]
+    link_contacts: dict[str, str] = None
+
+
+def closing_range(hand: Hand, preshape: Preshape) -> float:
+    """Largest useful t: where every closing joint has reached its limit."""
+    q0 = preshape.q()
+    t_max = 0.0
+    for j in hand.joint_names:
+        d = preshape.closing[j]
+        if d:
+            i = hand.joint_index(j)
+            room = (hand.upper_q[i] - q0[i]) if d > 0 else (q0[i] - hand.lower_q[i])
+            t_max = max(t_max, float(room))
+    return t_max
+
+
+def close_fingers(
+    hand: Hand,
+    obj,
+    preshape: Preshape,
+    transform_hand_to_object: pin.SE3,
+    mu: float,
+    resolution: float = TOUCH_TOLERANCE,
+    distance=None,
+) -> Closure:
+    """Close every finger of ``preshape`` until its tip touches ``obj``.
+
+    Args:
+        hand: the hand.
+        obj: a :class:`handplanner.GraspObject` (its surface queries are used).
+        preshape: start configuration and closing directions.
+        transform_hand_to_object: pose of the hand's root frame in the object frame.
+        mu: friction coefficient of the contacts.
+        resolution: bisection stops when a tip's gap is within this [m].
+        distance: optional :class:`handplanner.hand.HandObjectDistance` of this
+            hand and object; with it a finger also stops when another of its
+            links (a phalanx) touches first, reported in ``link_contacts``.
+    """
+    fingers = [f for f in hand.fingers if any(preshape.closing[j] for j in f.joints)]
+    names = [f.name for f in hand.fingers]
+    radii = np.array([f.tip_radius for f in hand.fingers])
+    t_max = closing_range(hand, preshape)
+    R, p = transform_hand_to_object.rotation, transform_hand_to_object.translation
+
+    if distance is not None:
+        geom_finger, geom_tip, geom_tip_side = finger_geometries(hand)
+        links = distance.geometry_links
+    nf = len(names)
+
+    def events_at(t_by_finger: dict[str, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Tip gaps, and per finger the least distance of its other links."""
+        q = preshape.q_at(t_by_finger)
+        tips = hand.fingertip_positions(q) @ R.T + p
+        _, _, sd = obj.closest_points(tips)
+        link = np.full(nf, np.inf)
+        if distance is not None:
+            d = distance.compute(q, transform_hand_to_object, max_distance=0.004)
+            for i in np.flatnonzero(~geom_tip & (geom_finger >= 0)):
+                link[geom_finger[i]] = min(link[geom_finger[i]], d[i])
+        return sd - radii, link, q
+
+    def gaps_at(t_by_finger: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
+        g, link, q = events_at(t_by_finger)
+        # a finger whose phalanx touches stops as if its tip had
+        return np.where(link <= 0.0, np.minimum(g, resolution), g), q
+
+    # grid: all fingers advance together (one FK per step)
+    ts = np.linspace(0.0, t_max, GRID_STEPS + 1)
+    grid = np.empty((len(ts), len(names)))
+    for k, t in enumerate(ts):
+        grid[k], _ = gaps_at({n: t for n in names})
+    t_final = {n: 0.0 for n in names}
+    lo = {n: 0.0 for n in names}
+    hi = {n: None for n in names}
+    moving = {f.name for f in fingers}
+    for col, n in enumerate(names):
+        if n not in moving:
+            continue
+        hit = np.flatnonzero(grid[:, col] <= resolution)
+        if hit.size == 0:
+            # it closed to its joint limits without touching: leave it open, out
+            # of the way of the others, as a planner would lift a free finger
+            t_final[n] = 0.0
+        elif hit[0] == 0:
+            t_final[n] = 0.0  # already touching (or inside) at the preshape
+        else:
+            lo[n], hi[n] = float(ts[hit[0] - 1]), float(ts[hit[0]])
+    # bisection, all bracketed fingers at once: lo has a gap, hi touches
+    active = [n for n in names if hi[n] is not None]
+    for _ in range(30):
+        if not active:
+            break
+        trial = dict(t_final)
+        trial.update({n: 0.5 * (lo[n] + hi[n]) for n in active})
+        g, _ = gaps_at(trial)
+        for n in active:
+            if g[names.index(n)] > resolution:
+                lo[n] = trial[n]
+            else:
+                hi[n] = trial[n]
+        # a fingertip is at most ~0.2 m from its base joint: 1e-3 rad is 0.2 mm of travel
+        active = [n for n in active if hi[n] - lo[n] > resolution / 0.2]
+    for n in names:
+        if hi[n] is not None:
+            t_final[n] = hi[n]
+    gaps, link_d, q = events_at(t_final)
+    link_contacts = {}
+    if distance is not None:
+        d = distance.compute(q, transform_hand_to_object, max_distance=0.004)
+        for i in np.flatnonzero(d <= resolution):
+            k = geom_finger[i]
+            if k < 0:
+                link_contacts["palm"] = links[i]
+            elif geom_tip_side[i] and gaps[k] <= MAX_TIP_GAP:
+                gaps[k] = min(gaps[k], resolution)  # the fingertip touches: its sphere is within 1 mm
+            elif not geom_tip[i]:
+                link_contacts[names[k]] = links[i]
+    touching = tuple(
+        n for col, n in enumerate(names) if n in moving and gaps[col] <= resolution and n not in link_contacts
+    )
+    contacts = None
+    if touching:
+        tips = hand.fingertip_positions(q) @ R.T + p
+        idx = [names.index(n) for n in touching]
+        closest, normals, _ = obj.closest_points(tips[idx])
+        normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+        contacts = Contacts(closest, normals, mu, labels=touching)
+    return Closure(
+        q=q,
+        t=t_final,
+        touching=touching,
+        contacts=contacts,
+        gaps={n: float(gaps[col]) for col, n in enumerate(names)},
+        link_contacts=link_contacts,
+    )
+
+
+def hand_pose(
+    approach_object: np.ndarray, roll: float, palm_position: np.ndarray, approach_hand: np.ndarray
+) -> pin.SE3:
+    """transform_hand_to_object that maps the hand's approach axis onto
+    ``approach_object`` (unit, object frame), rolled by ``roll`` [rad] about
+    it, with the root frame's origin at ``palm_position`` [m]."""
+    a_h = np.asarray(approach_hand, float) / np.linalg.norm(approach_hand)
+    a_o = np.asarray(approach_object, float) / np.linalg.norm(approach_object)
+    R_align = _rotation_between(a_h, a_o)
+    c, s = math.cos(roll), math.sin(roll)
+    K = np.array([[0, -a_o[2], a_o[1]], [a_o[2], 0, -a_o[0]], [-a_o[1], a_o[0], 0]])
+    R_roll = np.eye(3) + s * K + (1 - c) * K @ K
+    return pin.SE3(R_roll @ R_align, np.asarray(palm_position, float))
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector a onto unit vector b."""
+    v = np.cross(a, b)
+    c = float(a @ b)
+    if c < -1 + 1e-12:  # opposite: rotate by pi about any axis orthogonal to a
+        axis = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        axis /= np.linalg.norm(axis)
+        return 2 * np.outer(axis, axis) - np.eye(3)
+    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + K + K @ K / (1 + c)

@@ -1,0 +1,400 @@
+"""The grasp planner: a search over hand poses and preshapes for QM_BF.
+
+Posture space (low-dimensional, as GraspIt!'s eigengrasp planner): the
+approach direction d (unit, object frame; sampled on a Fibonacci sphere and
+along the object's principal axes), the palm roll about d, a target point x
+near the centre of mass, a depth along d, per-finger abduction offsets, and
+the preshape. A candidate puts the preshape's grasp centre (where its
+fingertips converge, in the hand frame) at x - depth * d with the hand's
+approach axis along d, closes the fingers until they touch
+(:mod:`handplanner.closing`), checks validity, and scores QM_BF (the
+negative distance to force closure steers grasps that are not yet force
+closure).
+
+Search: multi-start local search. Random starts (the cheap global phase)
+feed a pool; the best pool members are refined by a hill climb with
+shrinking steps in the same posture space, so that fingertips slide over the
+surface toward higher QM_BF. Chosen over simulated annealing because each
+candidate costs a full finger closing (~2-4 ms): restarts spread that budget
+over the object, where one annealing chain stays in one basin (see
+benchmarks/bench_planner.py). Deterministic for a given seed under the
+iteration budget; the time budget only truncates the same sequence.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pinocchio as pin
+
+from .closing import close_fingers, closing_range, hand_pose
+from .contacts import Contacts
+from .errors import HandplannerError, InputError
+from .grasp import Grasp
+from .hand import Hand, Preshape
+from .ows import ObjectWrenchSpace, fibonacci_sphere
+from .quality import epsilon_l1, inscribed_ball, qm_bf
+
+#: Largest penetration of any hand link into the object for a valid grasp [m].
+MAX_PENETRATION = 1e-3
+#: Largest distance of a contact from the surface [m].
+MAX_CONTACT_GAP = 1e-3
+#: Two grasps are distinct when their palms are this far apart [m] ...
+MIN_TRANSLATION = 0.01
+#: ... or their orientations differ by this angle [rad] ...
+MIN_ROTATION = math.radians(15)
+#: ... or their joint values differ by this much (max over joints) [rad].
+MIN_JOINT_DISTANCE = 0.25
+#: Precision preshapes (contacts on fingertips only).
+PRECISION = ("pinch", "precision4", "open")
+#: Depth of the grasp centre before the object centre, in object sizes.
+DEPTH_RANGE = (-0.1, 0.3)
+#: Default search preshapes: a two-finger pinch of point contacts can never be
+#: force closure (it cannot resist torque about the line through its contacts).
+DEFAULT_PRESHAPES = ("precision4",)
+
+
+@dataclass
+class Candidate:
+    """One evaluated posture."""
+
+    x: np.ndarray  # posture vector
+    preshape: str
+    score: float
+    valid: bool
+    reason: str
+    grasp: Grasp | None = None
+
+
+class PlanResult(list):
+    """The ranked grasps (a list, best first) with the search's diagnostics.
+
+    Attributes:
+        evaluated: candidates closed and scored.
+        valid: how many of them were valid grasps (before distinctness).
+        elapsed: search time [s].
+        time_to_first: time to the first valid grasp [s], or None.
+        message: why the list is empty, when it is.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.evaluated = 0
+        self.valid = 0
+        self.elapsed = 0.0
+        self.time_to_first: float | None = None
+        self.message = ""
+
+
+class _Problem:
+    """Everything the search needs about one hand and one object."""
+
+    def __init__(self, obj, hand: Hand, mu: float, preshapes: list[str]):
+        self.obj = obj
+        self.hand = hand
+        self.mu = mu
+        self.ows = ObjectWrenchSpace.from_mesh(obj, mu=0.5, mass=obj.mass)
+        self.distance = hand.object_distance(obj)
+        self.preshapes = {n: hand.preshape(n) for n in preshapes}
+        self.centres_min = {n: _grasp_centre(hand, ps) for n, ps in self.preshapes.items()}
+        self.abduction = [
+            next((j for j in f.joints if "abduction" in j), None) for f in hand.fingers
+        ]
+        self.axes = np.asarray(obj.principal_axes, float)
+        self.extents = np.asarray(obj.extents, float)
+        self.com = np.asarray(obj.center_of_mass, float)
+        self.size = float(np.linalg.norm(self.extents))
+        self.centres = {n: self.centre(n) for n in self.preshapes}
+
+    # posture vector: [d (3), roll, x offset (3), depth, abduction offsets (n_fingers)]
+    def random_posture(self, rng: np.random.Generator, directions: np.ndarray) -> np.ndarray:
+        d = directions[rng.integers(len(directions))] + 0.15 * rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        roll = rng.uniform(-math.pi, math.pi)
+        offset = rng.normal(size=3) * 0.1 * self.extents
+        depth = rng.uniform(*DEPTH_RANGE) * float(np.max(self.extents))
+        abd = rng.normal(size=len(self.hand.fingers)) * 0.15
+        return np.concatenate([d, [roll], offset, [depth], abd])
+
+    def perturb(self, x: np.ndarray, rng: np.random.Generator, step: float) -> np.ndarray:
+        y = x.copy()
+        y[:3] += step * 0.3 * rng.normal(size=3)
+        y[:3] /= np.linalg.norm(y[:3])
+        y[3] += step * 0.5 * rng.normal()
+        y[4:7] += step * 0.1 * self.extents * rng.normal(size=3)
+        y[7] += step * 0.1 * float(np.min(self.extents)) * rng.normal()
+        y[8:] += step * 0.15 * rng.normal(size=len(y) - 8)
+        return y
+
+    def preshape_for(self, name: str, x: np.ndarray) -> Preshape:
+        """The preshape with the posture's abduction offsets, halved until its
+        fingers clear each other (neighbouring fingers splayed into each other
+        would only give self-collisions)."""
+        ps = self.preshapes[name]
+        hand = self.hand
+        scale = 1.0
+        for _ in range(5):
+            start = dict(ps.start)
+            for k, j in enumerate(self.abduction):
+                if j is not None:
+                    v = float(start.get(j, 0.0)) + scale * float(x[8 + k])
+                    start[j] = min(max(v, hand.lower[j]), hand.upper[j])
+            shaped = Preshape(name=ps.name, start=start, closing=ps.closing, hand=hand)
+            if not hand.self_collision(shaped.q()):
+                return shaped
+            scale *= 0.5
+        return ps
+
+    def centre(self, name: str) -> np.ndarray:
+        """Hand-frame point to put at the object's centre: where the moving
+        fingertips, closing, first come within the object's half size (plus a
+        tip radius) of their mean, i.e. where they would meet its surface."""
+        hand, ps = self.hand, self.preshapes[name]
+        moving = [i for i, f in enumerate(hand.fingers) if any(ps.closing[j] for j in f.joints)]
+        half = 0.5 * float(np.median(self.extents)) + max(f.tip_radius for f in hand.fingers)
+        for t in np.linspace(0.0, closing_range(hand, ps), 40):
+            tips = hand.fingertip_positions(ps.q_at(float(t)))[moving]
+            mean = tips.mean(axis=0)
+            if float(np.max(np.linalg.norm(tips - mean, axis=1))) <= half:
+                return mean
+        return self.centres_min[name]
+
+    def pose(self, name: str, x: np.ndarray) -> pin.SE3:
+        d = x[:3] / np.linalg.norm(x[:3])
+        target = self.com + x[4:7] - x[7] * d
+        T = hand_pose(d, float(x[3]), np.zeros(3), self.hand.approach)
+        # the preshape's grasp centre lands on the target point
+        return pin.SE3(T.rotation, target - T.rotation @ self.centres[name])
+
+    def evaluate(self, name: str, x: np.ndarray) -> Candidate:
+        hand, obj = self.hand, self.obj
+        ps = self.preshape_for(name, x)
+        T = self.pose(name, x)
+        # the open preshape must not already collide
+        d0 = self.distance.compute(ps.q(), T, max_distance=0.005)
+        if np.min(d0) < -MAX_PENETRATION:
+            return Candidate(x, name, -10.0 + float(np.min(d0)), False, "preshape collides")
+        closure = close_fingers(hand, obj, ps, T, self.mu, distance=self.distance)
+        if closure.link_contacts:
+            # precision preshapes hold with fingertips only
+            return Candidate(x, name, -4.5 - 0.1 * len(closure.link_contacts), False, "phalanx or palm contact")
+        if closure.contacts is None or len(closure.touching) < 2:
+            # steer toward touching: minus the summed gaps
+            return Candidate(x, name, -5.0 - sum(closure.gaps.values()), False, "fewer than two contacts")
+        d = self.distance.compute(closure.q, T, max_distance=0.005)
+        if np.min(d) < -MAX_PENETRATION:
+            return Candidate(x, name, -4.0 + float(np.min(d)), False, "a link penetrates the object")
+        if hand.self_collision(closure.q):
+            return Candidate(x, name, -4.0, False, "self-collision")
+        q_bf = qm_bf(closure.contacts, self.ows, tol=1e-4)
+        if not q_bf.force_closure:
+            return Candidate(x, name, -3.0 + q_bf.value, False, "not force closure")
+        grasp = Grasp(
+            object_name=obj.name,
+            hand_name=hand.name,
+            transform_hand_to_object=T,
+            joint_values=hand.joint_values(closure.q),
+            contacts=closure.contacts,
+            qualities={"qm_bf": q_bf.lower},
+            force_closure=True,
+            preshape=name,
+            object_path=str(obj.path) if getattr(obj, "path", None) else None,
+            object_scale=float(getattr(obj, "scale", 1.0)),
+        )
+        return Candidate(x, name, q_bf.lower, True, "valid", grasp)
+
+    def finalise(self, grasp: Grasp, hull: bool) -> Grasp:
+        """Every quality at full precision for a returned grasp."""
+        c, r, ows = grasp.contacts, self.ows.reference, self.ows
+        exact = qm_bf(c, ows)
+        grasp.qualities = {
+            "qm_bf": exact.lower,
+            "inscribed_ball": inscribed_ball(c, r).lower,
+            "inscribed_ball_torque_scaled": inscribed_ball(c, r, torque_scale=self.obj.longest_axis).lower,
+            "epsilon_l1": epsilon_l1(c, r).lower,
+        }
+        if hull:  # the exact measure (Fig. 7 level 2): ~0.1 s a grasp
+            grasp.qualities["qm_bf_hull"] = qm_bf(c, ows, method="hull").lower
+        grasp.force_closure = exact.force_closure
+        return grasp
+
+
+def _grasp_centre(hand: Hand, ps: Preshape) -> np.ndarray:
+    """Where the preshape's moving fingertips come closest together (hand frame)."""
+    moving = [i for i, f in enumerate(hand.fingers) if any(ps.closing[j] for j in f.joints)]
+    if not moving:
+        raise InputError(f"preshape {ps.name!r} of hand {hand.name!r} closes no finger")
+    best = (math.inf, None)
+    for t in np.linspace(0.0, closing_range(hand, ps), 25):
+        tips = hand.fingertip_positions(ps.q_at(float(t)))[moving]
+        spread = float(np.max(np.linalg.norm(tips - tips.mean(axis=0), axis=1)))
+        if spread < best[0]:
+            best = (spread, tips.mean(axis=0))
+    return best[1]
+
+
+def _distinct(g: Grasp, others: list[Grasp]) -> bool:
+    for o in others:
+        dt = np.linalg.norm(g.transform_hand_to_object.translation - o.transform_hand_to_object.translation)
+        Rrel = g.transform_hand_to_object.rotation.T @ o.transform_hand_to_object.rotation
+        angle = math.acos(max(-1.0, min(1.0, (np.trace(Rrel) - 1) / 2)))
+        dq = max(abs(g.joint_values[j] - o.joint_values.get(j, 0.0)) for j in g.joint_values)
+        if dt < MIN_TRANSLATION and angle < MIN_ROTATION and dq < MIN_JOINT_DISTANCE:
+            return False
+    return True
+
+
+def plan(
+    obj,
+    hand: Hand | str = "dlr_hand_ii",
+    n: int = 10,
+    time_budget: float = 10.0,
+    seed: int | np.random.Generator = 0,
+    measure: str = "qm_bf",
+    mu: float | None = None,
+    preshapes: list[str] | None = None,
+    progress: Callable[[dict], None] | None = None,
+    max_evaluations: int | None = None,
+    exact_hull: bool = False,
+) -> PlanResult:
+    """Plan up to ``n`` distinct valid grasps, ranked by QM_BF.
+
+    Args:
+        obj: a :class:`handplanner.GraspObject` or a mesh path / library name.
+        hand: a :class:`handplanner.Hand` or a known hand's name.
+        n: number of grasps wanted.
+        time_budget: seconds of search (> 0).
+        seed: seed or numpy Generator; with ``max_evaluations`` and an ample
+            time budget the result is fully deterministic.
+        measure: ranking measure; "qm_bf" (the paper's).
+        mu: contact friction; default the object's (its metadata) else the hand's.
+        preshapes: names to search; default every precision preshape of the hand.
+        progress: called after every batch with a dict (evaluated, valid, best, elapsed).
+        max_evaluations: iteration budget (candidate closings).
+        exact_hull: also compute QM_BF on the exact OWS hull for the returned
+            grasps ("qm_bf_hull", about 0.1 s each, after the search).
+
+    Returns:
+        :class:`PlanResult`, a list of :class:`Grasp` (best first) that also
+        carries ``evaluated``, ``valid``, ``elapsed``, ``time_to_first`` and
+        ``message`` (why it is empty, when it is).
+    """
+    from .objects import GraspObject
+
+    if measure != "qm_bf":
+        raise InputError(f"plan: measure={measure!r} is not supported; use 'qm_bf'")
+    try:
+        time_budget = float(time_budget)
+    except (TypeError, ValueError):
+        raise InputError(f"plan: time_budget={time_budget!r} is not a number") from None
+    if not (time_budget > 0 and math.isfinite(time_budget)):
+        raise InputError(f"plan: time_budget={time_budget} must be a finite number of seconds > 0")
+    if int(n) < 1:
+        raise InputError(f"plan: n={n} must be >= 1")
+    if not isinstance(obj, GraspObject):
+        obj = GraspObject.load(obj)
+    if not isinstance(hand, Hand):
+        hand = Hand.load(hand)
+    if preshapes is None:
+        preshapes = [p for p in hand.preshapes if p in DEFAULT_PRESHAPES] or list(hand.preshapes)
+    for p in preshapes:
+        hand.preshape(p)  # raises a clear InputError for an unknown preshape
+    if mu is None:
+        mu = float(getattr(obj, "mu", None) or hand.mu)
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    result = PlanResult()
+
+    # objects the hand cannot span, or cannot hold at all
+    reach = max(float(np.linalg.norm(c)) for c in (_grasp_centre(hand, hand.preshape(p)) for p in preshapes))
+    smallest = float(np.min(obj.extents))
+    if smallest > 2.0 * reach:
+        result.message = (
+            f"object {obj.name!r} is too large for hand {hand.name!r}: its smallest extent is "
+            f"{smallest * 100:.1f} cm, the fingers reach about {reach * 100:.1f} cm from the palm"
+        )
+        return result
+    problem = _Problem(obj, hand, mu, preshapes)
+    directions = np.vstack([fibonacci_sphere(64), problem.axes.T, -problem.axes.T])
+
+    pool: list[Candidate] = []
+    found: list[Grasp] = []
+    evaluated = 0
+    budget = max_evaluations if max_evaluations is not None else 10**9
+
+    def out_of_time() -> bool:
+        return evaluated >= budget or time.perf_counter() - t0 > time_budget
+
+    def record(c: Candidate) -> None:
+        nonlocal evaluated
+        evaluated += 1
+        if c.valid:
+            result.valid += 1
+            if result.time_to_first is None:
+                result.time_to_first = time.perf_counter() - t0
+            c.grasp.stats = {"evaluation": evaluated, "time": time.perf_counter() - t0}
+            if _distinct(c.grasp, found):
+                found.append(c.grasp)
+            else:  # keep the better of two near-duplicates
+                for i, g in enumerate(found):
+                    if not _distinct(c.grasp, [g]) and c.grasp.quality > g.quality:
+                        found[i] = c.grasp
+                        break
+
+    names = list(preshapes)
+    starts_per_round = 24
+    while not out_of_time():
+        # global phase: random starts
+        batch = []
+        for _ in range(starts_per_round):
+            if out_of_time():
+                break
+            name = names[rng.integers(len(names))]
+            c = problem.evaluate(name, problem.random_posture(rng, directions))
+            record(c)
+            batch.append(c)
+        pool.extend(batch)
+        pool.sort(key=lambda c: -c.score)
+        pool = pool[:12]
+        # local phase: hill climb from the best starts with shrinking steps
+        for c in list(pool[:4]):
+            step = 1.0
+            current = c
+            while step > 0.05 and not out_of_time():
+                trial = problem.evaluate(current.preshape, problem.perturb(current.x, rng, step))
+                record(trial)
+                if trial.score > current.score:
+                    current = trial
+                else:
+                    step *= 0.7
+            pool.append(current)
+        pool.sort(key=lambda c: -c.score)
+        pool = pool[:12]
+        if progress is not None:
+            progress(
+                {
+                    "evaluated": evaluated,
+                    "valid": result.valid,
+                    "distinct": len(found),
+                    "best": max((g.quality for g in found), default=float("nan")),
+                    "elapsed": time.perf_counter() - t0,
+                }
+            )
+
+    found.sort(key=lambda g: -g.quality)
+    for g in found[: int(n)]:
+        result.append(problem.finalise(g, exact_hull))
+    result.sort(key=lambda g: -g.quality)
+    result.evaluated = evaluated
+    result.elapsed = time.perf_counter() - t0
+    if not result:
+        result.message = (
+            f"no valid grasp in {evaluated} candidates ({result.elapsed:.1f} s): try a longer time budget, "
+            f"other preshapes ({', '.join(hand.preshapes)}) or another hand"
+        )
+    return result
