@@ -55,9 +55,14 @@ def main() -> None:
             pose = pin.SE3(np.eye(3), centre).inverse()  # transform_hand_to_object
             cases = [(ps.q_at(t), pose, 0.01) for t in np.linspace(0, 1.2, 200)]
             us = per_call_us(query.compute, cases)
-            near = np.mean([np.sum(query.compute(*c) < c[2]) for c in cases])
+            d = np.array([query.compute(*c) for c in cases])
+            near, inter = np.mean(np.sum(d < 0.01, axis=1)), np.mean(np.sum(d <= 0.0, axis=1))
             rows.append((name, f"object distances, {mname} ({len(mesh.faces)} tris, convex={query.convex}, "
-                               f"{near:.1f} geometries < max_distance)", us, 200))
+                               f"{near:.1f} < max_distance, {inter:.1f} intersecting)", us, 200))
+            if query.convex:  # without EPA for intersecting boxes/cylinders
+                fast = hand.object_distance(mesh, penetration=False)
+                fast.compute(ps.q(), pin.SE3.Identity(), 0.01)
+                rows.append((name, f"  same, penetration=False", per_call_us(fast.compute, cases), 200))
     print(f"{'hand':<14} {'operation':<96} {'us/config':>10} {'target':>7}")
     for hand_name, op, us, target in rows:
         tgt = f"<= {target}" if target else ""

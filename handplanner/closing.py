@@ -66,7 +66,8 @@ class Closure:
         gaps: per finger, sphere-to-surface gap at the end [m] (<= tolerance
             for touching fingers).
         link_contacts: per finger whose first touch was another of its links
-            (a phalanx), that link's name; "palm" when the palm touches.
+            (a phalanx), that link's name; "palm" when the palm touches; and
+            fingers whose tip ends more than 1 mm inside the object.
     """
 
     q: np.ndarray
@@ -180,7 +181,7 @@ def close_fingers(
         if hi[n] is not None:
             t_final[n] = hi[n]
     gaps, link_d, q = events_at(t_final)
-    link_contacts = {}
+    link_contacts: dict[str, str] = {}
     if distance is not None:
         d = distance.compute(q, transform_hand_to_object, max_distance=0.004)
         for i in np.flatnonzero(d <= resolution):
@@ -191,6 +192,10 @@ def close_fingers(
                 gaps[k] = min(gaps[k], resolution)  # the fingertip touches: its sphere is within 1 mm
             elif not geom_tip[i]:
                 link_contacts[names[k]] = links[i]
+    for col, n in enumerate(names):
+        if n in moving and gaps[col] < -MAX_TIP_GAP:
+            # started inside, or crossed a thin wall between grid steps
+            link_contacts[n] = f"{n} fingertip {-gaps[col] * 1e3:.1f} mm deep"
     touching = tuple(
         n for col, n in enumerate(names) if n in moving and gaps[col] <= resolution and n not in link_contacts
     )

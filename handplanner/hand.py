@@ -558,6 +558,82 @@ class Hand:
         pin.forwardKinematics(self.model, self.data, q)
         return pin.updateFramePlacement(self.model, self.data, self.model.getFrameId(frame))
 
+    def _geometry_kinematics(self):
+        """Arrays for :func:`_fk_geometries` (forward kinematics of the collision
+        geometries in numba, without reading poses out of Pinocchio one by one),
+        or None when the model has a joint this cannot reproduce.
+
+        Every joint is a 1-DOF revolute or prismatic joint (mimics included:
+        value ``mult * q[src] + offset``); its axis is probed from Pinocchio's own
+        kinematics and the result checked against Pinocchio's geometry placements
+        at random configurations (1e-10).
+        """
+        if hasattr(self, "_geom_kin"):
+            return self._geom_kin
+        self._geom_kin = None
+        m, d = self.model, self.model.createData()
+        nj = m.njoints
+        jparent = np.zeros(nj, np.int64)
+        jtype = np.zeros(nj, np.int64)  # 0 universe, 1 revolute, 2 prismatic
+        jaxis = np.zeros((nj, 3))
+        jR = np.tile(np.eye(3), (nj, 1, 1))
+        jp = np.zeros((nj, 3))
+        jq = np.zeros(nj, np.int64)
+        jmult = np.ones(nj)
+        joff = np.zeros(nj)
+        name_q = {m.names[j]: m.joints[j].idx_q for j in range(1, nj)}
+        q0 = np.zeros(m.nq)
+        pin.forwardKinematics(m, d, q0)
+        M0 = [pin.SE3(x) for x in d.oMi]
+        for j in range(1, nj):
+            jm = m.joints[j]
+            jparent[j] = m.parents[j]
+            jR[j] = m.jointPlacements[j].rotation
+            jp[j] = m.jointPlacements[j].translation
+            if jm.shortname() == "JointModelMimic":
+                src, mult, off = self._mimics.get(m.names[j], (None, 1.0, 0.0))
+                if src not in name_q or mult == 0.0:
+                    return None
+                jq[j], jmult[j], joff[j] = name_q[src], mult, off
+            elif jm.nq == 1 and jm.nv == 1:
+                jq[j] = jm.idx_q
+            else:
+                return None
+            q1 = q0.copy()
+            q1[jq[j]] = 1.0
+            pin.forwardKinematics(m, d, q1)
+            # joint motion at q0 and q1: jointPlacement^-1 * oMi[parent]^-1 * oMi[j]
+            L0 = m.jointPlacements[j].inverse() * M0[m.parents[j]].inverse() * M0[j]
+            L1 = m.jointPlacements[j].inverse() * d.oMi[m.parents[j]].inverse() * d.oMi[j]
+            w = pin.log3(L0.rotation.T @ L1.rotation)
+            dp = L1.translation - L0.translation
+            if np.linalg.norm(w) > 1e-9:
+                jtype[j], jaxis[j] = 1, w / jmult[j]
+            elif np.linalg.norm(dp) > 1e-12:
+                jtype[j], jaxis[j] = 2, dp / jmult[j]
+            else:
+                return None
+        gos = self.collision_model.geometryObjects
+        gjoint = np.array([g.parentJoint for g in gos], np.int64)
+        gR = np.array([g.placement.rotation for g in gos]).reshape(-1, 3, 3)
+        gp = np.array([g.placement.translation for g in gos]).reshape(-1, 3)
+        kin = (jparent, jtype, jaxis, jR, jp, jq, jmult, joff, gjoint, gR, gp)
+        # check against Pinocchio
+        rng = np.random.default_rng(12345)
+        gd = pin.GeometryData(self.collision_model)
+        n = len(gos)
+        for _ in range(5):
+            q = rng.uniform(self.lower_q, self.upper_q)
+            pin.updateGeometryPlacements(m, d, self.collision_model, gd, q)
+            Rs, cs = np.empty((n, 3, 3)), np.empty((n, 3))
+            _fk_geometries(q, *kin, np.eye(3), np.zeros(3), Rs, cs)
+            for i in range(n):
+                if not (np.allclose(Rs[i], gd.oMg[i].rotation, rtol=0, atol=1e-10)
+                        and np.allclose(cs[i], gd.oMg[i].translation, rtol=0, atol=1e-10)):
+                    return None
+        self._geom_kin = kin
+        return kin
+
     # ------------------------------------------------------------ hand / object
     def object_distance(self, geometry: coal.CollisionGeometry | object, **kw) -> "HandObjectDistance":
         """A reusable distance query between this hand and one object geometry
@@ -573,20 +649,40 @@ class HandObjectDistance:
 
     ``d_i = dist(G_i(q), O)`` for collision geometry ``G_i``, with the object
     placed by ``transform_hand_to_object`` (object frame <- hand root frame).
+    With ``max_distance`` = m (default ``inf``: every value exact):
 
-    **A convex triangle mesh** is queried through its coal convex hull (GJK,
-    exact; negative: minus the penetration depth).
+    **A convex triangle mesh** is queried through the convex hull of its
+    vertices, by a numba GJK for primitive hand geometries (spheres, capsules,
+    cylinders, boxes) whose support function on the hull hill-climbs a
+    bounded-degree triangulation of the hull (warm-started from the previous
+    call's support vertex):
+
+    - ``0 < d_i < m``: the exact distance from ``G_i`` to the hull (GJK to
+      1e-9 m; spheres and capsules as points and segments, minus the radius).
+    - ``d_i == m``: the distance is ``>= m`` (a lower bound: an AABB test on
+      the hull, or GJK stopped as soon as its lower bound reached m).
+    - ``d_i <= 0``: ``G_i`` intersects the hull; the value is minus the
+      penetration depth, exact for a sphere or capsule (radius minus the
+      distance of its centre or segment to the hull, or for a sphere whose
+      centre is inside, minus the radius plus the centre's depth below the
+      hull's facet planes), coal's EPA on the hull (to its tolerance, 1e-6 m)
+      for boxes, cylinders and capsules whose segment is inside.  With
+      ``penetration=False`` those last ones get 0 instead (a witness of the
+      intersection, >= minus the depth), which skips EPA.
+
+    Other hand geometries (meshes, inflated primitives), and the rare GJK that
+    does not converge in 128 iterations, use coal's GJK/EPA on the hull
+    (exact, every distance).
 
     **A non-convex triangle mesh** (``trimesh.Trimesh``, ``(vertices, faces)``
     or a :class:`~handplanner.objects.GraspObject`) is queried by numba kernels
-    on an AABB tree of its triangles for primitive hand geometries (spheres,
-    capsules, cylinders, boxes).  With ``max_distance`` = m:
+    on an AABB tree of its triangles for primitive hand geometries:
 
     - ``0 < d_i < m``: the exact distance from ``G_i`` to the mesh surface
       (closed form for spheres, capsules and cylinders touched on their lateral
       surface; GJK to 1e-9 m for boxes and cylinder caps).
     - ``d_i == m``: the distance is ``>= m`` (a lower bound; the search stops
-      there).  ``max_distance=inf`` makes every value exact.
+      there).
     - ``d_i <= 0``: ``G_i`` touches or crosses the surface (the search stops at
       the first triangle that proves it: the value is a witness, not a
       penetration depth).
@@ -598,16 +694,24 @@ class HandObjectDistance:
     than ``max_distance``.
 
     **A coal geometry** (primitive, ``Convex`` or BVH) is queried with coal,
-    exactly, in one stage (a BVH knows no inside).
+    exactly, in one stage (a BVH knows no inside); ``max_distance`` is ignored.
+
+    Poses of the hand geometries come from a numba forward kinematics checked
+    against Pinocchio's at construction (Pinocchio's own placements otherwise).
 
     Args:
         hand: the hand.
         geometry: a mesh (see above) or a coal geometry.
         convex: whether the mesh is convex; ``None`` asks trimesh.
+        penetration: convex meshes only: compute the penetration depth of
+            intersecting boxes, cylinders and capsules (coal's EPA; default), or
+            report 0 for them.
     """
 
-    def __init__(self, hand: Hand, geometry, convex: bool | None = None) -> None:
+    def __init__(self, hand: Hand, geometry, convex: bool | None = None, penetration: bool = True) -> None:
         self.hand = hand
+        self.penetration = bool(penetration)
+        self._coal_status = 2 if self.penetration else 1  # statuses 1..this go to coal
         self._mesh_geometry: coal.CollisionGeometry | None = None
         self.hull_geometry: coal.CollisionGeometry | None = None
         self._n = n = len(hand.collision_model.geometryObjects)
@@ -617,6 +721,10 @@ class HandObjectDistance:
         self._res = coal.DistanceResult()
         self._out = np.empty(n)
         self._kernel = None
+        self._hull_kernel = None
+        self._kin = hand._geometry_kinematics()
+        self._Rs, self._cs = np.empty((n, 3, 3)), np.empty((n, 3))
+        self._setup_primitives()
         if isinstance(geometry, coal.CollisionGeometry):
             self.hull_geometry = geometry  # primitive, Convex or BVH: exact in one stage
             self.convex = True
@@ -625,35 +733,48 @@ class HandObjectDistance:
             verts, faces, is_convex, mesh = _mesh_arrays(geometry)
             self._verts, self._faces = verts, faces
             self.convex = bool(is_convex if convex is None else convex)
-            self.hull_geometry = _hull(verts)
-            tris = verts[faces]
-            bvh = _mk.build_bvh(tris.min(axis=1), tris.max(axis=1), tris.mean(axis=1), _mk.LEAF_SIZE)
-            self._bvh = bvh[:6]
-            self._tris = np.ascontiguousarray(tris[bvh[6]].reshape(-1, 9))
-            self._bounds = np.array([verts.min(axis=0), verts.max(axis=0)])
-            self._watertight = bool(mesh is not None and mesh.is_watertight and mesh.is_winding_consistent)
-            self._order = bvh[6]
-            self._fn7 = None
-            if self._watertight:  # pseudo-normals, original face order, for the inside test
-                self._fn7 = _mk.feature_normals(
-                    np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64),
-                    np.asarray(mesh.face_normals, float), np.asarray(mesh.face_angles, float),
-                    np.asarray(mesh.faces_unique_edges), len(mesh.edges_unique))
-                if mesh.volume < 0:  # inward winding: flip the normals
-                    self._fn7 = -self._fn7
-            if not self.convex:  # a convex mesh is exact through its coal hull (GJK, a few us)
-                self._setup_primitives()
+            hull = _bounded_hull(verts)
+            self.hull_geometry = hull.geometry
+            if self.convex:
+                self._hull = hull
+                self._hints = np.zeros(n, np.int64)  # support vertex of the last call, per geometry
+                self._hull_kernel = True
+            else:
+                self._kernel = True
+                self._setup_mesh(verts, faces, mesh)
         gm = pin.GeometryModel()
         for g in hand.collision_model.geometryObjects:
             gm.addGeometryObject(pin.GeometryObject(g))
         self._obj = gm.addGeometryObject(pin.GeometryObject("object", 0, 0, pin.SE3.Identity(), self.hull_geometry))
-        coal_pairs = range(n) if self._kernel is None else np.flatnonzero(self._kinds == _K_OTHER)
+        if self._kernel is None and self._hull_kernel is None:
+            coal_pairs = range(n)
+        else:
+            coal_pairs = np.flatnonzero(self._kinds == _K_OTHER)
         for i in coal_pairs:
             gm.addCollisionPair(pin.CollisionPair(int(i), self._obj))
         self._coal_pairs = [int(i) for i in coal_pairs]
         self.geometry_model = gm
         self.geometry_data = pin.GeometryData(gm)
         self._mesh_tf = coal.Transform3s()
+        self._identity_tf = coal.Transform3s()
+
+    def _setup_mesh(self, verts, faces, mesh) -> None:
+        """AABB tree of the triangles and, for a watertight mesh, pseudo-normals."""
+        tris = verts[faces]
+        bvh = _mk.build_bvh(tris.min(axis=1), tris.max(axis=1), tris.mean(axis=1), _mk.LEAF_SIZE)
+        self._bvh = bvh[:6]
+        self._tris = np.ascontiguousarray(tris[bvh[6]].reshape(-1, 9))
+        self._bounds = np.array([verts.min(axis=0), verts.max(axis=0)])
+        self._watertight = bool(mesh is not None and mesh.is_watertight and mesh.is_winding_consistent)
+        self._order = bvh[6]
+        self._fn7 = None
+        if self._watertight:  # pseudo-normals, original face order, for the inside test
+            self._fn7 = _mk.feature_normals(
+                np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64),
+                np.asarray(mesh.face_normals, float), np.asarray(mesh.face_angles, float),
+                np.asarray(mesh.faces_unique_edges), len(mesh.edges_unique))
+            if mesh.volume < 0:  # inward winding: flip the normals
+                self._fn7 = -self._fn7
 
     @property
     def mesh_geometry(self) -> coal.BVHModelOBBRSS | None:
@@ -688,7 +809,22 @@ class HandObjectDistance:
                 kinds[i] = _K_OTHER  # inflated primitives: left to coal
         self._kinds, self._prms, self._seg_local, self._rhos = kinds, prms, seg_local, rhos
         self._prim = kinds != _K_OTHER
-        self._kernel = True
+
+    def _poses(self, q: np.ndarray, transform_hand_to_object: pin.SE3):
+        """Rotation (n, 3, 3) and origin (n, 3) of every hand geometry in the object
+        frame, and the segments (n, 6) of their enclosing capsules."""
+        Rho, pho = transform_hand_to_object.rotation, transform_hand_to_object.translation
+        Rs, cs = self._Rs, self._cs
+        if self._kin is not None:
+            _fk_geometries(q, *self._kin, Rho, pho, Rs, cs)
+        else:
+            hand, gd = self.hand, self.geometry_data
+            pin.forwardKinematics(hand.model, hand.data, q)
+            pin.updateGeometryPlacements(hand.model, hand.data, self.geometry_model, gd)
+            M = np.array([m.homogeneous for m in gd.oMg[: self._n]])
+            Rs[:] = np.einsum("ij,gjk->gik", Rho, M[:, :3, :3])
+            cs[:] = M[:, :3, 3] @ Rho.T + pho
+        return Rs, cs, _capsule_segments(Rs, cs, self._seg_local)
 
     def compute(self, q, transform_hand_to_object: pin.SE3, max_distance: float = math.inf) -> np.ndarray:
         """Distance (m) from each collision geometry (order of
@@ -696,22 +832,27 @@ class HandObjectDistance:
         hand = self.hand
         q = hand._as_q(q)
         gd = self.geometry_data
-        pin.forwardKinematics(hand.model, hand.data, q)
-        pin.updateGeometryPlacements(hand.model, hand.data, self.geometry_model, gd)
-        transform_object_to_hand = transform_hand_to_object.inverse()
         out = self._out
+        if self._hull_kernel is not None:
+            Rs, cs, seg = self._poses(q, transform_hand_to_object)
+            h = self._hull
+            status = _links_hull_distance(self._kinds, Rs, cs, self._prms, seg, self._rhos, float(max_distance),
+                                          h.points, h.adj_start, h.adj, h.seeds, h.planes, h.plane_clusters,
+                                          h.bmin, h.bmax, self._hints, out)
+            for i in np.flatnonzero((status > 0) & (status <= self._coal_status)):  # coal, see _links_hull_distance
+                out[i] = self._coal_hull_distance(int(i), Rs[i], cs[i])
+            return out.copy()
         if self._kernel is not None:
-            M = np.array([m.homogeneous for m in gd.oMg[: self._n]])
-            Rho, pho = transform_hand_to_object.rotation, transform_hand_to_object.translation
-            Rs = np.ascontiguousarray(np.einsum("ij,gjk->gik", Rho, M[:, :3, :3]))
-            cs = M[:, :3, 3] @ Rho.T + pho
-            seg = np.einsum("gij,gsj->gsi", Rs, self._seg_local) + cs[:, None, :]
+            Rs, cs, seg = self._poses(q, transform_hand_to_object)
             limit = np.full(self._n, float(max_distance))
-            out[:] = _links_mesh_distance(self._kinds, Rs, cs, self._prms, np.ascontiguousarray(seg.reshape(-1, 6)),
+            out[:] = _links_mesh_distance(self._kinds, Rs, cs, self._prms, seg,
                                           self._rhos, self._prim, limit, self._tris, *self._bvh)
             if self._watertight:
                 self._inside(out, Rs, cs, seg, max_distance)
         if self._coal_pairs:
+            transform_object_to_hand = transform_hand_to_object.inverse()
+            pin.forwardKinematics(hand.model, hand.data, q)
+            pin.updateGeometryPlacements(hand.model, hand.data, self.geometry_model, gd)
             gd.oMg[self._obj] = transform_object_to_hand
             pin.computeDistances(self.geometry_model, gd)
             for k, i in enumerate(self._coal_pairs):
@@ -721,6 +862,13 @@ class HandObjectDistance:
                     if out[i] < max_distance:
                         out[i] = self._coal_distance(i, self.mesh_geometry, transform_object_to_hand)
         return out.copy()
+
+    def _coal_hull_distance(self, i: int, R: np.ndarray, c: np.ndarray) -> float:
+        """coal's distance (GJK/EPA) from geometry i, posed (R, c) in the object
+        frame, to the hull."""
+        self._res.clear()
+        g = self.hand.collision_model.geometryObjects[i].geometry
+        return coal.distance(g, coal.Transform3s(R, c), self.hull_geometry, self._identity_tf, self._req, self._res)
 
     def _inside_mask(self, points: np.ndarray) -> np.ndarray:
         """Whether each point is inside the (watertight) mesh."""
@@ -794,13 +942,344 @@ def _bvh(verts: np.ndarray, faces: np.ndarray) -> coal.BVHModelOBBRSS:
     return bvh
 
 
-def _hull(verts: np.ndarray) -> coal.CollisionGeometry:
-    pts = coal.StdVec_Vec3s()
-    pts.extend(list(verts))
-    try:  # with its triangles, GJK's support function hill-climbs over neighbours
-        return coal.Convex.convexHull(pts, True, None)
-    except RuntimeError:  # coal caps a vertex's neighbour count (e.g. fan-triangulated caps)
-        return coal.Convex.convexHull(pts, False, None)
+@dataclass(frozen=True)
+class _Hull:
+    """Convex hull of a point set: its vertices, a triangulation of its boundary
+    in which no vertex has more than O(log n) neighbours per facet (big planar
+    facets, such as a cylinder's caps, are split hierarchically rather than as a
+    fan), the vertex adjacency of that triangulation (CSR), the facet planes
+    ``n . x <= b`` (rows ``n, b``), the bounding box and the coal ``Convex``."""
+
+    points: np.ndarray
+    triangles: np.ndarray
+    adj_start: np.ndarray
+    adj: np.ndarray
+    seeds: np.ndarray
+    planes: np.ndarray
+    plane_clusters: tuple
+    bmin: np.ndarray
+    bmax: np.ndarray
+    geometry: coal.CollisionGeometry
+
+
+_N_SEEDS = 64
+
+
+def _bounded_hull(verts: np.ndarray) -> _Hull:
+    """Hull of ``verts`` whose support function can hill-climb (see :class:`_Hull`).
+
+    Hill-climbing over the vertex graph of a triangulated convex surface finds
+    the maximum of any linear function: the graph holds every edge of the
+    polytope (a planar triangle cannot bend over one), and at a vertex that is
+    not a maximiser some polytope edge increases the function strictly.  Chords
+    inside a facet only add shortcuts.
+    """
+    from scipy.spatial import ConvexHull
+
+    h = ConvexHull(np.asarray(verts, float))
+    used = np.unique(h.simplices)
+    remap = np.full(len(verts), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    pts = np.ascontiguousarray(np.asarray(verts, float)[used])
+    simp = remap[h.simplices]
+    eq = h.equations
+    a, b, c = pts[simp[:, 0]], pts[simp[:, 1]], pts[simp[:, 2]]
+    flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), eq[:, :3]) < 0.0
+    simp[flip] = simp[flip][:, [0, 2, 1]]  # outward winding
+    # qhull's triangulated output gives the triangles of one merged facet one hyperplane
+    planes, group = np.unique(eq, axis=0, return_inverse=True)
+    group = group.ravel()
+    order = np.argsort(group, kind="stable")
+    bounds = np.searchsorted(group[order], np.arange(len(planes) + 1))
+    tris = []
+    for f in range(len(planes)):
+        grp = simp[order[bounds[f]:bounds[f + 1]]]
+        cyc = _facet_cycle(grp) if len(grp) >= 3 else None
+        if cyc is None:
+            tris.extend(grp.tolist())
+            continue
+        stack = [(0, len(cyc) - 1)]  # fan-free triangulation: split each arc at its middle
+        while stack:
+            i, j = stack.pop()
+            if j - i >= 2:
+                mid = (i + j) // 2
+                tris.append((cyc[i], cyc[mid], cyc[j]))
+                stack.append((i, mid))
+                stack.append((mid, j))
+    tris = np.array(tris, np.int64).reshape(-1, 3)
+    e = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
+    e = np.unique(np.concatenate([e, e[:, ::-1]]), axis=0)  # sorted by first vertex
+    adj_start = np.searchsorted(e[:, 0], np.arange(len(pts) + 1)).astype(np.int64)
+    adj = np.ascontiguousarray(e[:, 1], dtype=np.int64)
+    pv = coal.StdVec_Vec3s()
+    pv.extend(list(pts))
+    try:  # with neighbour lists, coal's GJK/EPA support hill-climbs too
+        if np.max(np.diff(adj_start)) >= 255:  # coal's cap on a vertex's neighbour count
+            raise RuntimeError
+        tv = coal.StdVec_Triangle()
+        tv.extend([coal.Triangle(int(i), int(j), int(k)) for i, j, k in tris])
+        geometry = coal.Convex(pv, tv)
+    except RuntimeError:
+        geometry = coal.Convex.convexHull(pv, False, None)
+    nb = np.ascontiguousarray(np.column_stack([planes[:, :3], -planes[:, 3]]))
+    # seeds: supports of _N_SEEDS directions spread over the sphere (Fibonacci lattice)
+    k = np.arange(_N_SEEDS) + 0.5
+    z = 1.0 - 2.0 * k / _N_SEEDS
+    phi = np.pi * (1.0 + 5.0 ** 0.5) * k
+    dirs = np.column_stack([np.sqrt(1.0 - z * z) * np.cos(phi), np.sqrt(1.0 - z * z) * np.sin(phi), z])
+    seeds = np.unique(np.argmax(pts @ dirs.T, axis=0)).astype(np.int64)
+    # facet planes clustered by the nearest of those directions, for _inner_depth
+    centre = pts.mean(axis=0)
+    cl = np.argmax(nb[:, :3] @ dirs.T, axis=1)
+    order = np.argsort(cl, kind="stable")
+    nb, cl = np.ascontiguousarray(nb[order]), cl[order]
+    start = np.searchsorted(cl, np.arange(_N_SEEDS + 1)).astype(np.int64)
+    eps = np.zeros(_N_SEEDS)
+    minb = np.full(_N_SEEDS, np.inf)
+    b0 = nb[:, 3] - nb[:, :3] @ centre  # distance from the centre to each plane
+    for k in range(_N_SEEDS):
+        if start[k + 1] > start[k]:
+            eps[k] = np.max(np.linalg.norm(nb[start[k]:start[k + 1], :3] - dirs[k], axis=1)) * (1 + 1e-12) + 1e-15
+            minb[k] = np.min(b0[start[k]:start[k + 1]])
+    clusters = (centre, np.ascontiguousarray(dirs), start, eps, minb)
+    return _Hull(pts, tris, adj_start, adj, seeds, nb, clusters, pts.min(axis=0), pts.max(axis=0), geometry)
+
+
+def _facet_cycle(grp: np.ndarray) -> list[int] | None:
+    """Boundary of a facet made of the outward-wound triangles ``grp``, as one
+    vertex cycle, or None if it is not a single simple loop."""
+    edges: dict[tuple[int, int], None] = {}
+    for t in grp.tolist():
+        for k in range(3):
+            u, v = t[k], t[(k + 1) % 3]
+            if (v, u) in edges:
+                del edges[(v, u)]
+            else:
+                edges[(u, v)] = None
+    nxt: dict[int, int] = {}
+    for u, v in edges:
+        if u in nxt:
+            return None
+        nxt[u] = v
+    if not nxt:
+        return None
+    start = next(iter(nxt))
+    cyc = [start]
+    while True:
+        v = nxt.get(cyc[-1])
+        if v is None:
+            return None
+        if v == start:
+            break
+        cyc.append(v)
+        if len(cyc) > len(nxt):
+            return None
+    return cyc if len(cyc) == len(nxt) else None
+
+
+# ------------------------------------------------- forward kinematics in numba
+@njit(cache=True)
+def _fk_geometries(q, jparent, jtype, jaxis, jR, jp, jq, jmult, joff, gjoint, gR, gp, Rho, pho, Rs, cs):
+    """Poses (Rs, cs) of the collision geometries in the frame where the hand's
+    root frame is at (Rho, pho); arrays from :meth:`Hand._geometry_kinematics`."""
+    nj = jparent.shape[0]
+    oR = np.empty((nj, 3, 3))
+    op = np.empty((nj, 3))
+    oR[0] = Rho
+    op[0] = pho
+    A = np.empty((3, 3))
+    M = np.empty((3, 3))
+    for j in range(1, nj):
+        P = oR[jparent[j]]
+        pp = op[jparent[j]]
+        for r in range(3):
+            for k in range(3):
+                A[r, k] = P[r, 0] * jR[j, 0, k] + P[r, 1] * jR[j, 1, k] + P[r, 2] * jR[j, 2, k]
+            op[j, r] = pp[r] + P[r, 0] * jp[j, 0] + P[r, 1] * jp[j, 1] + P[r, 2] * jp[j, 2]
+        th = jmult[j] * q[jq[j]] + joff[j]
+        ux, uy, uz = jaxis[j, 0], jaxis[j, 1], jaxis[j, 2]
+        if jtype[j] == 1:  # Rodrigues
+            s, co = math.sin(th), math.cos(th)
+            t = 1.0 - co
+            M[0, 0], M[0, 1], M[0, 2] = co + t * ux * ux, t * ux * uy - s * uz, t * ux * uz + s * uy
+            M[1, 0], M[1, 1], M[1, 2] = t * ux * uy + s * uz, co + t * uy * uy, t * uy * uz - s * ux
+            M[2, 0], M[2, 1], M[2, 2] = t * ux * uz - s * uy, t * uy * uz + s * ux, co + t * uz * uz
+            for r in range(3):
+                for k in range(3):
+                    oR[j, r, k] = A[r, 0] * M[0, k] + A[r, 1] * M[1, k] + A[r, 2] * M[2, k]
+        else:  # prismatic
+            for r in range(3):
+                op[j, r] += th * (A[r, 0] * ux + A[r, 1] * uy + A[r, 2] * uz)
+                for k in range(3):
+                    oR[j, r, k] = A[r, k]
+    for g in range(gjoint.shape[0]):
+        P = oR[gjoint[g]]
+        pp = op[gjoint[g]]
+        for r in range(3):
+            for k in range(3):
+                Rs[g, r, k] = P[r, 0] * gR[g, 0, k] + P[r, 1] * gR[g, 1, k] + P[r, 2] * gR[g, 2, k]
+            cs[g, r] = pp[r] + P[r, 0] * gp[g, 0] + P[r, 1] * gp[g, 1] + P[r, 2] * gp[g, 2]
+
+
+@njit(cache=True)
+def _capsule_segments(Rs, cs, seg_local):
+    """End points (n, 6) of the enclosing capsules' segments, posed by (Rs, cs)."""
+    n = Rs.shape[0]
+    seg = np.empty((n, 6))
+    for g in range(n):
+        for e in range(2):
+            for r in range(3):
+                seg[g, 3 * e + r] = (cs[g, r] + Rs[g, r, 0] * seg_local[g, e, 0] + Rs[g, r, 1] * seg_local[g, e, 1]
+                                     + Rs[g, r, 2] * seg_local[g, e, 2])
+    return seg
+
+
+# ------------------------------------------------- hand geometry vs convex hull
+@njit(cache=True, inline="always")
+def _hull_support(P, adj_start, adj, seeds, h, dx, dy, dz):
+    """Index of a vertex of the hull maximising d . x: steepest ascent over the
+    vertex graph (exact: see :func:`_bounded_hull`), from the best of vertex h
+    and the seed vertices (the supports of a fixed set of directions, so that
+    a turn of d costs a few steps, not a walk across the hull)."""
+    best = P[h, 0] * dx + P[h, 1] * dy + P[h, 2] * dz
+    for k in range(seeds.shape[0]):
+        j = seeds[k]
+        s = P[j, 0] * dx + P[j, 1] * dy + P[j, 2] * dz
+        if s > best:
+            best = s
+            h = j
+    while True:
+        nb = h
+        for k in range(adj_start[h], adj_start[h + 1]):
+            j = adj[k]
+            s = P[j, 0] * dx + P[j, 1] * dy + P[j, 2] * dz
+            if s > best:
+                best = s
+                nb = j
+        if nb == h:
+            return h
+        h = nb
+
+
+@njit(cache=True, inline="always")
+def _core_support(kind, R, c, prm, sg, dx, dy, dz):
+    """Support point in direction d of the primitive (box, cylinder) or of its
+    core (sphere: the centre; capsule: the segment sg)."""
+    if kind == _K_SPHERE:
+        return c[0], c[1], c[2]
+    if kind == _K_CAPSULE:
+        if (sg[3] - sg[0]) * dx + (sg[4] - sg[1]) * dy + (sg[5] - sg[2]) * dz >= 0.0:
+            return sg[3], sg[4], sg[5]
+        return sg[0], sg[1], sg[2]
+    return _support(kind, R, c, prm, dx, dy, dz)
+
+
+@njit(cache=True)
+def _gjk_hull(kind, R, c, prm, sg, best, P, adj_start, adj, seeds, hints, g, Y, t9):
+    """GJK distance from the primitive (or its core, see _core_support) to the
+    hull, to _GJK_TOL; 0 if they intersect; a value >= best (a lower bound) as
+    soon as the distance is known to be >= best; -1 if GJK did not converge in
+    _GJK_MAX_ITER iterations.  hints[g]: the hull's support vertex, updated."""
+    h = hints[g]
+    vx, vy, vz = c[0] - P[h, 0], c[1] - P[h, 1], c[2] - P[h, 2]
+    n = 0
+    lb = 0.0
+    for _it in range(_GJK_MAX_ITER):
+        vv = vx * vx + vy * vy + vz * vz
+        if vv <= 1e-28:
+            hints[g] = h
+            return 0.0
+        px, py, pz = _core_support(kind, R, c, prm, sg, -vx, -vy, -vz)
+        h = _hull_support(P, adj_start, adj, seeds, h, vx, vy, vz)
+        wx, wy, wz = px - P[h, 0], py - P[h, 1], pz - P[h, 2]
+        vw = vx * wx + vy * wy + vz * wz
+        nv = math.sqrt(vv)
+        lb = max(lb, vw / nv)  # the distance is >= v.w / |v| for every iterate
+        if lb >= best:
+            hints[g] = h
+            return lb  # lower bound already >= best
+        if nv - lb <= _GJK_TOL:
+            hints[g] = h
+            return nv
+        Y[n, 0], Y[n, 1], Y[n, 2] = wx, wy, wz
+        n, vx, vy, vz = _simplex_closest(Y, n + 1, t9)
+        if n == 4:
+            hints[g] = h
+            return 0.0
+    hints[g] = h
+    return -1.0
+
+
+@njit(cache=True)
+def _inner_depth(planes, centre, dirs, cstart, ceps, cminb, c):
+    """min over the facet planes of b - n . c (for c inside the hull: its
+    distance to the boundary).  The planes are grouped by the nearest
+    direction d_k to their normal, |n - d_k| <= eps_k; with u = c - centre,
+    b - n . c >= min_k(b - n . centre) - d_k . u - eps_k |u| bounds a whole group,
+    so groups are scanned in the order of that bound until it passes the best."""
+    ux, uy, uz = c[0] - centre[0], c[1] - centre[1], c[2] - centre[2]
+    nu = math.sqrt(ux * ux + uy * uy + uz * uz)
+    m = dirs.shape[0]
+    lb = np.empty(m)
+    for k in range(m):
+        lb[k] = cminb[k] - (dirs[k, 0] * ux + dirs[k, 1] * uy + dirs[k, 2] * uz) - ceps[k] * nu
+    best = np.inf
+    for k in np.argsort(lb):
+        if lb[k] >= best:
+            break
+        for f in range(cstart[k], cstart[k + 1]):
+            best = min(best, planes[f, 3] - planes[f, 0] * c[0] - planes[f, 1] * c[1] - planes[f, 2] * c[2])
+    return best
+
+
+@njit(cache=True)
+def _links_hull_distance(kinds, Rs, cs, prms, seg, rhos, limit, P, adj_start, adj, seeds, planes, clusters,
+                         bmin, bmax, hints, out):
+    """Distance of each primitive to the convex hull into ``out``: exact when
+    below ``limit``, else ``limit`` (the distance is >= limit); minus the
+    penetration depth for an intersecting sphere.  Returns a status per
+    geometry: 1 where the caller must ask coal (a GJK that did not converge, or
+    a non-primitive geometry), 2 for an intersecting box, cylinder or capsule
+    core (out = 0: coal's EPA gives the depth), else 0."""
+    n = kinds.shape[0]
+    status = np.zeros(n, np.int64)
+    Y = np.empty((4, 3))
+    t9 = np.empty(9)
+    centre, dirs, cstart, ceps, cminb = clusters
+    for g in range(n):
+        kind = kinds[g]
+        if kind == _K_OTHER:
+            status[g] = 1
+            continue
+        R = Rs[g]
+        c = cs[g]
+        prm = prms[g]
+        sg = seg[g]
+        rho = rhos[g]
+        ax, ay, az, bx, by, bz = sg[0], sg[1], sg[2], sg[3], sg[4], sg[5]
+        sx, sy, sz = bx - ax, by - ay, bz - az
+        lb = _node_bound(bmin, bmax, min(ax, bx) - rho, min(ay, by) - rho, min(az, bz) - rho,
+                         max(ax, bx) + rho, max(ay, by) + rho, max(az, bz) + rho,
+                         ax, ay, az, sx, sy, sz, sx * sx + sy * sy + sz * sz, rho)
+        if kind == _K_BOX:
+            lb = max(lb, _obb_aabb_gap(R, c, prm, bmin, bmax))
+        if lb >= limit:
+            out[g] = limit
+            continue
+        core = kind == _K_SPHERE or kind == _K_CAPSULE
+        r = rho if core else 0.0
+        d = _gjk_hull(kind, R, c, prm, sg, limit + r, P, adj_start, adj, seeds, hints, g, Y, t9)
+        if d < 0.0:  # GJK did not converge: coal decides
+            status[g] = 1
+        elif d > 0.0:
+            out[g] = min(d - r, limit)
+        elif kind == _K_SPHERE:  # centre inside: depth below the facet planes
+            out[g] = -(r + max(_inner_depth(planes, centre, dirs, cstart, ceps, cminb, c), 0.0))
+        else:
+            out[g] = 0.0
+            status[g] = 2
+    return status
+
 
 # ------------------------------------------------- hand geometry vs triangle mesh
 # Exact distance from a primitive hand geometry (sphere, capsule, cylinder, box) to a

@@ -32,7 +32,7 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from .closing import close_fingers, closing_range, hand_pose
+from .closing import close_fingers, closing_range, finger_geometries, hand_pose
 from .contacts import Contacts
 from .errors import HandplannerError, InputError
 from .grasp import Grasp
@@ -50,6 +50,9 @@ MIN_TRANSLATION = 0.01
 MIN_ROTATION = math.radians(15)
 #: ... or their joint values differ by this much (max over joints) [rad].
 MIN_JOINT_DISTANCE = 0.25
+#: Least QM_BF of a returned grasp: force closure that resists less than 0.1 %
+#: of a unit disturbance is numerically marginal and of no practical use.
+MIN_QUALITY = 1e-3
 #: Precision preshapes (contacts on fingertips only).
 PRECISION = ("pinch", "precision4", "open")
 #: Depth of the grasp centre before the object centre, in object sizes.
@@ -100,8 +103,8 @@ class _Problem:
         self.mu = mu
         self.ows = ObjectWrenchSpace.from_mesh(obj, mu=0.5, mass=obj.mass)
         self.distance = hand.object_distance(obj)
+        self.geom_finger, self.geom_tip, self.geom_tip_side = finger_geometries(hand)
         self.preshapes = {n: hand.preshape(n) for n in preshapes}
-        self.centres_min = {n: _grasp_centre(hand, ps) for n, ps in self.preshapes.items()}
         self.abduction = [
             next((j for j in f.joints if "abduction" in j), None) for f in hand.fingers
         ]
@@ -109,17 +112,18 @@ class _Problem:
         self.extents = np.asarray(obj.extents, float)
         self.com = np.asarray(obj.center_of_mass, float)
         self.size = float(np.linalg.norm(self.extents))
-        self.centres = {n: self.centre(n) for n in self.preshapes}
+        self.centres = {n: self._centre_table(n) for n in self.preshapes}
 
-    # posture vector: [d (3), roll, x offset (3), depth, abduction offsets (n_fingers)]
-    def random_posture(self, rng: np.random.Generator, directions: np.ndarray) -> np.ndarray:
+    # posture vector: [d (3), roll, x offset (3), depth, aperture, abduction offsets (n_fingers)]
+    def random_posture(self, rng: np.random.Generator, directions: np.ndarray, name: str) -> np.ndarray:
         d = directions[rng.integers(len(directions))] + 0.15 * rng.normal(size=3)
         d /= np.linalg.norm(d)
         roll = rng.uniform(-math.pi, math.pi)
         offset = rng.normal(size=3) * 0.1 * self.extents
         depth = rng.uniform(*DEPTH_RANGE) * float(np.max(self.extents))
+        aperture = self.centres[name][2] + 0.15 * rng.normal()
         abd = rng.normal(size=len(self.hand.fingers)) * 0.15
-        return np.concatenate([d, [roll], offset, [depth], abd])
+        return np.concatenate([d, [roll], offset, [depth, aperture], abd])
 
     def perturb(self, x: np.ndarray, rng: np.random.Generator, step: float) -> np.ndarray:
         y = x.copy()
@@ -128,7 +132,8 @@ class _Problem:
         y[3] += step * 0.5 * rng.normal()
         y[4:7] += step * 0.1 * self.extents * rng.normal(size=3)
         y[7] += step * 0.1 * float(np.min(self.extents)) * rng.normal()
-        y[8:] += step * 0.15 * rng.normal(size=len(y) - 8)
+        y[8] += step * 0.08 * rng.normal()
+        y[9:] += step * 0.15 * rng.normal(size=len(y) - 9)
         return y
 
     def preshape_for(self, name: str, x: np.ndarray) -> Preshape:
@@ -142,7 +147,7 @@ class _Problem:
             start = dict(ps.start)
             for k, j in enumerate(self.abduction):
                 if j is not None:
-                    v = float(start.get(j, 0.0)) + scale * float(x[8 + k])
+                    v = float(start.get(j, 0.0)) + scale * float(x[9 + k])
                     start[j] = min(max(v, hand.lower[j]), hand.upper[j])
             shaped = Preshape(name=ps.name, start=start, closing=ps.closing, hand=hand)
             if not hand.self_collision(shaped.q()):
@@ -150,34 +155,46 @@ class _Problem:
             scale *= 0.5
         return ps
 
-    def centre(self, name: str) -> np.ndarray:
-        """Hand-frame point to put at the object's centre: where the moving
-        fingertips, closing, first come within the object's half size (plus a
-        tip radius) of their mean, i.e. where they would meet its surface."""
+    def _centre_table(self, name: str) -> tuple[np.ndarray, np.ndarray, float]:
+        """Mean of the moving fingertips (hand frame) along the closing motion,
+        and the prior aperture: the fraction of the motion at which they first
+        come within the object's half size (plus a tip radius) of their mean,
+        i.e. where they would meet its surface."""
         hand, ps = self.hand, self.preshapes[name]
         moving = [i for i, f in enumerate(hand.fingers) if any(ps.closing[j] for j in f.joints)]
         half = 0.5 * float(np.median(self.extents)) + max(f.tip_radius for f in hand.fingers)
-        for t in np.linspace(0.0, closing_range(hand, ps), 40):
+        ts = np.linspace(0.0, closing_range(hand, ps), 41)
+        means = np.empty((len(ts), 3))
+        prior = None
+        for k, t in enumerate(ts):
             tips = hand.fingertip_positions(ps.q_at(float(t)))[moving]
-            mean = tips.mean(axis=0)
-            if float(np.max(np.linalg.norm(tips - mean, axis=1))) <= half:
-                return mean
-        return self.centres_min[name]
+            means[k] = tips.mean(axis=0)
+            if prior is None and float(np.max(np.linalg.norm(tips - means[k], axis=1))) <= half:
+                prior = k / (len(ts) - 1)
+        return means, np.linspace(0.0, 1.0, len(ts)), 0.5 if prior is None else prior
+
+    def centre(self, name: str, aperture: float) -> np.ndarray:
+        """Hand-frame point put on the target: the fingertips' mean at
+        ``aperture`` (0..1) of the closing motion."""
+        means, grid, _ = self.centres[name]
+        a = min(max(float(aperture), 0.0), 1.0)
+        return np.array([np.interp(a, grid, means[:, i]) for i in range(3)])
 
     def pose(self, name: str, x: np.ndarray) -> pin.SE3:
         d = x[:3] / np.linalg.norm(x[:3])
         target = self.com + x[4:7] - x[7] * d
         T = hand_pose(d, float(x[3]), np.zeros(3), self.hand.approach)
         # the preshape's grasp centre lands on the target point
-        return pin.SE3(T.rotation, target - T.rotation @ self.centres[name])
+        return pin.SE3(T.rotation, target - T.rotation @ self.centre(name, x[8]))
 
     def evaluate(self, name: str, x: np.ndarray) -> Candidate:
         hand, obj = self.hand, self.obj
         ps = self.preshape_for(name, x)
         T = self.pose(name, x)
-        # the open preshape must not already collide
+        # the open preshape must not touch the object anywhere (on a non-convex
+        # mesh a negative distance is a witness of contact, not a depth)
         d0 = self.distance.compute(ps.q(), T, max_distance=0.005)
-        if np.min(d0) < -MAX_PENETRATION:
+        if np.min(d0) <= 0.0:
             return Candidate(x, name, -10.0 + float(np.min(d0)), False, "preshape collides")
         closure = close_fingers(hand, obj, ps, T, self.mu, distance=self.distance)
         if closure.link_contacts:
@@ -186,14 +203,20 @@ class _Problem:
         if closure.contacts is None or len(closure.touching) < 2:
             # steer toward touching: minus the summed gaps
             return Candidate(x, name, -5.0 - sum(closure.gaps.values()), False, "fewer than two contacts")
+        # links other than the touching fingertips (whose depth the closing
+        # measured exactly) must not touch the object at all
         d = self.distance.compute(closure.q, T, max_distance=0.005)
-        if np.min(d) < -MAX_PENETRATION:
-            return Candidate(x, name, -4.0 + float(np.min(d)), False, "a link penetrates the object")
+        touching = {k for k, f in enumerate(hand.fingers) if f.name in closure.touching}
+        free = ~(np.isin(self.geom_finger, list(touching)) & self.geom_tip_side | self.geom_tip & np.isin(self.geom_finger, list(touching)))
+        if np.any(d[free] <= 0.0):
+            return Candidate(x, name, -4.0 + float(np.min(d[free])), False, "a link penetrates the object")
         if hand.self_collision(closure.q):
             return Candidate(x, name, -4.0, False, "self-collision")
         q_bf = qm_bf(closure.contacts, self.ows, tol=1e-4)
         if not q_bf.force_closure:
             return Candidate(x, name, -3.0 + q_bf.value, False, "not force closure")
+        if q_bf.lower < MIN_QUALITY:
+            return Candidate(x, name, q_bf.lower - MIN_QUALITY, False, "marginal force closure")
         grasp = Grasp(
             object_name=obj.name,
             hand_name=hand.name,
@@ -338,13 +361,17 @@ def plan(
             if result.time_to_first is None:
                 result.time_to_first = time.perf_counter() - t0
             c.grasp.stats = {"evaluation": evaluated, "time": time.perf_counter() - t0}
-            if _distinct(c.grasp, found):
-                found.append(c.grasp)
-            else:  # keep the better of two near-duplicates
-                for i, g in enumerate(found):
-                    if not _distinct(c.grasp, [g]) and c.grasp.quality > g.quality:
-                        found[i] = c.grasp
-                        break
+            found.append(c.grasp)
+
+    def select() -> list[Grasp]:
+        """The best distinct grasps, greedily by quality."""
+        chosen: list[Grasp] = []
+        for g in sorted(found, key=lambda g: -g.quality):
+            if _distinct(g, chosen):
+                chosen.append(g)
+                if len(chosen) >= int(n):
+                    break
+        return chosen
 
     names = list(preshapes)
     starts_per_round = 24
@@ -355,7 +382,7 @@ def plan(
             if out_of_time():
                 break
             name = names[rng.integers(len(names))]
-            c = problem.evaluate(name, problem.random_posture(rng, directions))
+            c = problem.evaluate(name, problem.random_posture(rng, directions, name))
             record(c)
             batch.append(c)
         pool.extend(batch)
@@ -380,14 +407,13 @@ def plan(
                 {
                     "evaluated": evaluated,
                     "valid": result.valid,
-                    "distinct": len(found),
+                    "distinct": len(select()),
                     "best": max((g.quality for g in found), default=float("nan")),
                     "elapsed": time.perf_counter() - t0,
                 }
             )
 
-    found.sort(key=lambda g: -g.quality)
-    for g in found[: int(n)]:
+    for g in select():
         result.append(problem.finalise(g, exact_hull))
     result.sort(key=lambda g: -g.quality)
     result.evaluated = evaluated

@@ -351,3 +351,152 @@ def test_fast_path_kernels_against_coal_primitives():
                 assert d == pytest.approx(ref, abs=2e-6)
             else:
                 assert d <= 1e-6
+
+
+# ------------------------------------------- hand-object distance, convex path
+def _convex_meshes():
+    import trimesh
+
+    return {
+        "cylinder": trimesh.creation.cylinder(radius=0.04, height=0.15, sections=400),  # big planar caps
+        "uv-sphere": trimesh.creation.uv_sphere(radius=0.05, count=[24, 24]),
+        "box": trimesh.creation.box([0.05, 0.08, 0.1]),
+    }
+
+
+def _coal_hull_reference(hand, q, transform_object_to_hand, mesh):
+    """coal's distance from every collision geometry to the hull of the mesh's
+    vertices, built by coal itself (no neighbour lists: brute-force support)."""
+    pts = coal.StdVec_Vec3s()
+    pts.extend(list(np.asarray(mesh.vertices, float)))
+    hull = coal.Convex.convexHull(pts, False, None)
+    gd = pin.GeometryData(hand.collision_model)
+    pin.updateGeometryPlacements(hand.model, hand.data, hand.collision_model, gd, q)
+    tf_o = coal.Transform3s(transform_object_to_hand.rotation, transform_object_to_hand.translation)
+    exact, dflt = coal.DistanceRequest(), coal.DistanceRequest()
+    exact.gjk_tolerance = 1e-11  # separated: GJK far tighter than the fast path's 1e-9
+    out = []
+    for i, g in enumerate(hand.collision_model.geometryObjects):
+        tf = coal.Transform3s(gd.oMg[i].rotation, gd.oMg[i].translation)
+        d = coal.distance(g.geometry, tf, hull, tf_o, exact, coal.DistanceResult())
+        if d <= 0.0:  # penetration: EPA at coal's default tolerance
+            d = coal.distance(g.geometry, tf, hull, tf_o, dflt, coal.DistanceResult())
+        out.append(d)
+    return np.array(out)
+
+
+def test_geometry_kinematics_match_pinocchio(hand):
+    """The numba forward kinematics of the collision geometries against Pinocchio."""
+    from handplanner import hand as H
+
+    kin = hand._geometry_kinematics()
+    assert kin is not None
+    rng = np.random.default_rng(11)
+    n = len(hand.collision_model.geometryObjects)
+    gd = pin.GeometryData(hand.collision_model)
+    for _ in range(10):
+        q = _random_q(hand, rng)
+        T = pin.SE3(pin.rpy.rpyToMatrix(*rng.uniform(-np.pi, np.pi, 3)), rng.normal(0, 0.1, 3))
+        Rs, cs = np.empty((n, 3, 3)), np.empty((n, 3))
+        H._fk_geometries(q, *kin, T.rotation, T.translation, Rs, cs)
+        pin.updateGeometryPlacements(hand.model, hand.data, hand.collision_model, gd, q)
+        for i in range(n):
+            M = T * gd.oMg[i]
+            np.testing.assert_allclose(Rs[i], M.rotation, atol=1e-12)
+            np.testing.assert_allclose(cs[i], M.translation, atol=1e-12)
+
+
+@pytest.mark.parametrize("mesh_name", ["cylinder", "uv-sphere", "box"])
+def test_bounded_hull(mesh_name):
+    """The hull's triangulation: closed, convex, the hull's volume, coal's vertex
+    cap respected; hill-climbing support equals the brute-force maximum."""
+    import trimesh
+
+    from handplanner import hand as H
+
+    mesh = _convex_meshes()[mesh_name]
+    h = H._bounded_hull(np.asarray(mesh.vertices, float))
+    tm = trimesh.Trimesh(h.points, h.triangles, process=False)
+    assert tm.is_watertight and tm.is_winding_consistent and tm.volume > 0
+    assert tm.volume == pytest.approx(mesh.convex_hull.volume, rel=1e-9)
+    assert np.max(np.diff(h.adj_start)) < 255
+    assert h.geometry.neighbors is not None  # coal's support hill-climbs too
+    np.testing.assert_array_less(h.points @ h.planes[:, :3].T - h.planes[:, 3], 1e-12)  # all points inside
+    rng = np.random.default_rng(5)
+    for start in rng.integers(0, len(h.points), 200):
+        d = rng.normal(size=3)
+        if rng.random() < 0.3:
+            d = np.round(d)  # axis-aligned and diagonal directions: ties
+            if not d.any():
+                continue
+        i = H._hull_support(h.points, h.adj_start, h.adj, h.seeds, int(start), *d)
+        assert h.points[i] @ d >= np.max(h.points @ d) - 1e-15
+        j = H._hull_support(h.points, h.adj_start, h.adj, h.seeds[:0].copy(), int(start), *d)  # climb only
+        assert h.points[j] @ d >= np.max(h.points @ d) - 1e-15
+
+
+@pytest.mark.parametrize("mesh_name", ["cylinder", "uv-sphere", "box"])
+def test_convex_fast_path_matches_coal(hand, mesh_name):
+    """Random hand poses around a convex mesh, against coal on the hull: exact
+    where exactness is claimed (0 < d < max_distance, everywhere with
+    max_distance = inf), d == max_distance a lower bound otherwise, and minus
+    the penetration depth where they intersect (spheres exact; the others
+    coal's EPA, to its 1e-6 tolerance); with penetration=False, 0 for
+    intersecting non-spheres."""
+    from handplanner import hand as H
+
+    mesh = _convex_meshes()[mesh_name]
+    query = hand.object_distance(mesh)
+    fast = hand.object_distance(mesh, penetration=False)
+    assert query.convex and query._hull_kernel is not None
+    rng = np.random.default_rng(17)
+    max_d = 0.015
+    sphere = query._kinds == H._K_SPHERE
+    n_exact = n_bound = n_pen = 0
+    for _ in range(25):
+        q = _random_q(hand, rng)
+        R = pin.rpy.rpyToMatrix(*rng.uniform(-np.pi, np.pi, 3))
+        T = pin.SE3(R, np.array([0.06, 0.0, 0.1]) + rng.normal(0, 0.03, 3))  # object in the hand frame
+        ref = _coal_hull_reference(hand, q, T, mesh)
+        d_all = query.compute(q, T.inverse())
+        d = query.compute(q, T.inverse(), max_d)
+        d_fast = fast.compute(q, T.inverse(), max_d)
+        for i in range(len(ref)):
+            if ref[i] > 1e-9:
+                assert d_all[i] == pytest.approx(ref[i], abs=2e-9)
+                if ref[i] < max_d - 1e-8:
+                    assert d[i] == pytest.approx(ref[i], abs=2e-9)
+                    n_exact += 1
+                elif ref[i] > max_d + 1e-8:
+                    assert d[i] == max_d and d[i] <= ref[i]
+                    n_bound += 1
+                assert d_fast[i] == pytest.approx(d[i], abs=2e-9)  # other warm starts
+            elif ref[i] < -1e-6:
+                n_pen += 1
+                assert d_all[i] == pytest.approx(ref[i], abs=2e-6)
+                assert d[i] == pytest.approx(ref[i], abs=2e-6)
+                if sphere[i]:
+                    assert d_fast[i] == pytest.approx(d[i], abs=2e-9)  # other warm starts
+                else:
+                    assert d_fast[i] == 0.0  # intersecting, depth not computed
+    assert n_exact > 20 and n_bound > 20 and n_pen > 5
+
+
+def test_convex_sphere_inside_depth():
+    """A fingertip sphere whose centre is deep inside a box: minus (radius plus
+    the centre's depth below the nearest face), in closed form."""
+    import trimesh
+
+    h = Hand.load("dlr_hand_ii")
+    q = h.preshape("power").q()
+    tip = [i for i, g in enumerate(h.collision_model.geometryObjects) if isinstance(g.geometry, coal.Sphere)][0]
+    gd = pin.GeometryData(h.collision_model)
+    pin.updateGeometryPlacements(h.model, h.data, h.collision_model, gd, q)
+    c = gd.oMg[tip].translation
+    half = np.array([0.03, 0.04, 0.05])
+    offset = np.array([0.01, -0.005, 0.02])  # centre of the sphere in the box frame
+    box = trimesh.creation.box(2 * half)
+    T = pin.SE3(np.eye(3), c - offset)  # box frame in the hand frame
+    d = h.object_distance(box).compute(q, T.inverse())
+    r = h.collision_model.geometryObjects[tip].geometry.radius
+    assert d[tip] == pytest.approx(-(r + np.min(half - np.abs(offset))), abs=1e-12)

@@ -1,0 +1,184 @@
+"""The planner's grasps, rechecked with code independent of the search."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import trimesh
+from scipy.spatial import ConvexHull
+
+from handplanner import Hand, GraspObject, InputError
+from handplanner.closing import close_fingers, hand_pose
+from handplanner.grasp import Grasp
+from handplanner.objects import library_objects
+from handplanner.planner import MIN_QUALITY, plan
+
+HANDS = ("dlr_hand_ii", "allegro_right")
+
+
+@pytest.fixture(scope="module")
+def hands():
+    return {name: Hand.load(name) for name in HANDS}
+
+
+def geometry_surface_points(geometry_object, placement: pin.SE3, n: int = 200) -> np.ndarray:
+    """Points on a collision geometry's surface, in the hand's root frame."""
+    import coal
+
+    g = geometry_object.geometry
+    rng = np.random.default_rng(0)
+    if isinstance(g, coal.Sphere):
+        d = rng.normal(size=(n, 3))
+        pts = g.radius * d / np.linalg.norm(d, axis=1, keepdims=True)
+    elif isinstance(g, (coal.Cylinder, coal.Capsule)):
+        th = rng.uniform(0, 2 * np.pi, n)
+        z = rng.uniform(-g.halfLength, g.halfLength, n)
+        pts = np.stack([g.radius * np.cos(th), g.radius * np.sin(th), z], axis=1)
+    elif isinstance(g, coal.Box):
+        h = np.asarray(g.halfSide)
+        pts = rng.uniform(-h, h, size=(n, 3))
+        axis = rng.integers(3, size=n)
+        pts[np.arange(n), axis] = np.sign(rng.normal(size=n)) * h[axis]
+    else:  # a mesh: its vertices
+        pts = np.array([g.getVertex(i) for i in range(g.num_vertices)]) if hasattr(g, "getVertex") else np.zeros((0, 3))
+        if len(pts) == 0 and hasattr(g, "vertices"):
+            pts = np.asarray(g.vertices())
+        pts = pts * np.asarray(geometry_object.meshScale)
+    return pts @ placement.rotation.T + placement.translation
+
+
+def recheck(grasp: Grasp, hand: Hand, obj: GraspObject):
+    """Validity of a returned grasp, by trimesh, Pinocchio and qhull."""
+    q = hand.configuration(grasp.joint_values)
+    T = grasp.transform_hand_to_object
+    mesh = obj.mesh
+    # joints within limits
+    for j, v in grasp.joint_values.items():
+        assert hand.lower[j] - 1e-9 <= v <= hand.upper[j] + 1e-9
+    # no self-collision (Pinocchio's own collision pass)
+    gm = hand.collision_model
+    gd = pin.GeometryData(gm)
+    pin.updateGeometryPlacements(hand.model, hand.data, gm, gd, q)
+    assert not hand.self_collision(q)
+    # no hand link deeper than 1 mm in the object (trimesh signed distance: > 0 inside)
+    for i, go in enumerate(gm.geometryObjects):
+        pts = geometry_surface_points(go, gd.oMg[i])
+        if len(pts) == 0:
+            continue
+        depth = trimesh.proximity.signed_distance(mesh, pts @ T.rotation.T + T.translation)
+        assert depth.max() <= 1e-3 + 1e-6, f"{go.name} penetrates by {depth.max() * 1e3:.2f} mm"
+    # every contact within 1 mm of the surface, at a touching fingertip
+    c = grasp.contacts
+    _, dist, _ = trimesh.proximity.closest_point(mesh, c.positions)
+    assert dist.max() <= 1e-3
+    tips = hand.fingertip_positions(q, T)
+    names = [f.name for f in hand.fingers]
+    for label, p in zip(c.labels, c.positions):
+        f = hand.fingers[names.index(label)]
+        assert abs(np.linalg.norm(tips[names.index(label)] - p) - f.tip_radius) <= 1.2e-3
+    # force closure: the origin strictly inside the hull of 32-edge cone wrenches
+    # (an inner approximation of the L1 GWS, so this is sufficient)
+    wrenches = []
+    r = obj.center_of_mass
+    for p, n in zip(c.positions, c.normals):
+        a = -n
+        e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(a, e1)
+        al = np.arctan(c.mu)
+        for th in np.linspace(0, 2 * np.pi, 32, endpoint=False):
+            f = np.cos(al) * a + np.sin(al) * (np.cos(th) * e1 + np.sin(th) * e2)
+            wrenches.append(np.concatenate([f, np.cross(p - r, f)]))
+    hull = ConvexHull(np.array(wrenches))
+    assert np.min(-hull.equations[:, -1]) > 0
+
+
+@pytest.mark.parametrize("hand_name", HANDS)
+def test_planned_grasps_are_valid_by_independent_checks(hands, hand_name):
+    obj = GraspObject.load("champagne_glass")
+    hand = hands[hand_name]
+    grasps = plan(obj, hand, n=4, time_budget=120, seed=1, max_evaluations=1500)
+    assert grasps, grasps.message
+    qualities = [g.quality for g in grasps]
+    assert qualities == sorted(qualities, reverse=True)
+    for g in grasps:
+        assert g.force_closure and g.quality >= MIN_QUALITY
+        recheck(g, hand, obj)
+
+
+@pytest.mark.parametrize("hand_name", HANDS)
+@pytest.mark.parametrize("name", library_objects())
+def test_every_object_gets_a_valid_grasp(hands, hand_name, name):
+    obj = GraspObject.load(name)
+    grasps = plan(obj, hands[hand_name], n=1, time_budget=120, seed=0, max_evaluations=1500)
+    assert grasps, f"{name}: {grasps.message}"
+    recheck(grasps[0], hands[hand_name], obj)
+
+
+def test_same_seed_same_grasps(hands):
+    obj = GraspObject.load("mug")
+    a = plan(obj, hands["dlr_hand_ii"], n=3, time_budget=60, seed=5, max_evaluations=200)
+    b = plan(obj, hands["dlr_hand_ii"], n=3, time_budget=60, seed=5, max_evaluations=200)
+    assert len(a) == len(b) > 0
+    for ga, gb in zip(a, b):
+        assert ga.joint_values == gb.joint_values
+        assert np.array_equal(ga.transform_hand_to_object.homogeneous, gb.transform_hand_to_object.homogeneous)
+
+
+def test_returned_grasps_are_distinct(hands):
+    obj = GraspObject.load("cylinder")
+    grasps = plan(obj, hands["dlr_hand_ii"], n=8, time_budget=60, seed=2, max_evaluations=600)
+    assert len(grasps) >= 2
+    for i, g in enumerate(grasps):
+        for h in grasps[:i]:
+            dt = np.linalg.norm(g.transform_hand_to_object.translation - h.transform_hand_to_object.translation)
+            R = g.transform_hand_to_object.rotation.T @ h.transform_hand_to_object.rotation
+            angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))
+            dq = max(abs(g.joint_values[j] - h.joint_values[j]) for j in g.joint_values)
+            assert dt >= 0.01 or angle >= np.radians(15) or dq >= 0.25
+
+
+def test_grasp_json_round_trip(hands):
+    grasps = plan("cube", hands["dlr_hand_ii"], n=1, time_budget=60, seed=0, max_evaluations=300)
+    g = grasps[0]
+    back = Grasp.from_dict(json.loads(json.dumps(g.to_dict())))
+    assert back.joint_values == g.joint_values
+    assert np.allclose(back.transform_hand_to_object.homogeneous, g.transform_hand_to_object.homogeneous)
+    assert np.allclose(back.contacts.positions, g.contacts.positions)
+    assert back.contacts.labels == g.contacts.labels
+    assert back.qualities == pytest.approx(g.qualities)
+    assert back.object_path and back.object_path.endswith("cube.stl")
+    assert set(g.to_dict()["joint_values"]) == set(hands["dlr_hand_ii"].joint_names)
+
+
+def test_closing_stops_each_fingertip_on_the_surface(hands):
+    hand = hands["dlr_hand_ii"]
+    obj = GraspObject.load("sphere")
+    ps = hand.preshape("precision4")
+    # fingertips converge in front of the palm: put the sphere there
+    T = hand_pose(np.array([0.0, 0, -1.0]), 0.3, np.zeros(3), hand.approach)
+    for depth in np.linspace(0.09, 0.2, 12):
+        T = pin.SE3(T.rotation, obj.center_of_mass - T.rotation @ np.array([depth, 0, 0.17]))
+        closure = close_fingers(hand, obj, ps, T, 0.5, distance=hand.object_distance(obj))
+        tips = hand.fingertip_positions(closure.q, T)
+        for n in closure.touching:
+            f = next(f for f in hand.fingers if f.name == n)
+            centre = tips[[g.name for g in hand.fingers].index(n)]
+            # analytic: the sphere object of radius R at its centre
+            R = obj.extents[0] / 2
+            assert abs(np.linalg.norm(centre - obj.center_of_mass) - (R + f.tip_radius)) <= 1.5e-3
+
+
+def test_bad_planning_input_is_refused(hands):
+    with pytest.raises(InputError, match="time_budget"):
+        plan("cube", hands["dlr_hand_ii"], time_budget=0)
+    with pytest.raises(InputError, match="time_budget"):
+        plan("cube", hands["dlr_hand_ii"], time_budget=-1)
+    with pytest.raises(InputError, match="preshape"):
+        plan("cube", hands["dlr_hand_ii"], preshapes=["claw"])
+    big = GraspObject.from_mesh(trimesh.creation.box([0.9, 0.9, 0.9]), name="crate")
+    result = plan(big, hands["dlr_hand_ii"], time_budget=1)
+    assert not result and "too large" in result.message
