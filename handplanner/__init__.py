@@ -8,6 +8,7 @@ The public API is small; everything else lives in its own module:
 - ``handplanner.ows``: :class:`ObjectWrenchSpace`, the paper's task wrench space.
 - :class:`Hand` (``handplanner.hand``): a URDF hand loaded with Pinocchio.
 - :class:`GraspObject` (``handplanner.objects``): an object mesh with mass properties.
+- :func:`plan` (``handplanner.planner``): ranked, distinct, valid grasps -> :class:`Grasp`.
 
 Names are imported lazily so that ``import handplanner`` stays cheap.
 """
@@ -24,13 +25,16 @@ _LAZY = {
     "QualityResult": "handplanner.quality",
     "ObjectWrenchSpace": "handplanner.ows",
     "Hand": "handplanner.hand",
+    "Grasp": "handplanner.grasp",
+    "plan": "handplanner.planner",
+    "PlanResult": "handplanner.planner",
     "GraspObject": "handplanner.objects",
     "HandplannerError": "handplanner.errors",
     "InputError": "handplanner.errors",
     "MeshError": "handplanner.errors",
     "HandDescriptionError": "handplanner.errors",
 }
-_SUBMODULES = {"contacts", "wrench", "quality", "ows", "hand", "objects", "errors"}
+_SUBMODULES = {"contacts", "wrench", "quality", "ows", "hand", "objects", "errors", "closing", "planner", "grasp", "paper"}
 
 __all__ = sorted(_LAZY) + sorted(_SUBMODULES)
 

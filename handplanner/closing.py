@@ -29,6 +29,37 @@ TOUCH_TOLERANCE = 2e-4
 MAX_TIP_GAP = 1e-3
 
 
+def geometry_surface_points(geometry_object, placement: pin.SE3, n: int = 128) -> np.ndarray:
+    """Deterministic points on a collision geometry's surface (in the frame of
+    ``placement``): spheres, cylinders, capsules and boxes analytically, a mesh
+    by its vertices."""
+    import coal
+
+    g = geometry_object.geometry
+    k = np.arange(n) + 0.5
+    u, v = (k / n), (k * 0.6180339887498949) % 1.0  # a low-discrepancy pair
+    if isinstance(g, coal.Sphere):
+        z = 1 - 2 * u
+        rho = np.sqrt(1 - z * z)
+        pts = g.radius * np.stack([rho * np.cos(2 * np.pi * v), rho * np.sin(2 * np.pi * v), z], axis=1)
+    elif isinstance(g, (coal.Cylinder, coal.Capsule)):
+        th = 2 * np.pi * v
+        pts = np.stack([g.radius * np.cos(th), g.radius * np.sin(th), g.halfLength * (2 * u - 1)], axis=1)
+    elif isinstance(g, coal.Box):
+        h = np.asarray(g.halfSide, float)
+        face = (np.arange(n) % 6)
+        axis, sign = face // 2, np.where(face % 2 == 0, 1.0, -1.0)
+        pts = np.stack([(2 * u - 1) * h[0], (2 * v - 1) * h[1], (2 * ((u + v) % 1.0) - 1) * h[2]], axis=1)
+        pts[np.arange(n), axis] = sign * h[axis]
+    elif hasattr(g, "num_points") and g.num_points > 0 and hasattr(g, "points"):
+        pts = np.asarray(g.points(), float)
+    elif hasattr(g, "vertices"):
+        pts = np.asarray(g.vertices(), float) * np.asarray(geometry_object.meshScale)
+    else:
+        pts = np.zeros((0, 3))
+    return pts @ placement.rotation.T + placement.translation
+
+
 def finger_geometries(hand: Hand) -> tuple[np.ndarray, np.ndarray]:
     """For each collision geometry: its finger's index (-1 for the palm),
     whether it is that finger's fingertip sphere, and whether it moves with
@@ -99,6 +130,7 @@ def close_fingers(
     mu: float,
     resolution: float = TOUCH_TOLERANCE,
     distance=None,
+    use_links: bool = False,
 ) -> Closure:
     """Close every finger of ``preshape`` until its tip touches ``obj``.
 
@@ -182,6 +214,7 @@ def close_fingers(
             t_final[n] = hi[n]
     gaps, link_d, q = events_at(t_final)
     link_contacts: dict[str, str] = {}
+    d = None
     if distance is not None:
         d = distance.compute(q, transform_hand_to_object, max_distance=0.004)
         for i in np.flatnonzero(d <= resolution):
@@ -200,12 +233,41 @@ def close_fingers(
         n for col, n in enumerate(names) if n in moving and gaps[col] <= resolution and n not in link_contacts
     )
     contacts = None
+    points, normals_list, labels = [], [], []
     if touching:
         tips = hand.fingertip_positions(q) @ R.T + p
         idx = [names.index(n) for n in touching]
         closest, normals, _ = obj.closest_points(tips[idx])
+        points.extend(closest)
+        normals_list.extend(normals)
+        labels.extend(touching)
+    if use_links and distance is not None and link_contacts:
+        gm = hand.collision_model
+        gdata = pin.GeometryData(gm)
+        pin.updateGeometryPlacements(hand.model, hand.data, gm, gdata, q)
+        deep = {}
+        for i in np.flatnonzero(d <= resolution):
+            if geom_tip[i] or (geom_tip_side[i] and geom_finger[i] >= 0 and names[geom_finger[i]] in touching):
+                continue
+            sample = geometry_surface_points(gm.geometryObjects[int(i)], transform_hand_to_object * gdata.oMg[int(i)])
+            if len(sample) == 0:
+                continue
+            cl, nr, sd = obj.closest_points(sample)
+            j = int(np.argmin(sd))
+            if sd[j] < -MAX_TIP_GAP:
+                deep[links[i]] = f"{links[i]} {-sd[j] * 1e3:.1f} mm deep"
+                continue
+            points.append(cl[j])
+            normals_list.append(nr[j])
+            labels.append(links[i])
+        # phalanx contacts are used; only too deep links remain a reason to reject
+        link_contacts = {k: v for k, v in link_contacts.items() if "deep" in v}
+        link_contacts.update(deep)
+        touching = tuple(dict.fromkeys(labels))
+    if points:
+        normals = np.asarray(normals_list)
         normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
-        contacts = Contacts(closest, normals, mu, labels=touching)
+        contacts = Contacts(np.asarray(points), normals, mu, labels=labels)
     return Closure(
         q=q,
         t=t_final,

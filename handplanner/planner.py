@@ -196,9 +196,10 @@ class _Problem:
         d0 = self.distance.compute(ps.q(), T, max_distance=0.005)
         if np.min(d0) <= 0.0:
             return Candidate(x, name, -10.0 + float(np.min(d0)), False, "preshape collides")
-        closure = close_fingers(hand, obj, ps, T, self.mu, distance=self.distance)
+        power = name not in PRECISION
+        closure = close_fingers(hand, obj, ps, T, self.mu, distance=self.distance, use_links=power)
         if closure.link_contacts:
-            # precision preshapes hold with fingertips only
+            # precision preshapes hold with fingertips only; power ones reject too-deep links
             return Candidate(x, name, -4.5 - 0.1 * len(closure.link_contacts), False, "phalanx or palm contact")
         if closure.contacts is None or len(closure.touching) < 2:
             # steer toward touching: minus the summed gaps
@@ -207,7 +208,10 @@ class _Problem:
         # measured exactly) must not touch the object at all
         d = self.distance.compute(closure.q, T, max_distance=0.005)
         touching = {k for k, f in enumerate(hand.fingers) if f.name in closure.touching}
-        free = ~(np.isin(self.geom_finger, list(touching)) & self.geom_tip_side | self.geom_tip & np.isin(self.geom_finger, list(touching)))
+        in_contact = np.isin(self.geom_finger, list(touching)) & (self.geom_tip_side | self.geom_tip)
+        if power:  # links that are contacts were depth-checked by the closing
+            in_contact |= np.isin(np.asarray(self.distance.geometry_links), list(closure.touching))
+        free = ~in_contact
         if np.any(d[free] <= 0.0):
             return Candidate(x, name, -4.0 + float(np.min(d[free])), False, "a link penetrates the object")
         if hand.self_collision(closure.q):
@@ -247,18 +251,26 @@ class _Problem:
         return grasp
 
 
-def _grasp_centre(hand: Hand, ps: Preshape) -> np.ndarray:
-    """Where the preshape's moving fingertips come closest together (hand frame)."""
-    moving = [i for i, f in enumerate(hand.fingers) if any(ps.closing[j] for j in f.joints)]
-    if not moving:
-        raise InputError(f"preshape {ps.name!r} of hand {hand.name!r} closes no finger")
-    best = (math.inf, None)
-    for t in np.linspace(0.0, closing_range(hand, ps), 25):
-        tips = hand.fingertip_positions(ps.q_at(float(t)))[moving]
-        spread = float(np.max(np.linalg.norm(tips - tips.mean(axis=0), axis=1)))
-        if spread < best[0]:
-            best = (spread, tips.mean(axis=0))
-    return best[1]
+def _anneal(problem, names, rng, directions, record, out_of_time, progress, distinct, t0) -> None:
+    """One simulated-annealing chain over the posture space (GraspIt!'s planner).
+
+    Temperature falls geometrically from 1 to 0.01 over every 2,000 steps and
+    restarts; a move is accepted with probability min(1, exp(dscore / T)).
+    """
+    name = names[rng.integers(len(names))]
+    current = problem.evaluate(name, problem.random_posture(rng, directions, name))
+    record(current)
+    step_count = 0
+    while not out_of_time():
+        T = 0.01 ** ((step_count % 2000) / 2000)
+        trial = problem.evaluate(current.preshape, problem.perturb(current.x, rng, max(T, 0.05)))
+        record(trial)
+        if trial.score >= current.score or rng.random() < math.exp((trial.score - current.score) / T):
+            current = trial
+        step_count += 1
+        if progress is not None and step_count % 100 == 0:
+            progress({"evaluated": step_count + 1, "valid": -1, "distinct": distinct(), "best": current.score,
+                      "elapsed": time.perf_counter() - t0})
 
 
 def _distinct(g: Grasp, others: list[Grasp]) -> bool:
@@ -284,6 +296,7 @@ def plan(
     progress: Callable[[dict], None] | None = None,
     max_evaluations: int | None = None,
     exact_hull: bool = False,
+    strategy: str = "multistart",
 ) -> PlanResult:
     """Plan up to ``n`` distinct valid grasps, ranked by QM_BF.
 
@@ -301,6 +314,9 @@ def plan(
         max_evaluations: iteration budget (candidate closings).
         exact_hull: also compute QM_BF on the exact OWS hull for the returned
             grasps ("qm_bf_hull", about 0.1 s each, after the search).
+        strategy: "multistart" (default: random starts + hill climbs) or
+            "anneal" (one simulated-annealing chain, GraspIt!-style), kept for
+            the comparison in benchmarks/bench_planner.py.
 
     Returns:
         :class:`PlanResult`, a list of :class:`Grasp` (best first) that also
@@ -309,6 +325,8 @@ def plan(
     """
     from .objects import GraspObject
 
+    if strategy not in ("multistart", "anneal"):
+        raise InputError(f"plan: strategy={strategy!r} must be 'multistart' or 'anneal'")
     if measure != "qm_bf":
         raise InputError(f"plan: measure={measure!r} is not supported; use 'qm_bf'")
     try:
@@ -334,12 +352,21 @@ def plan(
     result = PlanResult()
 
     # objects the hand cannot span, or cannot hold at all
-    reach = max(float(np.linalg.norm(c)) for c in (_grasp_centre(hand, hand.preshape(p)) for p in preshapes))
+    # how far the open fingertips are from the palm's origin: the hand's span
+    reach = max(float(np.max(np.linalg.norm(hand.fingertip_positions(hand.preshape(p).q()), axis=1))) for p in preshapes)
     smallest = float(np.min(obj.extents))
     if smallest > 2.0 * reach:
         result.message = (
             f"object {obj.name!r} is too large for hand {hand.name!r}: its smallest extent is "
             f"{smallest * 100:.1f} cm, the fingers reach about {reach * 100:.1f} cm from the palm"
+        )
+        return result
+    tip = min(f.tip_radius for f in hand.fingers)
+    largest = float(np.max(obj.extents))
+    if largest < 3.0 * tip:
+        result.message = (
+            f"object {obj.name!r} is too small for hand {hand.name!r}: its largest extent is "
+            f"{largest * 1000:.1f} mm, less than three fingertip radii ({3 * tip * 1000:.1f} mm)"
         )
         return result
     problem = _Problem(obj, hand, mu, preshapes)
@@ -374,8 +401,10 @@ def plan(
         return chosen
 
     names = list(preshapes)
+    if strategy == "anneal":
+        _anneal(problem, names, rng, directions, record, out_of_time, progress, lambda: len(select()), t0)
     starts_per_round = 24
-    while not out_of_time():
+    while strategy == "multistart" and not out_of_time():
         # global phase: random starts
         batch = []
         for _ in range(starts_per_round):

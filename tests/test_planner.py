@@ -77,6 +77,9 @@ def recheck(grasp: Grasp, hand: Hand, obj: GraspObject):
     tips = hand.fingertip_positions(q, T)
     names = [f.name for f in hand.fingers]
     for label, p in zip(c.labels, c.positions):
+        if label not in names:
+            assert label in hand.geometry_links  # a phalanx or palm contact (power grasps)
+            continue
         f = hand.fingers[names.index(label)]
         assert abs(np.linalg.norm(tips[names.index(label)] - p) - f.tip_radius) <= 1.2e-3
     # force closure: the origin strictly inside the hull of 32-edge cone wrenches
@@ -116,6 +119,16 @@ def test_every_object_gets_a_valid_grasp(hands, hand_name, name):
     grasps = plan(obj, hands[hand_name], n=1, time_budget=120, seed=0, max_evaluations=1500)
     assert grasps, f"{name}: {grasps.message}"
     recheck(grasps[0], hands[hand_name], obj)
+
+
+@pytest.mark.parametrize("hand_name", HANDS)
+def test_power_grasps_use_phalanx_contacts(hands, hand_name):
+    obj = GraspObject.load("cylinder")
+    grasps = plan(obj, hands[hand_name], n=3, time_budget=120, seed=0, preshapes=["power"], max_evaluations=800)
+    assert grasps, grasps.message
+    assert any(label not in [f.name for f in hands[hand_name].fingers] for g in grasps for label in g.contacts.labels)
+    for g in grasps:
+        recheck(g, hands[hand_name], obj)
 
 
 def test_same_seed_same_grasps(hands):
@@ -182,3 +195,8 @@ def test_bad_planning_input_is_refused(hands):
     big = GraspObject.from_mesh(trimesh.creation.box([0.9, 0.9, 0.9]), name="crate")
     result = plan(big, hands["dlr_hand_ii"], time_budget=1)
     assert not result and "too large" in result.message
+    small = GraspObject.from_mesh(trimesh.creation.icosphere(radius=0.01), name="bead")
+    result = plan(small, hands["dlr_hand_ii"], time_budget=1)
+    assert not result and "too small" in result.message
+    with pytest.raises(InputError, match="strategy"):
+        plan("cube", hands["dlr_hand_ii"], strategy="genetic")
