@@ -127,7 +127,7 @@ def main() -> None:
     print("\n## OWS preprocessing (vertices, 8-edge disturbance cones)\n")
     print("| vertices | samples | ms (best of 3) |")
     print("|---|---|---|")
-    for count in (32, 100, 317):
+    for count in (22, 71, 224):  # about 1k, 10k and 100k vertices
         mesh = trimesh.creation.uv_sphere(radius=0.05, count=[count, count])
         mesh.vertex_normals  # noqa: B018 - trimesh caches; measure the OWS, not the normals
         t, res = timed(lambda m: ObjectWrenchSpace.from_mesh(m, mu=0.5, reference=np.zeros(3)), [mesh], repeat=3)

@@ -10,6 +10,10 @@ import numpy as np
 from .errors import HandplannerError
 
 
+def _fmt(value, width: int) -> str:
+    return f"{value:{width}.4f}" if value is not None else f"{'-':>{width}s}"
+
+
 def _cmd_plan(args: argparse.Namespace) -> None:
     import json
     import time
@@ -52,7 +56,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
             q = g.qualities
             per = ", ".join(f"{k} {v}" for k, v in g.contacts_per_finger().items())
             print(
-                f"{i:4d} {q['qm_bf']:8.4f} {q.get('qm_bf_hull', float('nan')):10.4f} {q['inscribed_ball']:8.4f} "
+                f"{i:4d} {q['qm_bf']:8.4f} {_fmt(q.get('qm_bf_hull'), 10)} {q['inscribed_ball']:8.4f} "
                 f"{q['epsilon_l1']:8.4f}  "
                 f"{g.preshape:10s} {g.stats.get('time', 0.0):7.2f}s  {per}"
             )
