@@ -67,7 +67,74 @@ def _cmd_plan(args: argparse.Namespace) -> None:
             json.dump(doc, fh, indent=1)
         print(f"wrote {len(grasps)} grasps to {args.out}")
     if args.show:
-        print("--show: the meshcat viewer arrives with issue 6; the grasps are in --out's JSON meanwhile")
+        if not grasps:
+            print("--show: no grasps to show")
+            return
+        _view(grasps, obj, hand, args)
+
+
+def _view(grasps, obj, hand, args: argparse.Namespace) -> None:
+    """Show grasps in meshcat (plan --show, show): print the URL, write
+    --html, block until Ctrl-C only when interactive (stdin a terminal)."""
+    from . import viz
+
+    viewer = viz.show(grasps, obj=obj, hand=hand, open=getattr(args, "open", False),
+                      animate=not getattr(args, "no_animation", False))
+    try:
+        html = getattr(args, "html", None)
+        png = getattr(args, "png", None)
+        if html:
+            viewer.save_html(html)
+            print(f"wrote a static page of {len(grasps)} grasps to {html} (open it in a browser, offline)")
+        if png:
+            viz.screenshot(viewer.url(), png)
+            print(f"wrote a screenshot of the best grasp to {png} (headless Chromium)")
+        anim = "" if getattr(args, "no_animation", False) else "; approach animation under Animations"
+        print(f"meshcat viewer: {viewer.url()}  ({len(grasps)} grasps; best visible, others under "
+              f"Open Controls -> grasps{anim})", flush=True)
+        if sys.stdin.isatty() and not html and not png:
+            print("press Ctrl-C to stop the viewer", flush=True)
+            try:
+                import time
+
+                while True:
+                    time.sleep(1.0)
+            except KeyboardInterrupt:
+                print()
+    finally:
+        viewer.close()
+
+
+def _cmd_show(args: argparse.Namespace) -> None:
+    from . import viz
+
+    obj, hand, grasps = viz.load_grasps_file(args.grasps)
+    if args.rank is not None:
+        if not 1 <= args.rank <= len(grasps):
+            from .errors import InputError
+
+            raise InputError(f"--rank {args.rank}: {args.grasps} has {len(grasps)} grasps")
+        grasps = [grasps[args.rank - 1]]
+    if not grasps:
+        print(f"{args.grasps}: no grasps; showing the object only")
+    _view(grasps, obj, hand, args) if grasps else _show_object(obj, args)
+
+
+def _show_object(obj, args: argparse.Namespace) -> None:
+    from . import viz
+
+    viewer = viz.GraspViewer(open=args.open)
+    try:
+        viewer.show_object(obj)
+        if args.html:
+            viewer.save_html(args.html)
+            print(f"wrote {args.html}")
+        if args.png:
+            viz.screenshot(viewer.url(), args.png)
+            print(f"wrote {args.png}")
+        print(f"meshcat viewer: {viewer.url()}")
+    finally:
+        viewer.close()
 
 
 def _cmd_fig4(args: argparse.Namespace) -> None:
@@ -93,6 +160,12 @@ def _cmd_ows(args: argparse.Namespace) -> None:
     print(f"torque axes (columns)\n{ows.torque_axes}")
     print("ellipsoid Q (w - c)^T Q (w - c) <= 1:")
     print(ows.ellipsoid)
+    if args.plot:
+        from . import plots
+
+        plots.ows_projections(ows, out=args.plot, title=f"{obj.name}: object wrench space, {len(ows)} samples "
+                              f"(mu {args.mu:g}{', gravity' if args.gravity else ''})")
+        print(f"wrote {args.plot}")
 
 
 def _cmd_objects(args: argparse.Namespace) -> None:
@@ -131,8 +204,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scale", type=float, default=1.0, help="scale the mesh into metres (e.g. 0.001 for mm)")
     p.add_argument("--out", default=None, help="write the grasps as JSON (with the object's path and scale)")
     p.add_argument("--exact", action="store_true", help="also rank-check with QM_BF on the exact OWS hull (slower)")
-    p.add_argument("--show", action="store_true", help="open the viewer (issue 6)")
+    p.add_argument("--show", action="store_true",
+                   help="show the grasps in meshcat (prints the URL; waits for Ctrl-C on a terminal)")
+    p.add_argument("--open", action="store_true", help="with --show: also open the page in a web browser")
     p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser("show", help="show grasps (the JSON of plan --out) in meshcat, or write a static page")
+    p.add_argument("grasps", help="grasps JSON written by 'handplanner plan --out'")
+    p.add_argument("--html", default=None, help="write a self-contained static HTML page (opens offline) and exit")
+    p.add_argument("--open", action="store_true", help="also open the viewer in a web browser")
+    p.add_argument("--png", default=None, help="write a screenshot PNG (headless Chromium) and exit")
+    p.add_argument("--rank", type=int, default=None, help="show only the grasp of this rank (1 = best)")
+    p.add_argument("--no-animation", action="store_true", help="no approach animation")
+    p.set_defaults(func=_cmd_show)
 
     p = sub.add_parser("fig4", help="reproduce the paper's Fig. 4 (which measures match intuition)")
     p.set_defaults(func=_cmd_fig4)
@@ -144,6 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gravity", action="store_true", help="merge the gravity wrench space (eq. 5) for the object's mass")
     p.add_argument("--scale", type=float, default=1.0, help="scale the mesh into metres (e.g. 0.001 for mm)")
     p.add_argument("--seed", type=int, default=0, help="seed of the surface sampling")
+    p.add_argument("--plot", default=None, metavar="OUT.png",
+                   help="plot the OWS projections (samples, hull, ellipsoid; the paper's Figs. 8, 10-13) to a PNG")
     p.set_defaults(func=_cmd_ows)
 
     p = sub.add_parser("objects", help="list the bundled objects")

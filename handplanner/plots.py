@@ -1,0 +1,253 @@
+"""The paper's wrench-space plots (matplotlib, written as PNG).
+
+- :func:`ows_projections`: projections of the object wrench space onto
+  coordinate planes of wrench space, as in the paper's Figs. 8 and 10-13: the
+  sampled disturbance wrenches, the outline of their convex hull's
+  projection and the projection of the enclosing ellipsoid (which contains
+  them, since the ellipsoid contains every sample).
+- :func:`gws_slice`: a planar slice (through the origin) of a grasp's GWS,
+  with the OWS ellipsoid scaled by QM_BF inside it.
+
+The numbers behind the pictures are public too (:func:`ellipse_projection`,
+:func:`slice_radii`), so that tests check geometry, not pixels.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from .errors import InputError
+
+#: Axis labels of the six wrench coordinates.
+LABELS = ("$f_x$ [N]", "$f_y$ [N]", "$f_z$ [N]", "$\\tau_x$ [N m]", "$\\tau_y$ [N m]", "$\\tau_z$ [N m]")
+#: Default planes of :func:`ows_projections`: force-force, force-torque, torque-torque.
+DEFAULT_PLANES = ((0, 1), (0, 4), (3, 4))
+
+
+def _plt():
+    """pyplot (matplotlib picks the non-interactive Agg backend without a display)."""
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _plane(plane) -> tuple[int, int]:
+    try:
+        i, j = (int(x) for x in plane)
+    except (TypeError, ValueError):
+        raise InputError(f"plane={plane!r} must be two wrench coordinates (0-5)") from None
+    if not (0 <= i < 6 and 0 <= j < 6) or i == j:
+        raise InputError(f"plane={plane!r} must be two different wrench coordinates in 0..5")
+    return i, j
+
+
+def ellipse_projection(ows, plane=(0, 1)) -> tuple[np.ndarray, np.ndarray]:
+    """Projection of the OWS ellipsoid {c + A z : |z| <= 1} onto coordinates
+    (i, j): the ellipse {x : (x - c_ij)^T M^{-1} (x - c_ij) <= 1} with
+    M = A_ij A_ij^T. Returns (c_ij (2,), M (2, 2))."""
+    i, j = _plane(plane)
+    A = ows.linear_map[[i, j], :]
+    return np.asarray(ows.center, dtype=float)[[i, j]].copy(), A @ A.T
+
+
+def ellipse_outline(center: np.ndarray, M: np.ndarray, n: int = 200) -> np.ndarray:
+    """(n, 2) boundary points of {x : (x - c)^T M^{-1} (x - c) <= 1}."""
+    L = np.linalg.cholesky(M + 1e-300 * np.eye(2))
+    t = np.linspace(0.0, 2.0 * math.pi, n)
+    return center + np.stack([np.cos(t), np.sin(t)], axis=1) @ L.T
+
+
+def hull_outline(points: np.ndarray) -> np.ndarray:
+    """Closed outline (m+1, 2) of the 2D convex hull of points."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    pts = np.asarray(points, dtype=float)
+    try:
+        h = ConvexHull(pts)
+    except (QhullError, ValueError):  # collinear: the segment between extremes
+        d = pts - pts.mean(axis=0)
+        _, _, vt = np.linalg.svd(d, full_matrices=False)
+        s = d @ vt[0]
+        return pts[[int(np.argmin(s)), int(np.argmax(s)), int(np.argmin(s))]]
+    v = pts[h.vertices]
+    return np.vstack([v, v[:1]])
+
+
+def ows_projections(ows, out=None, planes: Sequence = DEFAULT_PLANES, title: str | None = None,
+                    max_points: int = 4000, seed: int = 0):
+    """Plot the OWS projected onto each plane (i, j) of wrench coordinates.
+
+    Args:
+        ows: :class:`handplanner.ows.ObjectWrenchSpace`.
+        out: PNG path to write (None: only return the figure).
+        planes: coordinate pairs, 0-2 force, 3-5 torque.
+        max_points: samples scattered (a random subset of larger sets; the
+            hull outline uses all samples).
+
+    Returns:
+        the matplotlib Figure.
+    """
+    plt = _plt()
+    planes = [_plane(p) for p in planes]
+    S = np.asarray(ows.samples, dtype=float)
+    rng = np.random.default_rng(seed)
+    shown = S if len(S) <= max_points else S[rng.choice(len(S), max_points, replace=False)]
+    fig, axes = plt.subplots(1, len(planes), figsize=(4.6 * len(planes), 4.4), squeeze=False)
+    for ax, (i, j) in zip(axes[0], planes):
+        ax.scatter(shown[:, i], shown[:, j], s=3, c="tab:blue", alpha=0.35, linewidths=0, label="OWS samples")
+        hull = hull_outline(S[:, [i, j]])
+        ax.plot(hull[:, 0], hull[:, 1], "-", color="tab:blue", lw=1.2, label="hull of the samples")
+        c, M = ellipse_projection(ows, (i, j))
+        e = ellipse_outline(c, M)
+        ax.plot(e[:, 0], e[:, 1], "-", color="tab:red", lw=1.5, label="enclosing ellipsoid")
+        ax.plot([c[0]], [c[1]], "+", color="tab:red")
+        ax.set_xlabel(LABELS[i])
+        ax.set_ylabel(LABELS[j])
+        ax.grid(alpha=0.3)
+        ax.ticklabel_format(style="sci", scilimits=(-3, 3))
+    axes[0][0].legend(loc="upper left", fontsize=8, framealpha=0.8)
+    fig.suptitle(title or f"object wrench space: {len(S)} samples, projections (mu {ows.mu:g})")
+    fig.tight_layout()
+    if out is not None:
+        fig.savefig(out, dpi=110)
+        plt.close(fig)
+    return fig
+
+
+# ------------------------------------------------------------------ GWS slice
+def slice_radii(contacts, reference, directions_2d: np.ndarray, plane=(0, 1), model: str = "minkowski",
+                tol: float = 1e-10, whitening: np.ndarray | None = None) -> np.ndarray:
+    """Radial function of the GWS slice in the plane spanned by e_i, e_j.
+
+    For an in-plane unit direction d (6D), the slice's boundary is at
+    r(d) = max{t : t d in GWS} = min{h(u) : u . d = 1} (the GWS is convex and
+    contains the origin; h is its support function), a convex problem on the
+    hyperplane u . d = 1, solved by BFGS with the exact gradient (the support
+    point), in coordinates whitened by ``whitening`` (e.g. the OWS's
+    ``inverse_map``; default: torques scaled by the contacts' spread) and
+    warm-started from the neighbouring directions in two sweeps around the
+    circle. Every candidate u gives an upper bound h(u) >= r(d); the least
+    one is returned (0 where the origin is on the boundary).
+    """
+    from scipy.optimize import minimize
+
+    from .wrench import support
+
+    i, j = _plane(plane)
+    D = np.asarray(directions_2d, dtype=float).reshape(-1, 2)
+    ref = np.asarray(reference, dtype=float)
+    if whitening is None:
+        spread = float(np.max(np.linalg.norm(contacts.positions - ref, axis=1))) or 1.0
+        whitening = np.diag([1.0, 1.0, 1.0, 1.0 / spread, 1.0 / spread, 1.0 / spread])
+    W = np.asarray(whitening, dtype=float)
+    m = len(D)
+    best = np.full(m, np.inf)
+    best_u = [None] * m
+    dirs = []
+    for d2 in D:
+        d = np.zeros(6)
+        d[i], d[j] = d2
+        d = W @ (d / np.linalg.norm(d))
+        dirs.append((d / np.linalg.norm(d), np.linalg.norm(d)))
+
+    def solve(k: int, start: np.ndarray | None) -> None:
+        d, scale = dirs[k]
+        P = np.eye(6) - np.outer(d, d)
+
+        def f(y):
+            u = d + P @ y
+            val, pt = support(contacts, u, ref, model=model, linear_map=W)
+            return float(val), P @ pt
+
+        y0 = np.zeros(6) if start is None else P @ start
+        res = minimize(f, y0, jac=True, method="BFGS", options={"gtol": tol, "maxiter": 400})
+        u = d + P @ res.x
+        if res.fun < best[k]:
+            best[k] = float(res.fun)
+            best_u[k] = u
+    for k in range(m):
+        solve(k, None)
+    for order in (range(m), range(m - 1, -1, -1)):
+        prev = None
+        for k in order:
+            if prev is not None and best_u[prev] is not None:
+                solve(k, best_u[prev])
+            prev = k
+    return np.array([max(b, 0.0) / dirs[k][1] for k, b in enumerate(best)])
+
+
+def _ellipsoid_slice_radii(ows, k: float, plane, directions_2d) -> np.ndarray:
+    """max t with t d in k * ellipsoid (d in the plane), the origin inside."""
+    i, j = _plane(plane)
+    Q = ows.ellipsoid
+    c = k * np.asarray(ows.center, dtype=float)
+    out = []
+    for d2 in np.asarray(directions_2d, dtype=float).reshape(-1, 2):
+        d = np.zeros(6)
+        d[i], d[j] = d2
+        d /= np.linalg.norm(d)
+        # (t d - c)^T Q (t d - c) = k^2
+        a = d @ Q @ d
+        b = -2.0 * d @ Q @ c
+        cc = c @ Q @ c - k * k
+        disc = b * b - 4 * a * cc
+        out.append(max((-b + math.sqrt(max(disc, 0.0))) / (2 * a), 0.0))
+    return np.array(out)
+
+
+def gws_slice(contacts, ows, plane=(0, 1), out=None, n: int = 120, k: float | None = None, ax=None,
+              model: str = "minkowski", title: str | None = None):
+    """Plot the slice of a grasp's GWS by the plane of wrench coordinates
+    (i, j) through the origin, and the slice of the OWS ellipsoid scaled by
+    QM_BF (``k``; default computed) inside it. The dashed outline is the
+    GWS's projection onto the plane (support lines u . w = h(u), u in the
+    plane), which contains the slice.
+
+    Returns the Figure; ``fig.slice_data`` holds the numbers
+    (angles, gws_radius, tws_radius, k, projection outline).
+    """
+    from .quality import qm_bf
+    from .wrench import support
+
+    plt = _plt()
+    i, j = _plane(plane)
+    if k is None:
+        k = float(qm_bf(contacts, ows, model=model).lower)
+    ref = np.asarray(ows.reference, dtype=float)
+    t = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
+    D = np.stack([np.cos(t), np.sin(t)], axis=1)
+    r_gws = slice_radii(contacts, ref, D, plane=(i, j), model=model, whitening=ows.inverse_map)
+    r_tws = _ellipsoid_slice_radii(ows, max(k, 0.0), (i, j), D) if k > 0 else np.zeros(n)
+    # projection: vertices of the support-line polygon, the support points' projections
+    U = np.zeros((n, 6))
+    U[:, i], U[:, j] = D[:, 0], D[:, 1]
+    _, pts = support(contacts, U, ref, model=model)
+    proj = pts[:, [i, j]]
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(5.2, 5.0))
+    else:
+        fig = ax.figure
+    close = lambda a: np.vstack([a, a[:1]])  # noqa: E731
+    g = close(r_gws[:, None] * D)
+    w = close(r_tws[:, None] * D)
+    ax.fill(g[:, 0], g[:, 1], color="tab:green", alpha=0.25, lw=0)
+    ax.plot(g[:, 0], g[:, 1], "-", color="tab:green", lw=1.6, label="GWS slice")
+    ax.plot(*close(proj).T, "--", color="tab:green", lw=0.9, label="GWS projection (support lines)")
+    ax.fill(w[:, 0], w[:, 1], color="tab:red", alpha=0.3, lw=0)
+    ax.plot(w[:, 0], w[:, 1], "-", color="tab:red", lw=1.4, label=f"OWS ellipsoid x QM_BF ({k:.4f})")
+    ax.plot([0], [0], "k+")
+    ax.set_xlabel(LABELS[i])
+    ax.set_ylabel(LABELS[j])
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8, framealpha=0.8)
+    ax.set_title(title or f"GWS slice, plane ({LABELS[i]}, {LABELS[j]})", fontsize=10)
+    fig.slice_data = {"angles": t, "gws_radius": r_gws, "tws_radius": r_tws, "k": k, "projection": proj}
+    if out is not None:
+        fig.tight_layout()
+        fig.savefig(out, dpi=110)
+        plt.close(fig)
+    return fig

@@ -1,0 +1,235 @@
+"""The meshcat viewer, in a real (headless) browser, and the wrench-space plots.
+
+Every process a test starts (meshcat servers, Chromium) is stopped by it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from handplanner import GraspObject, plan
+from handplanner.cli import main
+from handplanner.ows import ObjectWrenchSpace
+
+CHROMIUM = next((p for p in (os.environ.get("CHROMIUM"), "/usr/bin/chromium", shutil.which("chromium"),
+                             shutil.which("chromium-browser"), shutil.which("google-chrome")) if p and os.path.exists(p)),
+                None)
+needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="no Chromium binary (apt-get install chromium; .ci/run does)")
+
+
+# ------------------------------------------------------------------ helpers
+def screenshot(url: str, out: Path, tmp: Path, timeout: float = 120.0) -> np.ndarray:
+    """Headless Chromium screenshot of url; returns (h, w, 3) floats in [0, 1]."""
+    from matplotlib.image import imread
+
+    profile = tmp / f"profile-{out.stem}"
+    args = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
+            "--disable-dev-shm-usage", f"--user-data-dir={profile}", f"--screenshot={out}", "--window-size=800,600",
+            "--virtual-time-budget=10000", url]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        _, err = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        else:  # the browser's helpers share its session: make sure none outlives it
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    assert out.is_file(), f"Chromium wrote no screenshot (exit {proc.returncode}): {err.decode()[-2000:]}"
+    return imread(str(out))[..., :3]
+
+
+def _hex_hue(c: int) -> float:
+    from matplotlib.colors import rgb_to_hsv
+
+    return float(rgb_to_hsv(np.array([(c >> 16) & 255, (c >> 8) & 255, c & 255]) / 255.0)[0])
+
+
+def count_hue(img: np.ndarray, color: int, width: float = 12.0 / 360.0) -> int:
+    """Pixels of the colour's hue (any shading), saturated and not black."""
+    from matplotlib.colors import rgb_to_hsv
+
+    hsv = rgb_to_hsv(np.clip(img, 0, 1))
+    dh = np.abs(hsv[..., 0] - _hex_hue(color))
+    dh = np.minimum(dh, 1.0 - dh)
+    return int(np.count_nonzero((dh < width) & (hsv[..., 1] > 0.3) & (hsv[..., 2] > 0.2)))
+
+
+# ------------------------------------------------------------------ fixtures
+@pytest.fixture(scope="module")
+def glass():
+    return GraspObject.load("champagne_glass")
+
+
+@pytest.fixture(scope="module")
+def grasps(glass):
+    gs = plan(glass, "dlr_hand_ii", n=2, time_budget=4.0, seed=0)
+    assert gs, gs.message
+    return gs
+
+
+@pytest.fixture(scope="module")
+def grasps_file(tmp_path_factory, glass, grasps):
+    path = tmp_path_factory.mktemp("grasps") / "grasps.json"
+    doc = {"object": {"name": glass.name, "path": None, "scale": 1.0}, "hand": "dlr_hand_ii", "seed": 0,
+           "grasps": [g.to_dict() for g in grasps]}
+    path.write_text(json.dumps(doc))
+    return path
+
+
+@pytest.fixture
+def viewer():
+    from handplanner import viz
+
+    v = viz.GraspViewer()
+    proc = v.vis.window.server_proc
+    yield v
+    v.close()
+    assert proc.poll() is not None, "the meshcat server outlived its viewer"
+
+
+# ------------------------------------------------------------------ viewer
+def test_close_stops_the_meshcat_server():
+    from handplanner import viz
+
+    v = viz.GraspViewer()
+    proc = v.vis.window.server_proc
+    assert proc.poll() is None
+    v.close()
+    assert proc.poll() is not None
+
+
+def test_scene_tree_has_every_part(viewer, glass, grasps):
+    from handplanner import viz
+
+    viz.show(grasps, obj=glass, viewer=viewer)
+    assert [r for r, _, _ in viewer.grasps] == list(range(len(grasps)))
+    assert "champagne_glass" in viewer.title()
+
+
+def test_cone_mesh_has_the_friction_half_angle():
+    from handplanner.viz import cone_mesh
+
+    n = np.array([0.0, 0.0, 1.0])
+    v, f = cone_mesh(np.zeros(3), n, math.atan(0.5), 0.02)
+    rim = v[1:-1]
+    assert np.allclose(rim[:, 2], 0.02) and np.allclose(np.linalg.norm(rim[:, :2], axis=1), 0.01)
+    assert f.max() == len(v) - 1
+
+
+@needs_chromium
+def test_live_viewer_draws_object_and_hand_in_chromium(viewer, glass, grasps, tmp_path):
+    from handplanner import viz
+
+    viewer.show_object(glass)  # an empty scene first: background, camera, no object
+    viewer.vis["object"].delete()
+    empty = screenshot(viewer.url(), tmp_path / "empty.png", tmp_path)
+    viz.show(grasps, obj=glass, viewer=viewer)
+    full = screenshot(viewer.url(), tmp_path / "full.png", tmp_path)
+    for part in ("object", "hand"):
+        c = viz.COLORS[part]
+        assert count_hue(empty, c) < 20, part
+        assert count_hue(full, c) > 500, (part, count_hue(full, c))
+    assert count_hue(full, viz.COLORS["contact"]) > 5
+
+
+@needs_chromium
+def test_static_html_opens_offline_in_chromium(grasps_file, tmp_path):
+    from handplanner import viz
+
+    out = tmp_path / "grasps.html"
+    assert main(["show", str(grasps_file), "--html", str(out)]) == 0
+    text = out.read_text()
+    assert "champagne_glass" in text and "http://" not in text.split("<script>")[0]
+    img = screenshot(out.as_uri(), tmp_path / "static.png", tmp_path)
+    assert count_hue(img, viz.COLORS["object"]) > 500
+    assert count_hue(img, viz.COLORS["hand"]) > 500
+
+
+def test_show_html_writes_the_object_name_without_a_browser(grasps_file, tmp_path, capsys):
+    out = tmp_path / "page.html"
+    assert main(["show", str(grasps_file), "--html", str(out), "--rank", "1", "--no-animation"]) == 0
+    assert "champagne_glass" in out.read_text()
+    assert str(out) in capsys.readouterr().out
+
+
+def test_show_bad_file_is_a_clear_error(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    assert main(["show", str(bad), "--html", str(tmp_path / "x.html")]) == 2
+    assert "plan --out" in capsys.readouterr().err
+    assert main(["show", str(tmp_path / "missing.json")]) == 2
+
+
+# ------------------------------------------------------------------ plots
+def _png_ok(path: Path) -> None:
+    assert path.is_file() and path.stat().st_size > 5000
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_ows_plot_command_writes_a_png(tmp_path, capsys):
+    out = tmp_path / "ows.png"
+    assert main(["ows", "cube", "--plot", str(out)]) == 0
+    _png_ok(out)
+    assert str(out) in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("plane", [(0, 1), (0, 4), (3, 4), (4, 5)])
+def test_ellipsoid_projection_encloses_the_samples(glass, plane):
+    from handplanner.plots import ellipse_projection
+
+    ows = ObjectWrenchSpace.from_mesh(glass, mu=0.5, mass=glass.mass)
+    c, M = ellipse_projection(ows, plane)
+    x = ows.samples[:, list(plane)] - c
+    assert np.all(np.einsum("ij,jk,ik->i", x, np.linalg.inv(M), x) <= 1 + 1e-9)
+    # the projection is the shadow: its support function is the ellipsoid's in the plane
+    t = np.linspace(0, 2 * np.pi, 50)
+    U = np.zeros((50, 6))
+    U[:, plane[0]], U[:, plane[1]] = np.cos(t), np.sin(t)
+    u2 = U[:, list(plane)]
+    h2 = u2 @ c + np.sqrt(np.einsum("ij,jk,ik->i", u2, M, u2))
+    assert np.allclose(h2, ows.ellipsoid_support(U))
+
+
+def test_ows_projections_png(glass, tmp_path):
+    from handplanner import plots
+
+    out = tmp_path / "proj.png"
+    plots.ows_projections(ObjectWrenchSpace.from_mesh(glass, mu=0.5), out=out)
+    _png_ok(out)
+
+
+def test_gws_slice_holds_the_scaled_tws(glass, grasps, tmp_path):
+    from handplanner import plots
+    from handplanner.wrench import support
+
+    ows = ObjectWrenchSpace.from_mesh(glass, mu=0.5, mass=glass.mass)
+    c = grasps[0].contacts
+    for plane in ((0, 1), (3, 4)):
+        out = tmp_path / f"slice{plane[0]}{plane[1]}.png"
+        fig = plots.gws_slice(c, ows, plane=plane, out=out, n=24)
+        _png_ok(out)
+        d = fig.slice_data
+        assert d["k"] > 0
+        assert np.all(d["tws_radius"] > 0) and np.all(d["tws_radius"] <= d["gws_radius"] * (1 + 1e-6))
+        # slice boundary points lie on the GWS boundary: h(u) >= u.x for every direction, = for some
+        pts = np.zeros((len(d["angles"]), 6))
+        pts[:, plane[0]] = d["gws_radius"] * np.cos(d["angles"])
+        pts[:, plane[1]] = d["gws_radius"] * np.sin(d["angles"])
+        rng = np.random.default_rng(0)
+        U = rng.normal(size=(3000, 6)) @ ows.inverse_map  # whitened random directions
+        h, _ = support(c, U, ows.reference)
+        assert np.all(pts @ U.T <= h[None, :] * (1 + 1e-6) + 1e-12)
