@@ -62,7 +62,7 @@ def main() -> None:
             if query.convex:  # without EPA for intersecting boxes/cylinders
                 fast = hand.object_distance(mesh, penetration=False)
                 fast.compute(ps.q(), pin.SE3.Identity(), 0.01)
-                rows.append((name, f"  same, penetration=False", per_call_us(fast.compute, cases), 200))
+                rows.append((name, "  same, penetration=False", per_call_us(fast.compute, cases), 200))
     print(f"{'hand':<14} {'operation':<96} {'us/config':>10} {'target':>7}")
     for hand_name, op, us, target in rows:
         tgt = f"<= {target}" if target else ""

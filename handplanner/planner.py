@@ -25,16 +25,14 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 import pinocchio as pin
 
 from .closing import close_fingers, closing_range, finger_geometries, hand_pose
-from .contacts import Contacts
-from .errors import HandplannerError, InputError
+from .errors import InputError
 from .grasp import Grasp
 from .hand import Hand, Preshape
 from .ows import ObjectWrenchSpace, fibonacci_sphere

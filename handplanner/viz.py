@@ -36,7 +36,7 @@ import math
 import os
 import webbrowser
 from functools import lru_cache
-from typing import Iterable, Sequence
+from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
