@@ -38,10 +38,6 @@ from .hand import Hand, Preshape
 from .ows import ObjectWrenchSpace, fibonacci_sphere
 from .quality import epsilon_l1, inscribed_ball, qm_bf
 
-#: Largest penetration of any hand link into the object for a valid grasp [m].
-MAX_PENETRATION = 1e-3
-#: Largest distance of a contact from the surface [m].
-MAX_CONTACT_GAP = 1e-3
 #: Two grasps are distinct when their palms are this far apart [m] ...
 MIN_TRANSLATION = 0.01
 #: ... or their orientations differ by this angle [rad] ...
@@ -109,7 +105,6 @@ class _Problem:
         self.axes = np.asarray(obj.principal_axes, float)
         self.extents = np.asarray(obj.extents, float)
         self.com = np.asarray(obj.center_of_mass, float)
-        self.size = float(np.linalg.norm(self.extents))
         self.centres = {n: self._centre_table(n) for n in self.preshapes}
 
     # posture vector: [d (3), roll, x offset (3), depth, aperture, abduction offsets (n_fingers)]
