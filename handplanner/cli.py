@@ -186,6 +186,46 @@ def _cmd_hands(args: argparse.Namespace) -> None:
         print(f"{name:16s} {len(hand.joint_names):3d} joints; fingers: {fingers}; preshapes: {', '.join(hand.preshapes)}")
 
 
+def _cmd_db_build(args: argparse.Namespace) -> None:
+    from . import database
+
+    rep = database.build(
+        args.objects, args.out, hand=args.hand, grasps=args.grasps, time_budget=args.time, seed=args.seed,
+        evaluations=args.evaluations, workers=args.workers, scale=args.scale, mu=args.mu,
+        preshapes=args.preshape, new_run=args.new_run, progress=database.progress_printer(),
+    )
+    if rep.planned + rep.failed and sys.stderr.isatty():
+        print(file=sys.stderr)
+    print(f"{args.out}: run {rep.run_id}: {rep.objects} meshes, {rep.skipped} already done, {rep.planned} planned "
+          f"({rep.grasps} grasps), {rep.failed} failed, {rep.elapsed:.1f} s with {rep.workers} worker(s)")
+
+
+def _cmd_db_query(args: argparse.Namespace) -> None:
+    import json
+
+    from .database import GraspDatabase
+
+    with GraspDatabase(args.database) as db:
+        rows = db.rows(object=args.object, min_quality=args.min_quality, top=args.top, run=args.run)
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return
+    print(f"{len(rows)} grasps")
+    if rows:
+        print(f"{'object':18s} {'rank':>4s} {'QM_BF':>8s} {'ball':>8s} {'eps L1':>8s}  preshape")
+    for r in rows:
+        q = r["qualities"]
+        print(f"{r['object']['name']:18s} {r['rank']:4d} {q['qm_bf']:8.4f} {_fmt(q.get('inscribed_ball'), 8)} "
+              f"{_fmt(q.get('epsilon_l1'), 8)}  {r['preshape']}")
+
+
+def _cmd_db_export(args: argparse.Namespace) -> None:
+    from .database import export
+
+    n = export(args.database, args.out, format=args.format, run=args.run)
+    print(f"wrote {n} grasps to {args.out} ({args.format})")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="handplanner",
@@ -237,6 +277,41 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("hands", help="list the known hands")
     p.set_defaults(func=_cmd_hands)
+
+    p = sub.add_parser("db", help="offline grasp databases (SQLite): build, query, export")
+    dbsub = p.add_subparsers(dest="db_command", required=True)
+    p = dbsub.add_parser("build", help="plan grasps for every mesh of files/directories into an SQLite database "
+                         "(resumable: re-run the same command to continue)")
+    p.add_argument("objects", nargs="+", help="mesh files and directories of meshes (stl, obj, ply, off, glb)")
+    p.add_argument("--hand", default="dlr_hand_ii", help="hand name or hand.toml path (default dlr_hand_ii)")
+    p.add_argument("--grasps", type=int, default=50, help="distinct grasps per object (default 50)")
+    p.add_argument("--time", type=float, default=30.0, help="search seconds per object (default 30)")
+    p.add_argument("--evaluations", type=int, default=None,
+                   help="candidate budget per object (deterministic; default: only --time)")
+    p.add_argument("--seed", type=int, default=0, help="build seed; each object's seed derives from it and the "
+                   "mesh's sha256 (default 0)")
+    p.add_argument("--out", default="grasps.sqlite", help="database file (default grasps.sqlite)")
+    p.add_argument("--workers", type=int, default=None, help="planning processes (default: the CPU count)")
+    p.add_argument("--scale", type=float, default=1.0, help="scale of every mesh into metres (default 1)")
+    p.add_argument("--mu", type=float, default=None, help="contact friction (default: the object's, else the hand's)")
+    p.add_argument("--preshape", action="append", default=None, help="preshape to search (repeatable)")
+    p.add_argument("--new-run", action="store_true",
+                   help="add a new run when the database was built with other parameters (default: refuse)")
+    p.set_defaults(func=_cmd_db_build)
+    p = dbsub.add_parser("query", help="list grasps of a database, best QM_BF first")
+    p.add_argument("database", help="SQLite file written by 'handplanner db build'")
+    p.add_argument("--object", default=None, help="only this object (its name)")
+    p.add_argument("--min-quality", type=float, default=None, help="only grasps with QM_BF >= this")
+    p.add_argument("--top", type=int, default=None, help="only the best N grasps (over the selection)")
+    p.add_argument("--run", type=int, default=None, help="run id (default: the latest run)")
+    p.add_argument("--json", action="store_true", help="print JSON rows (Grasp.to_dict() plus rank, run, pose)")
+    p.set_defaults(func=_cmd_db_query)
+    p = dbsub.add_parser("export", help="export every grasp of a run, one row per grasp")
+    p.add_argument("database", help="SQLite file written by 'handplanner db build'")
+    p.add_argument("out", help="output file")
+    p.add_argument("--format", default="json", choices=["json", "parquet"], help="json (default) or parquet (needs pyarrow)")
+    p.add_argument("--run", type=int, default=None, help="run id (default: the latest run)")
+    p.set_defaults(func=_cmd_db_export)
     return parser
 
 

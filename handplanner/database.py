@@ -1,0 +1,570 @@
+"""Offline grasp databases: plan grasps for many meshes into one SQLite file.
+
+:func:`build` plans grasps for every mesh of a set of files and directories
+and stores them in SQLite (stdlib ``sqlite3``, WAL journal);
+:class:`GraspDatabase` reads them back as :class:`handplanner.Grasp`.
+
+Guarantees:
+
+- **Deterministic.** Each object is planned with its own seed,
+  :func:`object_seed` ``(seed, sha256 of the mesh file)``, so that its grasps
+  depend neither on the order of the objects nor on the worker that planned
+  it. With ``max_evaluations`` (``--evaluations``) and an ample time budget
+  the grasps are fully reproducible (the time budget only truncates).
+- **Resumable, crash safe.** Each object's grasps, its ``objects`` row and its
+  ``tasks`` "done" mark (or its ``failures`` row) are written in ONE
+  transaction by the single writer (the main process). A re-run of the same
+  build skips every object already marked; a run killed at any moment (even
+  SIGKILL) and re-run gives the same grasps as an uninterrupted run.
+- **Not silently mixed.** A build into an existing database must have the
+  same parameters (hand and its description hash, grasps, time,
+  evaluations, seed, scale, mu, preshapes, package version) as its latest
+  run; otherwise :class:`DatabaseError` names the differing parameter.
+  ``new_run=True`` (``--new-run``) adds a new run instead; queries read the
+  latest run unless told another.
+- **Failures are data.** A mesh that cannot be loaded, or a planner error on
+  one object, goes to ``failures`` (path, hash, message) and the build goes
+  on; failed objects are not retried on re-runs of the same run.
+
+Schema (``sqlite3 grasps.sqlite .schema``): ``meta`` (schema version),
+``hands`` (name, description sha256), ``runs`` (parameters JSON, version,
+seed), ``objects`` (path, sha256, scale, name, mass properties), ``tasks``
+(the done marks: run, path, sha256, status, counts, planning time),
+``grasps`` (object, run, rank, pose as a 4x4 JSON, joint values JSON by
+name, contacts JSON, qualities JSON plus one column per quality, ``qm_bf``
+indexed, preshape) and ``failures`` (run, path, sha256, message).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import sqlite3
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+from .errors import InputError
+
+#: Mesh suffixes collected from directories.
+MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb")
+#: Quality columns of the ``grasps`` table (every quality is also in ``qualities`` JSON).
+QUALITY_COLUMNS = ("qm_bf", "qm_bf_hull", "inscribed_ball", "inscribed_ball_torque_scaled", "epsilon_l1")
+SCHEMA_VERSION = 1
+
+_SCHEMA = f"""
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS hands (
+    id INTEGER PRIMARY KEY, name TEXT NOT NULL, description_sha256 TEXT NOT NULL,
+    UNIQUE (name, description_sha256));
+CREATE TABLE IF NOT EXISTS runs (
+    id INTEGER PRIMARY KEY, hand_id INTEGER NOT NULL REFERENCES hands(id), parameters TEXT NOT NULL,
+    version TEXT NOT NULL, seed INTEGER NOT NULL, created REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS objects (
+    id INTEGER PRIMARY KEY, path TEXT NOT NULL, sha256 TEXT NOT NULL, scale REAL NOT NULL,
+    name TEXT NOT NULL, mass REAL, volume REAL, center_of_mass TEXT, inertia TEXT, extents TEXT, mu REAL,
+    UNIQUE (path, sha256, scale));
+CREATE TABLE IF NOT EXISTS tasks (
+    run_id INTEGER NOT NULL REFERENCES runs(id), path TEXT NOT NULL, sha256 TEXT NOT NULL,
+    status TEXT NOT NULL CHECK (status IN ('done', 'failed')), object_id INTEGER REFERENCES objects(id),
+    seed INTEGER NOT NULL, n_grasps INTEGER NOT NULL, evaluated INTEGER, valid INTEGER,
+    plan_seconds REAL, message TEXT, PRIMARY KEY (run_id, path, sha256));
+CREATE TABLE IF NOT EXISTS grasps (
+    id INTEGER PRIMARY KEY, object_id INTEGER NOT NULL REFERENCES objects(id),
+    run_id INTEGER NOT NULL REFERENCES runs(id), rank INTEGER NOT NULL,
+    pose TEXT NOT NULL, joint_values TEXT NOT NULL, contacts TEXT NOT NULL, qualities TEXT NOT NULL,
+    {", ".join(f"{c} REAL" for c in QUALITY_COLUMNS)},
+    force_closure INTEGER NOT NULL, preshape TEXT NOT NULL, stats TEXT NOT NULL,
+    UNIQUE (run_id, object_id, rank));
+CREATE INDEX IF NOT EXISTS grasps_qm_bf ON grasps (qm_bf);
+CREATE INDEX IF NOT EXISTS grasps_object ON grasps (object_id, run_id);
+CREATE TABLE IF NOT EXISTS failures (
+    id INTEGER PRIMARY KEY, run_id INTEGER NOT NULL REFERENCES runs(id), path TEXT NOT NULL,
+    sha256 TEXT NOT NULL, message TEXT NOT NULL);
+"""
+
+
+class DatabaseError(InputError):
+    """A grasp database is missing, not a database, or built with other parameters."""
+
+
+# ---------------------------------------------------------------------------
+# helpers
+# ---------------------------------------------------------------------------
+def file_sha256(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def object_seed(seed: int, sha256: str) -> int:
+    """The planning seed of one object: a 63-bit integer derived from the
+    build seed and the mesh file's sha256 (independent of order and worker)."""
+    digest = hashlib.sha256(f"handplanner-db:{int(seed)}:{sha256}".encode()).digest()
+    return int.from_bytes(digest[:8], "little") >> 1
+
+
+def hand_description_sha256(hand) -> str:
+    """sha256 over the hand's description file and its URDF."""
+    h = hashlib.sha256()
+    for p in (hand.description_path, hand.urdf_path):
+        h.update(Path(p).read_bytes())
+    return h.hexdigest()
+
+
+def collect_meshes(paths: Iterable[str | os.PathLike]) -> list[Path]:
+    """Mesh files of the given files and directories (recursively, by suffix),
+    resolved, sorted, without duplicates. An explicitly named file is always
+    taken (a broken one becomes a failure); a missing path is an error."""
+    out: dict[str, Path] = {}
+    for raw in paths:
+        p = Path(raw).expanduser()
+        if p.is_dir():
+            for f in sorted(p.rglob("*")):
+                if f.is_file() and f.suffix.lower() in MESH_SUFFIXES:
+                    out.setdefault(str(f.resolve()), f.resolve())
+        elif p.is_file():
+            out.setdefault(str(p.resolve()), p.resolve())
+        else:
+            raise DatabaseError(f"{raw}: no such file or directory (give mesh files or directories of meshes)")
+    return [out[k] for k in sorted(out)]
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def _pose_matrix(g: dict) -> list[list[float]]:
+    T = g["transform_hand_to_object"]
+    R, t = T["rotation"], T["translation"]
+    return [[*R[0], t[0]], [*R[1], t[1]], [*R[2], t[2]], [0.0, 0.0, 0.0, 1.0]]
+
+
+# ---------------------------------------------------------------------------
+# the worker side
+# ---------------------------------------------------------------------------
+_HANDS: dict[str, Any] = {}
+
+
+def _hand(name: str):
+    from .hand import Hand
+
+    if name not in _HANDS:
+        _HANDS[name] = Hand.load(name)
+    return _HANDS[name]
+
+
+def _init_worker(hand_name: str) -> None:
+    _hand(hand_name)  # load once per worker process
+
+
+def plan_object(path: str, sha256: str, params: dict) -> dict:
+    """Plan one object (runs in a worker); never raises: errors are returned."""
+    t0 = time.perf_counter()
+    try:
+        from .objects import GraspObject
+        from .planner import plan
+
+        obj = GraspObject.load(path, scale=params["scale"])
+        seed = object_seed(params["seed"], sha256)
+        result = plan(obj, _hand(params["hand"]), n=params["grasps"], time_budget=params["time"], seed=seed,
+                      mu=params["mu"], preshapes=params["preshapes"], max_evaluations=params["evaluations"])
+        info = {
+            "name": obj.name, "mass": float(obj.mass), "volume": float(obj.volume),
+            "center_of_mass": [float(v) for v in obj.center_of_mass],
+            "inertia": [[float(v) for v in row] for row in obj.inertia],
+            "extents": [float(v) for v in obj.extents], "mu": getattr(obj, "mu", None),
+        }
+        return {"ok": True, "path": path, "sha256": sha256, "seed": seed, "object": info,
+                "grasps": [g.to_dict() for g in result], "evaluated": result.evaluated, "valid": result.valid,
+                "message": result.message, "seconds": time.perf_counter() - t0}
+    except Exception as exc:  # noqa: BLE001 - one object's failure must not stop the build
+        return {"ok": False, "path": path, "sha256": sha256, "seed": object_seed(params["seed"], sha256),
+                "error": f"{type(exc).__name__}: {exc}", "seconds": time.perf_counter() - t0}
+
+
+# ---------------------------------------------------------------------------
+# connections
+# ---------------------------------------------------------------------------
+def _connect_existing(path: str | os.PathLike, readonly: bool = True) -> sqlite3.Connection:
+    p = Path(path)
+    if not p.is_file():
+        raise DatabaseError(f"{path}: no such grasp database (build one with 'handplanner db build')")
+    try:
+        uri = f"{p.resolve().as_uri()}?mode={'ro' if readonly else 'rw'}"
+        con = sqlite3.connect(uri, uri=True, timeout=60.0)
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    except sqlite3.DatabaseError as exc:
+        raise DatabaseError(f"{path}: not an SQLite database ({exc})") from None
+    if not {"runs", "grasps", "objects", "tasks"} <= tables:
+        con.close()
+        raise DatabaseError(f"{path}: an SQLite database but not a handplanner grasp database "
+                            f"(tables: {', '.join(sorted(tables)) or 'none'})")
+    return con
+
+
+def _connect_for_build(path: str | os.PathLike) -> sqlite3.Connection:
+    p = Path(path)
+    if p.exists():
+        con = _connect_existing(p, readonly=False)
+    else:
+        if not p.parent.is_dir():
+            raise DatabaseError(f"{path}: the directory {p.parent} does not exist")
+        con = sqlite3.connect(str(p), timeout=60.0)
+    con.isolation_level = None  # explicit BEGIN/COMMIT
+    con.execute("PRAGMA journal_mode=WAL")
+    con.execute("PRAGMA synchronous=FULL")
+    con.execute("PRAGMA foreign_keys=ON")
+    con.executescript(_SCHEMA)
+    con.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+    return con
+
+
+# ---------------------------------------------------------------------------
+# building
+# ---------------------------------------------------------------------------
+@dataclass
+class BuildReport:
+    """What :func:`build` did."""
+
+    run_id: int
+    objects: int  # meshes found
+    skipped: int  # already done (or failed) in this run
+    planned: int  # planned now, with grasps stored
+    failed: int  # planned now, went to failures
+    grasps: int  # grasps stored now
+    elapsed: float  # wall time [s]
+    plan_seconds: float  # sum of the workers' planning times [s]
+    write_seconds: float  # time in the writer's transactions [s]
+    workers: int
+
+
+def _run_parameters(hand, grasps, time_budget, evaluations, seed, scale, mu, preshapes) -> dict:
+    return {
+        "hand": hand.name, "hand_description_sha256": hand_description_sha256(hand),
+        "grasps": int(grasps), "time": float(time_budget),
+        "evaluations": None if evaluations is None else int(evaluations), "seed": int(seed),
+        "scale": float(scale), "mu": None if mu is None else float(mu),
+        "preshapes": None if preshapes is None else list(preshapes), "version": _version(),
+    }
+
+
+def _select_run(con: sqlite3.Connection, params: dict, new_run: bool, db_path) -> int:
+    runs = con.execute("SELECT id, parameters FROM runs ORDER BY id").fetchall()
+    for run_id, text in reversed(runs):
+        if json.loads(text) == params:
+            return run_id
+    if runs and not new_run:
+        last_id, text = runs[-1]
+        last = json.loads(text)
+        diffs = [f"{k} {last.get(k)!r} (this build: {params.get(k)!r})"
+                 for k in params if last.get(k) != params.get(k)]
+        raise DatabaseError(
+            f"{db_path}: built with other parameters (run {last_id}): {'; '.join(diffs)}. "
+            "Use the same parameters to resume, --new-run to add a run with these, or another --out")
+    con.execute("BEGIN IMMEDIATE")
+    con.execute("INSERT OR IGNORE INTO hands (name, description_sha256) VALUES (?, ?)",
+                (params["hand"], params["hand_description_sha256"]))
+    hand_id = con.execute("SELECT id FROM hands WHERE name=? AND description_sha256=?",
+                          (params["hand"], params["hand_description_sha256"])).fetchone()[0]
+    cur = con.execute("INSERT INTO runs (hand_id, parameters, version, seed, created) VALUES (?, ?, ?, ?, ?)",
+                      (hand_id, json.dumps(params, sort_keys=True), params["version"], params["seed"], time.time()))
+    con.execute("COMMIT")
+    return int(cur.lastrowid)
+
+
+def _write_result(con: sqlite3.Connection, run_id: int, scale: float, r: dict) -> None:
+    """One object's grasps and its done mark (or its failure), in one transaction."""
+    con.execute("BEGIN IMMEDIATE")
+    try:
+        if con.execute("SELECT 1 FROM tasks WHERE run_id=? AND path=? AND sha256=?",
+                       (run_id, r["path"], r["sha256"])).fetchone():
+            con.execute("ROLLBACK")  # another build of the same run got there first
+            return
+        if r["ok"]:
+            o = r["object"]
+            con.execute(
+                "INSERT OR IGNORE INTO objects (path, sha256, scale, name, mass, volume, center_of_mass, inertia, "
+                "extents, mu) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (r["path"], r["sha256"], scale, o["name"], o["mass"], o["volume"], json.dumps(o["center_of_mass"]),
+                 json.dumps(o["inertia"]), json.dumps(o["extents"]), o["mu"]))
+            object_id = con.execute("SELECT id FROM objects WHERE path=? AND sha256=? AND scale=?",
+                                    (r["path"], r["sha256"], scale)).fetchone()[0]
+            rows = []
+            for rank, g in enumerate(r["grasps"], 1):
+                q = g["qualities"]
+                rows.append((object_id, run_id, rank, json.dumps(_pose_matrix(g)), json.dumps(g["joint_values"]),
+                             json.dumps(g["contacts"]), json.dumps(q), *[q.get(c) for c in QUALITY_COLUMNS],
+                             int(g["force_closure"]), g["preshape"], json.dumps(g["stats"])))
+            con.executemany(
+                f"INSERT INTO grasps (object_id, run_id, rank, pose, joint_values, contacts, qualities, "
+                f"{', '.join(QUALITY_COLUMNS)}, force_closure, preshape, stats) "
+                f"VALUES ({', '.join('?' * (10 + len(QUALITY_COLUMNS)))})", rows)
+            con.execute("INSERT INTO tasks VALUES (?, ?, ?, 'done', ?, ?, ?, ?, ?, ?, ?)",
+                        (run_id, r["path"], r["sha256"], object_id, r["seed"], len(rows), r["evaluated"],
+                         r["valid"], r["seconds"], r["message"] or None))
+        else:
+            con.execute("INSERT INTO failures (run_id, path, sha256, message) VALUES (?, ?, ?, ?)",
+                        (run_id, r["path"], r["sha256"], r["error"]))
+            con.execute("INSERT INTO tasks VALUES (?, ?, ?, 'failed', NULL, ?, 0, NULL, NULL, ?, ?)",
+                        (run_id, r["path"], r["sha256"], r["seed"], r["seconds"], r["error"]))
+        con.execute("COMMIT")
+    except BaseException:
+        con.execute("ROLLBACK")
+        raise
+
+
+def build(
+    objects: Iterable[str | os.PathLike],
+    out: str | os.PathLike,
+    hand: str = "dlr_hand_ii",
+    grasps: int = 50,
+    time_budget: float = 30.0,
+    seed: int = 0,
+    evaluations: int | None = None,
+    workers: int | None = None,
+    scale: float = 1.0,
+    mu: float | None = None,
+    preshapes: list[str] | None = None,
+    new_run: bool = False,
+    progress: Callable[[dict], None] | None = None,
+) -> BuildReport:
+    """Plan ``grasps`` grasps for every mesh of ``objects`` (files and
+    directories) into the SQLite file ``out``; see the module docstring.
+
+    ``workers``: planning processes (default ``os.cpu_count()``); 1 plans in
+    this process. ``evaluations``: the planner's ``max_evaluations`` (a
+    deterministic budget); ``time_budget`` still caps each object.
+    ``progress`` is called after each object with a dict (done, total,
+    grasps, failed, elapsed, rate [objects/s], eta [s]).
+    """
+    from .hand import Hand
+
+    t_start = time.perf_counter()
+    if int(grasps) < 1:
+        raise InputError(f"db build: --grasps {grasps} must be >= 1")
+    if not (float(time_budget) > 0 and math.isfinite(float(time_budget))):
+        raise InputError(f"db build: --time {time_budget} must be a finite number of seconds > 0")
+    if evaluations is not None and int(evaluations) < 1:
+        raise InputError(f"db build: --evaluations {evaluations} must be >= 1")
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if workers < 1:
+        raise InputError(f"db build: --workers {workers} must be >= 1")
+    hand_obj = Hand.load(hand)
+    for p in preshapes or ():
+        hand_obj.preshape(p)
+    meshes = collect_meshes(objects)
+    params = _run_parameters(hand_obj, grasps, time_budget, evaluations, seed, scale, mu, preshapes)
+    params["hand"] = str(hand)  # what the workers load (a name or a path)
+    con = _connect_for_build(out)
+    try:
+        run_id = _select_run(con, params, new_run, out)
+        done = {(p, h) for p, h in con.execute("SELECT path, sha256 FROM tasks WHERE run_id=?", (run_id,))}
+        todo: list[tuple[str, str]] = []
+        failed_now: list[dict] = []
+        for m in meshes:
+            try:
+                sha = file_sha256(m)
+            except OSError as exc:
+                sha = "unreadable"
+                if (str(m), sha) not in done:
+                    failed_now.append({"ok": False, "path": str(m), "sha256": sha, "seed": 0,
+                                       "error": f"cannot read the file: {exc}", "seconds": 0.0})
+                continue
+            if (str(m), sha) not in done:
+                todo.append((str(m), sha))
+        report = BuildReport(run_id, len(meshes), len(meshes) - len(todo) - len(failed_now), 0, 0, 0,
+                             0.0, 0.0, 0.0, min(workers, max(len(todo), 1)))
+        total = len(todo) + len(failed_now)
+        t0 = time.perf_counter()
+
+        def store(r: dict) -> None:
+            tw = time.perf_counter()
+            _write_result(con, run_id, float(scale), r)
+            report.write_seconds += time.perf_counter() - tw
+            report.plan_seconds += r["seconds"]
+            if r["ok"]:
+                report.planned += 1
+                report.grasps += len(r["grasps"])
+            else:
+                report.failed += 1
+            if progress is not None:
+                n = report.planned + report.failed
+                el = time.perf_counter() - t0
+                rate = n / el if el > 0 else 0.0
+                progress({"done": n, "total": total, "grasps": report.grasps, "failed": report.failed,
+                          "elapsed": el, "rate": rate, "eta": (total - n) / rate if rate > 0 else float("nan")})
+
+        for r in failed_now:
+            store(r)
+        if report.workers == 1 or len(todo) <= 1:
+            report.workers = 1
+            _HANDS.setdefault(str(hand), hand_obj)
+            for path, sha in todo:
+                store(plan_object(path, sha, params))
+        else:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            ctx = multiprocessing.get_context("spawn")  # no fork of numba/pinocchio state
+            with ProcessPoolExecutor(report.workers, mp_context=ctx, initializer=_init_worker,
+                                     initargs=(str(hand),)) as pool:
+                futures = [pool.submit(plan_object, path, sha, params) for path, sha in todo]
+                try:
+                    for f in as_completed(futures):
+                        store(f.result())
+                except BaseException:
+                    for f in futures:
+                        f.cancel()
+                    raise
+        report.elapsed = time.perf_counter() - t_start
+        return report
+    finally:
+        con.close()
+
+
+# ---------------------------------------------------------------------------
+# reading
+# ---------------------------------------------------------------------------
+class GraspDatabase:
+    """Read access to a grasp database built by :func:`build`.
+
+    ``GraspDatabase(path).grasps(object="cube", min_quality=0.05, top=10)``
+    returns :class:`handplanner.Grasp` objects, best QM_BF first.
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        self._con = _connect_existing(self.path, readonly=True)
+
+    def close(self) -> None:
+        self._con.close()
+
+    def __enter__(self) -> "GraspDatabase":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def runs(self) -> list[dict]:
+        """Every run: id, parameters, version, seed."""
+        return [{"id": i, "parameters": json.loads(p), "version": v, "seed": s}
+                for i, p, v, s in self._con.execute("SELECT id, parameters, version, seed FROM runs ORDER BY id")]
+
+    def _run_id(self, run: int | None) -> int:
+        ids = [r[0] for r in self._con.execute("SELECT id FROM runs ORDER BY id")]
+        if not ids:
+            raise DatabaseError(f"{self.path}: the database has no runs yet")
+        if run is None:
+            return ids[-1]
+        if int(run) not in ids:
+            raise DatabaseError(f"{self.path}: no run {run} (runs: {', '.join(map(str, ids))})")
+        return int(run)
+
+    def object_names(self, run: int | None = None) -> list[str]:
+        rid = self._run_id(run)
+        return [r[0] for r in self._con.execute(
+            "SELECT DISTINCT o.name FROM tasks t JOIN objects o ON o.id = t.object_id WHERE t.run_id=? "
+            "ORDER BY o.name", (rid,))]
+
+    def failures(self, run: int | None = None) -> list[tuple[str, str]]:
+        """(path, message) of every object that failed in the run."""
+        rid = self._run_id(run)
+        return [tuple(r) for r in self._con.execute(
+            "SELECT path, message FROM failures WHERE run_id=? ORDER BY path", (rid,))]
+
+    def rows(self, object: str | None = None, min_quality: float | None = None, top: int | None = None,
+             run: int | None = None) -> list[dict]:
+        """Grasps as dicts: ``Grasp.to_dict()`` plus run, rank, object sha256, pose (4x4)."""
+        rid = self._run_id(run)
+        where, args = ["g.run_id = ?"], [rid]
+        if object is not None:
+            names = self.object_names(rid)
+            if object not in names:
+                raise DatabaseError(f"{self.path}: no object named {object!r} in run {rid} "
+                                    f"(objects: {', '.join(names) or 'none'})")
+            where.append("o.name = ?")
+            args.append(object)
+        if min_quality is not None:
+            where.append("g.qm_bf >= ?")
+            args.append(float(min_quality))
+        sql = ("SELECT g.rank, o.name, o.path, o.scale, o.sha256, r.parameters, g.pose, g.joint_values, g.contacts, "
+               "g.qualities, g.force_closure, g.preshape, g.stats FROM grasps g JOIN objects o ON o.id = g.object_id "
+               "JOIN runs r ON r.id = g.run_id WHERE " + " AND ".join(where) +
+               " ORDER BY g.qm_bf DESC, o.name, g.rank")
+        if top is not None:
+            if int(top) < 1:
+                raise InputError(f"--top {top} must be >= 1")
+            sql += f" LIMIT {int(top)}"
+        out = []
+        for rank, name, path, scale, sha, params, pose, jv, contacts, q, fc, preshape, stats in self._con.execute(sql, args):
+            M = json.loads(pose)
+            out.append({
+                "run": rid, "rank": rank, "object_sha256": sha,
+                "object": {"name": name, "path": path, "scale": scale},
+                "hand": json.loads(params)["hand"], "preshape": preshape,
+                "transform_hand_to_object": {"translation": [row[3] for row in M[:3]],
+                                             "rotation": [row[:3] for row in M[:3]]},
+                "pose": M, "joint_values": json.loads(jv), "contacts": json.loads(contacts),
+                "qualities": json.loads(q), "force_closure": bool(fc), "stats": json.loads(stats),
+            })
+        return out
+
+    def grasps(self, object: str | None = None, min_quality: float | None = None, top: int | None = None,
+               run: int | None = None) -> list:
+        """:class:`handplanner.Grasp` objects of the run (default the latest), best QM_BF first."""
+        from .grasp import Grasp
+
+        return [Grasp.from_dict(r) for r in self.rows(object, min_quality, top, run)]
+
+
+def export(db_path: str | os.PathLike, out: str | os.PathLike, format: str = "json", run: int | None = None) -> int:
+    """Write every grasp of the run as one row each (joint values by name):
+    ``json`` (a list of :meth:`GraspDatabase.rows` dicts, readable by
+    ``Grasp.from_dict``) or ``parquet`` (needs pyarrow; nested fields as JSON
+    strings). Returns the number of rows."""
+    if format not in ("json", "parquet"):
+        raise InputError(f"db export: --format {format!r} must be 'json' or 'parquet'")
+    if format == "parquet":
+        try:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise InputError("db export --format parquet needs pyarrow (pip install pyarrow); "
+                             "--format json works without it") from None
+    with GraspDatabase(db_path) as db:
+        rows = db.rows(run=run)
+    if format == "json":
+        with open(out, "w") as fh:
+            json.dump(rows, fh, indent=1)
+    else:
+        flat = [{"run": r["run"], "object": r["object"]["name"], "object_path": r["object"]["path"],
+                 "object_sha256": r["object_sha256"], "rank": r["rank"], "hand": r["hand"],
+                 "preshape": r["preshape"], "force_closure": r["force_closure"],
+                 **{c: r["qualities"].get(c) for c in QUALITY_COLUMNS},
+                 "pose": json.dumps(r["pose"]), "joint_values": json.dumps(r["joint_values"]),
+                 "contacts": json.dumps(r["contacts"])} for r in rows]
+        pq.write_table(pa.Table.from_pylist(flat), str(out))
+    return len(rows)
+
+
+def progress_printer(stream=None) -> Callable[[dict], None] | None:
+    """A progress line on a terminal (``stream``, default stderr), else None."""
+    stream = stream or sys.stderr
+    if not stream.isatty():
+        return None
+
+    def show(s: dict) -> None:
+        eta = f"{s['eta']:.0f} s" if math.isfinite(s["eta"]) else "-"
+        print(f"\r{s['done']}/{s['total']} objects  {s['grasps']} grasps  {s['failed']} failed  "
+              f"{s['rate'] * 60:.1f} objects/min  ETA {eta}   ", end="", file=stream, flush=True)
+
+    return show
