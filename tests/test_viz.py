@@ -76,7 +76,8 @@ def glass():
 
 @pytest.fixture(scope="module")
 def grasps(glass):
-    gs = plan(glass, "dlr_hand_ii", n=2, time_budget=4.0, seed=0)
+    # an evaluation budget, not a time budget: the same grasps on every machine
+    gs = plan(glass, "dlr_hand_ii", n=2, time_budget=120.0, seed=0, max_evaluations=400)
     assert gs, gs.message
     return gs
 
