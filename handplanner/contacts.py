@@ -7,7 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, as_number
 
 #: Largest deviation from unit length accepted for a contact normal.
 NORMAL_TOLERANCE = 1e-6
@@ -57,12 +57,7 @@ class Contacts:
                 f"Contacts: normal {i} has length {lengths[i]:.6g}; contact normals "
                 f"must be unit vectors (outward surface normals, tolerance {NORMAL_TOLERANCE:g})"
             )
-        try:
-            mu = float(mu)
-        except (TypeError, ValueError):
-            raise InputError(f"Contacts: friction coefficient mu={mu!r} is not a number") from None
-        if not np.isfinite(mu) or mu < 0.0:
-            raise InputError(f"Contacts: friction coefficient mu={mu} must be finite and >= 0")
+        mu = as_number(mu, "Contacts: friction coefficient mu")
         if labels is not None:
             labels = tuple(str(s) for s in labels)
             if len(labels) != len(positions):

@@ -22,3 +22,20 @@ class MeshError(HandplannerError, ValueError):
 
 class HandDescriptionError(HandplannerError, ValueError):
     """A hand's URDF or description file is missing or inconsistent."""
+
+
+def as_number(value, what: str, positive: bool = False) -> float:
+    """``value`` as a finite float, >= 0 (or > 0 when ``positive``).
+
+    Raises :class:`InputError` naming ``what`` (e.g. "ObjectWrenchSpace: mu")
+    and the bad value.
+    """
+    import math
+
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{what}={value!r} is not a number") from None
+    if not math.isfinite(number) or number < 0 or (positive and number == 0):
+        raise InputError(f"{what}={value!r} must be a finite number {'>' if positive else '>='} 0")
+    return number

@@ -44,7 +44,7 @@ except ModuleNotFoundError:  # Python 3.10: the tomli backport (a dependency the
     import tomli as tomllib  # type: ignore[no-redef]
 
 from handplanner import _mesh_kernels as _k
-from handplanner.errors import InputError, MeshError
+from handplanner.errors import InputError, MeshError, as_number
 
 __all__ = [
     "GraspObject",
@@ -315,13 +315,7 @@ class GraspObject:
         return library_objects()
 
     def _positive(self, what: str, value: Any) -> float:
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise InputError(f"{self._where}: {what} must be a number, got {value!r}") from None
-        if not (np.isfinite(v) and v > 0):
-            raise InputError(f"{self._where}: {what} must be finite and > 0, got {value!r}")
-        return v
+        return as_number(value, f"{self._where}: {what}", positive=True)
 
     def _prepare(self, mesh: Any) -> trimesh.Trimesh:
         """Validate, scale and repair; every refusal names the source."""

@@ -41,7 +41,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .errors import InputError, MeshError
+from .errors import InputError, MeshError, as_number
 
 #: Relative floor on the torque covariance's eigenvalues: objects whose
 #: sampled torques span fewer than 3 dimensions (a sphere with frictionless
@@ -122,10 +122,10 @@ class ObjectWrenchSpace:
             raise MeshError(f"ObjectWrenchSpace: {name} has NaN or infinite vertices")
         if float(tri.area) <= 0.0:
             raise MeshError(f"ObjectWrenchSpace: {name} has zero surface area (degenerate faces)")
-        mu = _nonnegative(mu, "mu")
+        mu = as_number(mu, "ObjectWrenchSpace: mu")
         if mass is not None:
-            mass = _nonnegative(mass, "mass")
-        gravity = _nonnegative(gravity, "gravity")
+            mass = as_number(mass, "ObjectWrenchSpace: mass")
+        gravity = as_number(gravity, "ObjectWrenchSpace: gravity")
         if int(cone_edges) < 3 and mu > 0:
             raise InputError(f"ObjectWrenchSpace: cone_edges={cone_edges} must be >= 3")
 
@@ -343,13 +343,3 @@ def _face_corners(tri) -> tuple[np.ndarray, np.ndarray]:
     _, keep = np.unique(key, axis=0, return_index=True)
     keep = np.sort(keep)
     return points[keep], normals[keep]
-
-
-def _nonnegative(value, name: str) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"ObjectWrenchSpace: {name}={value!r} is not a number") from None
-    if not np.isfinite(value) or value < 0:
-        raise InputError(f"ObjectWrenchSpace: {name}={value} must be finite and >= 0")
-    return value

@@ -43,7 +43,7 @@ import numpy as np
 
 from . import _kernels as K
 from .contacts import Contacts
-from .errors import InputError
+from .errors import InputError, as_number
 
 #: Default relative tolerance of the certified bracket (upper - lower).
 DEFAULT_TOL = 1e-6
@@ -138,7 +138,7 @@ def inscribed_ball(
     Minv = np.eye(6)
     measure = "inscribed_ball"
     if torque_scale is not None:
-        L = _positive(torque_scale, "torque_scale")
+        L = as_number(torque_scale, "torque_scale", positive=True)
         Minv = np.diag([1.0, 1.0, 1.0, 1.0 / L, 1.0 / L, 1.0 / L])
         measure = "inscribed_ball_torque_scaled"
     return _evaluate(contacts, reference, model, Minv, np.zeros(6), None, tol, max_iterations, measure)
@@ -258,7 +258,7 @@ def _evaluate(contacts, reference, model, Minv, center, samples, tol, max_iterat
         raise InputError(f"{measure}: contacts must be a handplanner.Contacts, got {type(contacts).__name__}")
     if model not in ("minkowski", "l1"):
         raise InputError(f"{measure}: model={model!r} must be 'minkowski' or 'l1'")
-    tol = _positive(tol, "tol")
+    tol = as_number(tol, "tol", positive=True)
     max_iterations = int(max_iterations)
     if max_iterations < 1:
         raise InputError(f"{measure}: max_iterations={max_iterations} must be >= 1")
@@ -312,13 +312,3 @@ def _evaluate(contacts, reference, model, Minv, center, samples, tol, max_iterat
         n_points=int(npts),
         n_facets=int(nfacets),
     )
-
-
-def _positive(value, name: str) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}={value!r} is not a number") from None
-    if not np.isfinite(value) or value <= 0:
-        raise InputError(f"{name}={value} must be a finite number > 0")
-    return value
