@@ -19,7 +19,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir as llvmir
+from numba import njit, types
+from numba.extending import intrinsic
 
 MODEL_MINKOWSKI = 0  # eq. 3: sum of the cone wrench spaces, |f_i| <= 1 each
 MODEL_L1 = 1  # conv(union of CWS_i): sum |f_i| <= 1 (GraspIt!/Dex-Net epsilon)
@@ -559,30 +561,33 @@ def _visible(FNB, FN, FD, FSTAMP, FDIST, stamp, X, pidx, f0, dist0, eps, stack, 
         f = stack[sp]
         visl[nvis] = f
         nvis += 1
+        if nhor + 6 > cap:
+            return nvis, -1
+        # Branch-free: whether g was seen, is visible, is pushed or makes a
+        # horizon ridge are coin flips that a branch predictor gets wrong.
+        # The plane is evaluated even for a seen g (whose stored value is
+        # kept); the stack and horizon slots are written always and kept by
+        # advancing their counts (sp < nslots <= stack size: f was popped).
         for j in range(6):
             g = FNB[f, j]
-            if FSTAMP[g] != stamp:
-                FSTAMP[g] = stamp
-                dg = (FN[g, 0] * p0 + FN[g, 1] * p1 + FN[g, 2] * p2 + FN[g, 3] * p3
-                      + FN[g, 4] * p4 + FN[g, 5] * p5) - FD[g]
-                FDIST[g] = dg
-                if dg > eps:
-                    stack[sp] = g
-                    sp += 1
-                    continue
-            elif FDIST[g] > eps:
-                continue  # visible: on the stack or done
-            if nhor >= cap:
-                return nvis, -1
+            seen = FSTAMP[g] == stamp
+            dn = (FN[g, 0] * p0 + FN[g, 1] * p1 + FN[g, 2] * p2 + FN[g, 3] * p3
+                  + FN[g, 4] * p4 + FN[g, 5] * p5) - FD[g]
+            dg = FDIST[g] if seen else dn
+            FSTAMP[g] = stamp
+            FDIST[g] = dg
+            vis = dg > eps
+            stack[sp] = g
+            sp += 1 if (vis and not seen) else 0
             hor_f[nhor] = f
             hor_j[nhor] = j
             hor_g[nhor] = g
-            nhor += 1
+            nhor += 0 if vis else 1
     return nvis, nhor
 
 
 @njit(cache=True)
-def _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newN, newD, tolv, Qwork):
+def _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newV, newN, newD, tolv, Qwork):
     """Planes of the facets conv(R + {p}) over the horizon ridges R = F_f cap F_g.
 
     Such a facet contains R, so its normal is orthogonal to aff(R) like n_f
@@ -592,7 +597,8 @@ def _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newN, newD
     check it against the facet's vertices; a plane that drifts (nearly
     parallel n_f, n_g, or round-off inherited over generations) is recomputed
     from the points. The offset is the largest n.x of the vertices.
-    Returns False when a plane cannot be computed.
+    The sorted vertex lists of the new facets go to newV (for _pair_new and
+    _commit). Returns False when a plane cannot be computed.
     """
     verts = np.empty(6, dtype=np.int64)
     nrm = np.empty(6)
@@ -601,12 +607,9 @@ def _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newN, newD
         f = hor_f[t]
         g = hor_g[t]
         jt = hor_j[t]
-        q = 0
-        for a in range(6):
-            if a != jt:
-                verts[q] = FV[f, a]
-                q += 1
-        verts[5] = pidx
+        for q in range(5):
+            newV[t, q] = FV[f, q + (q >= jt)]  # skip position jt, branch-free
+        newV[t, 5] = pidx
         wa = FDIST[f]
         wb = -FDIST[g]
         nn = 0.0
@@ -621,7 +624,7 @@ def _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newN, newD
             smin = np.inf
             smax = -np.inf
             for k in range(6):
-                vk = verts[k]
+                vk = newV[t, k]
                 s = (nrm[0] * X[vk, 0] + nrm[1] * X[vk, 1] + nrm[2] * X[vk, 2]
                      + nrm[3] * X[vk, 3] + nrm[4] * X[vk, 4] + nrm[5] * X[vk, 5])
                 smin = min(smin, s)
@@ -634,6 +637,7 @@ def _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newN, newD
         if not good:
             for a in range(6):
                 hint[a] = FN[g, a]
+                verts[a] = newV[t, a]
             ok, d = _facet_plane(X, verts, hint, z, nrm, Qwork)
             if not ok:
                 return False
@@ -643,58 +647,107 @@ def _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newN, newD
     return True
 
 
+@intrinsic
+def _opaque(typingctx, x):
+    """The int64 x, hidden from the optimiser (an empty inline asm).
+
+    LLVM turns comparisons combined with & or selects back into branches; on
+    a value it cannot see through it has to keep the arithmetic.
+    """
+    sig = types.int64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        fnty = llvmir.FunctionType(llvmir.IntType(64), [llvmir.IntType(64)])
+        return builder.asm(fnty, "", "=r,0", [args[0]], side_effect=False)
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def _pair_key(HT, shift, mask, stamp, st, key, t, m, pair_t):
+    """One ridge key of _pair_new: returns (paired, third facet) as 0/1."""
+    s = ((key * 0x5851F42D4C957F2D) >> shift) & mask
+    while True:
+        info = HT[s, 1]
+        taken = _opaque(np.int64((info >> 32) == stamp))
+        other = _opaque(np.int64(HT[s, 0] != key))
+        if (taken & other) == 0:
+            break
+        s = (s + 1) & mask  # a collision
+    m2 = info & 7
+    third = taken & _opaque(np.int64(m2 == 7))
+    mm = -(taken & (1 - third))  # all ones when the slot held the partner
+    t2 = (info & 0xFFFFFFFF) >> 3
+    pair_t[t, m] = (t2 & mm) | ~mm
+    pair_t[(t2 & mm) | (t & ~mm), (m2 & mm) | (m & ~mm)] = (t & mm) | ~mm
+    HT[s, 0] = key
+    HT[s, 1] = ((st | 7) & mm) | ((st | (t << 3) | m) & ~mm)
+    return taken, third
+
+
 @njit(cache=True)
-def _pair_new(FV, hor_f, hor_j, nhor, stamp, HT_STAMP, HT_KEY, HT_T, HT_M, pair_t):
+def _pair_new(newV, nhor, stamp, HT, pair_t):
     """Neighbours among the new facets.
 
     Two new facets meet across a ridge through p, named by the 4 vertices of
     their horizon ridges they share (facet vertex lists are sorted, so the
-    four come sorted: a 64-bit key of 16-bit indices). Open addressing in a
-    table of >= 8 nhor slots, emptied by the stamp. pair_t[t, m] is the new
-    facet across the ridge of t that omits its horizon vertex m. Returns
-    False unless every such ridge has exactly two facets.
+    four come sorted: a 64-bit key of 16-bit indices). Open addressing in
+    the first >= 16 nhor slots (a power of 2) of the table HT (rows: key,
+    stamp << 32 | t << 3 | m; m = 7 once paired), emptied by the stamp; the
+    slot is the top bits of key * C (the low ones would ignore the leading
+    indices and collide about once per key). pair_t[t, m] is the new facet
+    across the ridge of t that omits its horizon vertex m. Returns False
+    unless every such ridge has exactly two facets.
+
+    Whether a key finds its slot empty (the first of its two facets) or
+    taken (the second) is a coin flip, mispredicted as a branch: both cases
+    run the same arithmetic instead (masks of the 0/1 flag "taken", which
+    _opaque keeps LLVM from turning back into branches) and the five keys of
+    a facet are unrolled. Only a collision (another key in the slot, rare at
+    a load <= 5/32) or a third facet branches.
     """
-    mask = HT_STAMP.shape[0] - 1
-    verts = np.empty(5, dtype=np.int64)
+    tsize = 64
+    shift = 58  # 64 - log2(tsize): the slot is the top bits of key * C
+    while tsize < 16 * nhor:
+        tsize *= 2
+        shift -= 1
+    mask = tsize - 1
+    st = stamp << 32
     npair = 0
+    bad = 0
     for t in range(nhor):
-        f = hor_f[t]
-        jt = hor_j[t]
-        q = 0
-        for a in range(6):
-            if a != jt:
-                verts[q] = FV[f, a]
-                q += 1
-        for m in range(5):
-            key = 0
-            for a in range(5):
-                if a != m:
-                    key = (key << 16) | verts[a]
-            s = ((key * 0x5851F42D4C957F2D) >> 32) & mask
-            while True:
-                if HT_STAMP[s] != stamp:
-                    HT_STAMP[s] = stamp
-                    HT_KEY[s] = key
-                    HT_T[s] = t
-                    HT_M[s] = m
-                    pair_t[t, m] = -1
-                    break
-                if HT_KEY[s] == key:
-                    t2 = HT_T[s]
-                    if t2 < 0:
-                        return False  # a third facet on one ridge
-                    pair_t[t, m] = t2
-                    pair_t[t2, HT_M[s]] = t
-                    HT_T[s] = -1
-                    npair += 1
-                    break
-                s = (s + 1) & mask
+        # the horizon ridge's vertices (FV[f] without position jt)
+        v0 = np.int64(newV[t, 0])
+        v1 = np.int64(newV[t, 1])
+        v2 = np.int64(newV[t, 2])
+        v3 = np.int64(newV[t, 3])
+        v4 = np.int64(newV[t, 4])
+        k01 = (v0 << 16) | v1
+        k34 = (v3 << 16) | v4
+        k012 = (k01 << 16) | v2
+        p, b = _pair_key(HT, shift, mask, stamp, st, (((v1 << 16) | v2) << 32) | k34, t, 0, pair_t)
+        npair += p
+        bad |= b
+        p, b = _pair_key(HT, shift, mask, stamp, st, (((v0 << 16) | v2) << 32) | k34, t, 1, pair_t)
+        npair += p
+        bad |= b
+        p, b = _pair_key(HT, shift, mask, stamp, st, (k01 << 32) | k34, t, 2, pair_t)
+        npair += p
+        bad |= b
+        p, b = _pair_key(HT, shift, mask, stamp, st, (k012 << 16) | v4, t, 3, pair_t)
+        npair += p
+        bad |= b
+        p, b = _pair_key(HT, shift, mask, stamp, st, (k012 << 16) | v3, t, 4, pair_t)
+        npair += p
+        bad |= b
+        if bad != 0:
+            return False  # a third facet on one ridge
     return 2 * npair == 5 * nhor
 
 
 @njit(cache=True)
 def _commit(FV, FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, nslots, free, nfree, hk, hi, hsize,
-            pidx, stamp, hor_f, hor_j, hor_g, nhor, visl, nvis, newN, newD, pair_t, slots,
+            pidx, stamp, hor_f, hor_g, nhor, visl, nvis, newV, newN, newD, pair_t, slots,
             center, samples, lazy, thr):
     """Replace the visible facets by the new ones (capacities checked by the caller).
 
@@ -711,14 +764,9 @@ def _commit(FV, FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, nslots, free, nfree, 
     for t in range(nhor):
         s = slots[t]
         f = hor_f[t]
-        jt = hor_j[t]
         g = hor_g[t]
-        q = 0
         for a in range(6):
-            if a != jt:
-                FV[s, q] = FV[f, a]
-                q += 1
-        FV[s, 5] = pidx
+            FV[s, a] = newV[t, a]
         hE = 1.0
         for a in range(6):
             FN[s, a] = newN[t, a]
@@ -728,10 +776,11 @@ def _commit(FV, FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, nslots, free, nfree, 
         FALIVE[s] = True
         FSTAMP[s] = stamp
         FNB[s, 5] = g
-        for a in range(6):
-            if FNB[g, a] == f:
-                FNB[g, a] = s
-                break
+        pos = 6  # the first position of f in FNB[g], branch-free (a random one)
+        for a in range(5, -1, -1):
+            pos = a if FNB[g, a] == f else pos
+        if pos < 6:
+            FNB[g, pos] = s
         key = _ratio(d, hE)
         FEXACT[s] = not lazy
         if lazy and d < 0.0:
@@ -962,15 +1011,13 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     hor_f = np.empty(hcap0, dtype=np.int64)
     hor_j = np.empty(hcap0, dtype=np.int64)
     hor_g = np.empty(hcap0, dtype=np.int64)
+    newV = np.empty((hcap0, 6), dtype=np.int32)
     newN = np.empty((hcap0, 6))
     newD = np.empty(hcap0)
     pair_t = np.empty((hcap0, 5), dtype=np.int64)
     slots = np.empty(hcap0, dtype=np.int64)
     tcap = 8 * hcap0
-    HT_STAMP = np.zeros(tcap, dtype=np.int64)
-    HT_KEY = np.empty(tcap, dtype=np.int64)
-    HT_T = np.empty(tcap, dtype=np.int64)
-    HT_M = np.empty(tcap, dtype=np.int64)
+    HT = np.zeros((tcap, 2), dtype=np.int64)  # see _pair_new
     status = STATUS_CONVERGED
     iterations = 0
     created = 7
@@ -1083,22 +1130,20 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
             hor_f = np.empty(cap, dtype=np.int64)
             hor_j = np.empty(cap, dtype=np.int64)
             hor_g = np.empty(cap, dtype=np.int64)
+            newV = np.empty((cap, 6), dtype=np.int32)
             newN = np.empty((cap, 6))
             newD = np.empty(cap)
             pair_t = np.empty((cap, 5), dtype=np.int64)
             slots = np.empty(cap, dtype=np.int64)
-        if 8 * nhor > HT_STAMP.shape[0]:
-            tcap = HT_STAMP.shape[0]
-            while tcap < 8 * nhor:
+        if 16 * nhor > HT.shape[0]:
+            tcap = HT.shape[0]
+            while tcap < 16 * nhor:
                 tcap *= 2
-            HT_STAMP = np.zeros(tcap, dtype=np.int64)
-            HT_KEY = np.empty(tcap, dtype=np.int64)
-            HT_T = np.empty(tcap, dtype=np.int64)
-            HT_M = np.empty(tcap, dtype=np.int64)
+            HT = np.zeros((tcap, 2), dtype=np.int64)
         # everything is computed before anything is changed
-        ok = _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newN, newD, tolv, Qwork)
+        ok = _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newV, newN, newD, tolv, Qwork)
         if ok:
-            ok = _pair_new(FV, hor_f, hor_j, nhor, stamp, HT_STAMP, HT_KEY, HT_T, HT_M, pair_t)
+            ok = _pair_new(newV, nhor, stamp, HT, pair_t)
         if not ok:
             status = STATUS_NUMERICAL
             if not initial:
@@ -1137,8 +1182,8 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
             hk = _grow1(hk, cap)
             hi = _grow1(hi, cap)
         nslots, nfree, hsize = _commit(FV, FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, nslots, free, nfree,
-                                       hk, hi, hsize, pidx, stamp, hor_f, hor_j, hor_g, nhor, visl, nvis,
-                                       newN, newD, pair_t, slots, center, samples, lazy, thr)
+                                       hk, hi, hsize, pidx, stamp, hor_f, hor_g, nhor, visl, nvis,
+                                       newV, newN, newD, pair_t, slots, center, samples, lazy, thr)
         created += nhor
 
     nf = 0
