@@ -1,14 +1,16 @@
 """Benchmark of the grasp database build (issue 7): prints a markdown table.
 
-    python benchmarks/bench_database.py [--objects cube sphere ...] [--evaluations 400]
-                                        [--grasps 10] [--workers 1 2]
+    python benchmarks/bench_database.py [--objects cube sphere ...] [--evaluations 1200]
+                                        [--grasps 10] [--workers 1 2] [--dask 2]
 
-Builds a fresh database of a few bundled objects once per worker count and
-reports: wall time, CPU-core seconds (wall x workers: the cores the build
-occupies, including worker start-up), valid grasps (before distinctness,
-as in bench_planner.py) and distinct stored grasps per CPU-core-hour, and
-the overhead of the single writer: time in its SQLite transactions against
-the summed planning time. The default run takes about 1.5 minutes on 2 cores.
+Builds a fresh database of the bundled objects (default: all of objects/)
+once per worker count, and once on a Dask LocalCluster (``--dask N`` worker
+processes of one thread; 0 skips it), and reports: wall time, CPU-core
+seconds (wall x workers: the cores the build occupies, worker and cluster
+start-up included), valid grasps (before distinctness, as in
+bench_planner.py) and distinct stored grasps per CPU-core-hour, and the
+overhead of the single writer: time in its SQLite transactions against the
+summed planning time. The default run takes about 4 minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -25,25 +27,37 @@ from handplanner.objects import objects_dir
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--objects", nargs="*", default=["cube", "sphere", "box", "cylinder", "bottle", "mug"])
+    ap.add_argument("--objects", nargs="*", default=None, help="bundled object names (default: all of objects/)")
     ap.add_argument("--evaluations", type=int, default=1200, help="candidate budget per object (deterministic)")
     ap.add_argument("--grasps", type=int, default=10, help="distinct grasps per object")
     ap.add_argument("--time", type=float, default=60.0, help="time cap per object [s]")
     ap.add_argument("--workers", type=int, nargs="*", default=[1, 2])
+    ap.add_argument("--dask", type=int, default=2, help="Dask LocalCluster workers (0: no Dask row)")
     args = ap.parse_args()
+    args.objects = args.objects or sorted(p.stem for p in objects_dir().glob("*.stl"))
     paths = [str(objects_dir() / f"{n}.stl") for n in args.objects]
     print(f"{len(paths)} objects ({', '.join(args.objects)}), {args.evaluations} candidates and up to "
           f"{args.grasps} grasps each, dlr_hand_ii\n")
-    print("| workers | wall s | CPU-core s | valid grasps | stored grasps | valid / core-hour | stored / core-hour "
+    print("| backend | workers | wall s | CPU-core s | valid grasps | stored grasps | valid / core-hour | stored / core-hour "
           "| planning s (sum) | writer s | writer / planning | same grasps as 1 worker |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
+    print("|:---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
     reference = None
     with tempfile.TemporaryDirectory() as tmp:
-        for w in args.workers:
-            out = Path(tmp) / f"w{w}.sqlite"
+        runs = [("processes" if w > 1 else "serial", w) for w in args.workers]
+        runs += [("dask", args.dask)] if args.dask > 0 else []
+        for backend, w in runs:
+            out = Path(tmp) / f"{backend}{w}.sqlite"
             t0 = time.perf_counter()
-            rep = build(paths, out, grasps=args.grasps, time_budget=args.time, evaluations=args.evaluations,
-                        workers=w)
+            if backend == "dask":
+                from distributed import LocalCluster
+
+                with LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+                    rep = build(paths, out, grasps=args.grasps, time_budget=args.time,
+                                evaluations=args.evaluations, scheduler=cluster.scheduler_address)
+            else:
+                rep = build(paths, out, grasps=args.grasps, time_budget=args.time, evaluations=args.evaluations,
+                            workers=w)
             wall = time.perf_counter() - t0
             con = sqlite3.connect(out)
             valid = con.execute("SELECT coalesce(sum(valid), 0) FROM tasks").fetchone()[0]
@@ -52,7 +66,7 @@ def main() -> None:
             con.close()
             reference = rows if reference is None else reference
             core_h = wall * rep.workers / 3600
-            print(f"| {rep.workers} | {wall:.1f} | {wall * rep.workers:.1f} | {valid} | {len(rows)} | "
+            print(f"| {rep.backend} | {rep.workers} | {wall:.1f} | {wall * rep.workers:.1f} | {valid} | {len(rows)} | "
                   f"{valid / core_h:,.0f} | {len(rows) / core_h:,.0f} | {rep.plan_seconds:.1f} | "
                   f"{rep.write_seconds:.4f} | {rep.write_seconds / rep.plan_seconds:.2e} | "
                   f"{'yes' if rows == reference else 'NO'} |", flush=True)

@@ -193,11 +193,18 @@ def _cmd_db_build(args: argparse.Namespace) -> None:
         args.objects, args.out, hand=args.hand, grasps=args.grasps, time_budget=args.time, seed=args.seed,
         evaluations=args.evaluations, workers=args.workers, scale=args.scale, mu=args.mu,
         preshapes=args.preshape, new_run=args.new_run, progress=database.progress_printer(),
+        scheduler=args.scheduler,
     )
     if rep.planned + rep.failed and sys.stderr.isatty():
         print(file=sys.stderr)
+    where = f"{rep.workers} Dask worker thread(s)" if rep.backend == "dask" else f"{rep.workers} worker(s)"
     print(f"{args.out}: run {rep.run_id}: {rep.objects} meshes, {rep.skipped} already done, {rep.planned} planned "
-          f"({rep.grasps} grasps), {rep.failed} failed, {rep.elapsed:.1f} s with {rep.workers} worker(s)")
+          f"({rep.grasps} grasps), {rep.failed} failed, {rep.elapsed:.1f} s with {where}")
+    if rep.lost:
+        for path, reason in rep.lost:
+            print(f"not planned: {path}: {reason}", file=sys.stderr)
+        raise database.DatabaseError(f"{len(rep.lost)} object(s) were not planned (see above); "
+                                     "re-run the same command to plan them")
 
 
 def _cmd_db_query(args: argparse.Namespace) -> None:
@@ -217,6 +224,20 @@ def _cmd_db_query(args: argparse.Namespace) -> None:
         q = r["qualities"]
         print(f"{r['object']['name']:18s} {r['rank']:4d} {q['qm_bf']:8.4f} {_fmt(q.get('inscribed_ball'), 8)} "
               f"{_fmt(q.get('epsilon_l1'), 8)}  {r['preshape']}")
+
+
+def _cmd_db_show(args: argparse.Namespace) -> None:
+    from .database import GraspDatabase
+
+    with GraspDatabase(args.database) as db:
+        grasps = db.grasps(object=args.object, top=args.top, run=args.run)
+        obj = db.load_object(args.object, run=args.run)
+        hand = db.hand(run=args.run)
+    if not grasps:
+        print(f"{args.database}: no grasps of {args.object} in the database; showing the object only")
+        _show_object(obj, args)
+        return
+    _view(grasps, obj, hand, args)
 
 
 def _cmd_db_export(args: argparse.Namespace) -> None:
@@ -278,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("hands", help="list the known hands")
     p.set_defaults(func=_cmd_hands)
 
-    p = sub.add_parser("db", help="offline grasp databases (SQLite): build, query, export")
+    p = sub.add_parser("db", help="offline grasp databases (SQLite): build, query, show, export")
     dbsub = p.add_subparsers(dest="db_command", required=True)
     p = dbsub.add_parser("build", help="plan grasps for every mesh of files/directories into an SQLite database "
                          "(resumable: re-run the same command to continue)")
@@ -297,6 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preshape", action="append", default=None, help="preshape to search (repeatable)")
     p.add_argument("--new-run", action="store_true",
                    help="add a new run when the database was built with other parameters (default: refuse)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",
+                   help="plan on a running Dask distributed cluster (its workers need handplanner and the "
+                   "object files at the same paths); results stream back to this process")
     p.set_defaults(func=_cmd_db_build)
     p = dbsub.add_parser("query", help="list grasps of a database, best QM_BF first")
     p.add_argument("database", help="SQLite file written by 'handplanner db build'")
@@ -306,6 +330,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run", type=int, default=None, help="run id (default: the latest run)")
     p.add_argument("--json", action="store_true", help="print JSON rows (Grasp.to_dict() plus rank, run, pose)")
     p.set_defaults(func=_cmd_db_query)
+    p = dbsub.add_parser("show", help="show an object's stored grasps in meshcat, or write a static page")
+    p.add_argument("database", help="SQLite file written by 'handplanner db build'")
+    p.add_argument("--object", required=True, help="the object (its name, or its path if names repeat)")
+    p.add_argument("--top", type=int, default=10, help="show the best N grasps (default 10)")
+    p.add_argument("--run", type=int, default=None, help="run id (default: the latest run)")
+    p.add_argument("--html", default=None, help="write a self-contained static HTML page (opens offline) and exit")
+    p.add_argument("--png", default=None, help="write a screenshot PNG (headless Chromium) and exit")
+    p.add_argument("--open", action="store_true", help="also open the viewer in a web browser")
+    p.add_argument("--no-animation", action="store_true", help="no approach animation")
+    p.set_defaults(func=_cmd_db_show)
     p = dbsub.add_parser("export", help="export every grasp of a run, one row per grasp")
     p.add_argument("database", help="SQLite file written by 'handplanner db build'")
     p.add_argument("out", help="output file")

@@ -22,6 +22,11 @@ Guarantees:
   run; otherwise :class:`DatabaseError` names the differing parameter.
   ``new_run=True`` (``--new-run``) adds a new run instead; queries read the
   latest run unless told another.
+- **Any executor.** Worker processes on this machine (``workers``), or a
+  Dask distributed cluster (``scheduler``): see :mod:`handplanner.batch`.
+  Results stream back to the single writer; a result from a worker with
+  another handplanner version, another hand description or another copy of
+  the mesh file is not stored (``report.lost``; a re-run retries it).
 - **Failures are data.** A mesh that cannot be loaded, or a planner error on
   one object, goes to ``failures`` (path, hash, message) and the build goes
   on; failed objects are not retried on re-runs of the same run.
@@ -37,7 +42,6 @@ indexed, preshape) and ``failures`` (run, path, sha256, message).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -48,6 +52,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
+from . import batch
+from .batch import ClusterError, file_sha256, hand_description_sha256, object_seed  # noqa: F401 (public)
 from .errors import InputError
 
 #: Mesh suffixes collected from directories.
@@ -95,29 +101,6 @@ class DatabaseError(InputError):
 # ---------------------------------------------------------------------------
 # helpers
 # ---------------------------------------------------------------------------
-def file_sha256(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def object_seed(seed: int, sha256: str) -> int:
-    """The planning seed of one object: a 63-bit integer derived from the
-    build seed and the mesh file's sha256 (independent of order and worker)."""
-    digest = hashlib.sha256(f"handplanner-db:{int(seed)}:{sha256}".encode()).digest()
-    return int.from_bytes(digest[:8], "little") >> 1
-
-
-def hand_description_sha256(hand) -> str:
-    """sha256 over the hand's description file and its URDF."""
-    h = hashlib.sha256()
-    for p in (hand.description_path, hand.urdf_path):
-        h.update(Path(p).read_bytes())
-    return h.hexdigest()
-
-
 def collect_meshes(paths: Iterable[str | os.PathLike]) -> list[Path]:
     """Mesh files of the given files and directories (recursively, by suffix),
     resolved, sorted, without duplicates. An explicitly named file is always
@@ -136,59 +119,10 @@ def collect_meshes(paths: Iterable[str | os.PathLike]) -> list[Path]:
     return [out[k] for k in sorted(out)]
 
 
-def _version() -> str:
-    from . import __version__
-
-    return __version__
-
-
 def _pose_matrix(g: dict) -> list[list[float]]:
     T = g["transform_hand_to_object"]
     R, t = T["rotation"], T["translation"]
     return [[*R[0], t[0]], [*R[1], t[1]], [*R[2], t[2]], [0.0, 0.0, 0.0, 1.0]]
-
-
-# ---------------------------------------------------------------------------
-# the worker side
-# ---------------------------------------------------------------------------
-_HANDS: dict[str, Any] = {}
-
-
-def _hand(name: str):
-    from .hand import Hand
-
-    if name not in _HANDS:
-        _HANDS[name] = Hand.load(name)
-    return _HANDS[name]
-
-
-def _init_worker(hand_name: str) -> None:
-    _hand(hand_name)  # load once per worker process
-
-
-def plan_object(path: str, sha256: str, params: dict) -> dict:
-    """Plan one object (runs in a worker); never raises: errors are returned."""
-    t0 = time.perf_counter()
-    try:
-        from .objects import GraspObject
-        from .planner import plan
-
-        obj = GraspObject.load(path, scale=params["scale"])
-        seed = object_seed(params["seed"], sha256)
-        result = plan(obj, _hand(params["hand"]), n=params["grasps"], time_budget=params["time"], seed=seed,
-                      mu=params["mu"], preshapes=params["preshapes"], max_evaluations=params["evaluations"])
-        info = {
-            "name": obj.name, "mass": float(obj.mass), "volume": float(obj.volume),
-            "center_of_mass": [float(v) for v in obj.center_of_mass],
-            "inertia": [[float(v) for v in row] for row in obj.inertia],
-            "extents": [float(v) for v in obj.extents], "mu": getattr(obj, "mu", None),
-        }
-        return {"ok": True, "path": path, "sha256": sha256, "seed": seed, "object": info,
-                "grasps": [g.to_dict() for g in result], "evaluated": result.evaluated, "valid": result.valid,
-                "message": result.message, "seconds": time.perf_counter() - t0}
-    except Exception as exc:  # noqa: BLE001 - one object's failure must not stop the build
-        return {"ok": False, "path": path, "sha256": sha256, "seed": object_seed(params["seed"], sha256),
-                "error": f"{type(exc).__name__}: {exc}", "seconds": time.perf_counter() - t0}
 
 
 # ---------------------------------------------------------------------------
@@ -244,7 +178,12 @@ class BuildReport:
     elapsed: float  # wall time [s]
     plan_seconds: float  # sum of the workers' planning times [s]
     write_seconds: float  # time in the writer's transactions [s]
-    workers: int
+    workers: int  # worker processes, or Dask worker threads
+    backend: str = "serial"  # "serial", "processes" or "dask"
+    lost: list = None  # [(path, reason)]: not run (a lost worker); a re-run retries them
+
+    def __post_init__(self) -> None:
+        self.lost = [] if self.lost is None else self.lost
 
 
 def _run_parameters(hand, grasps, time_budget, evaluations, seed, scale, mu, preshapes) -> dict:
@@ -253,7 +192,7 @@ def _run_parameters(hand, grasps, time_budget, evaluations, seed, scale, mu, pre
         "grasps": int(grasps), "time": float(time_budget),
         "evaluations": None if evaluations is None else int(evaluations), "seed": int(seed),
         "scale": float(scale), "mu": None if mu is None else float(mu),
-        "preshapes": None if preshapes is None else list(preshapes), "version": _version(),
+        "preshapes": None if preshapes is None else list(preshapes), "version": batch._version(),
     }
 
 
@@ -336,12 +275,17 @@ def build(
     preshapes: list[str] | None = None,
     new_run: bool = False,
     progress: Callable[[dict], None] | None = None,
+    scheduler: Any = None,
 ) -> BuildReport:
     """Plan ``grasps`` grasps for every mesh of ``objects`` (files and
     directories) into the SQLite file ``out``; see the module docstring.
 
     ``workers``: planning processes (default ``os.cpu_count()``); 1 plans in
-    this process. ``evaluations``: the planner's ``max_evaluations`` (a
+    this process. ``scheduler``: a Dask scheduler address
+    (``tcp://HOST:8786``) or a ``distributed.Client``; its workers plan
+    instead (``workers`` is then ignored) and the results stream back to this
+    process, the one writer. Tasks a lost worker took with it are listed in
+    ``report.lost`` and planned by a re-run. ``evaluations``: the planner's ``max_evaluations`` (a
     deterministic budget); ``time_budget`` still caps each object.
     ``progress`` is called after each object with a dict (done, total,
     grasps, failed, elapsed, rate [objects/s], eta [s]).
@@ -363,8 +307,16 @@ def build(
         hand_obj.preshape(p)
     meshes = collect_meshes(objects)
     params = _run_parameters(hand_obj, grasps, time_budget, evaluations, seed, scale, mu, preshapes)
-    params["hand"] = str(hand)  # what the workers load (a name or a path)
-    con = _connect_for_build(out)
+    # what the workers load: a name, or an absolute path (workers run elsewhere)
+    params["hand"] = str(Path(hand).resolve()) if Path(hand).exists() else str(hand)
+    # connect before the database file is made: a wrong address changes nothing
+    client = batch.connect_dask(scheduler) if scheduler is not None else None
+    try:
+        con = _connect_for_build(out)
+    except BaseException:
+        if client is not None and client is not scheduler:
+            client.close()
+        raise
     try:
         run_id = _select_run(con, params, new_run, out)
         done = {(p, h) for p, h in con.execute("SELECT path, sha256 FROM tasks WHERE run_id=?", (run_id,))}
@@ -386,7 +338,7 @@ def build(
         total = len(todo) + len(failed_now)
         t0 = time.perf_counter()
 
-        def store(r: dict) -> None:
+        def write(r: dict) -> None:
             tw = time.perf_counter()
             _write_result(con, run_id, float(scale), r)
             report.write_seconds += time.perf_counter() - tw
@@ -403,32 +355,33 @@ def build(
                 progress({"done": n, "total": total, "grasps": report.grasps, "failed": report.failed,
                           "elapsed": el, "rate": rate, "eta": (total - n) / rate if rate > 0 else float("nan")})
 
-        for r in failed_now:
-            store(r)
-        if report.workers == 1 or len(todo) <= 1:
-            report.workers = 1
-            _HANDS.setdefault(str(hand), hand_obj)
-            for path, sha in todo:
-                store(plan_object(path, sha, params))
-        else:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor, as_completed
+        def store(r: dict) -> None:
+            """A worker's result: written unless the writer cannot trust it."""
+            reason = batch.check_result(r, params)
+            if reason is not None:
+                report.lost.append((r["path"], reason))
+            else:
+                write(r)
 
-            ctx = multiprocessing.get_context("spawn")  # no fork of numba/pinocchio state
-            with ProcessPoolExecutor(report.workers, mp_context=ctx, initializer=_init_worker,
-                                     initargs=(str(hand),)) as pool:
-                futures = [pool.submit(plan_object, path, sha, params) for path, sha in todo]
-                try:
-                    for f in as_completed(futures):
-                        store(f.result())
-                except BaseException:
-                    for f in futures:
-                        f.cancel()
-                    raise
+        for r in failed_now:
+            write(r)
+        if client is not None:
+            report.backend = "dask"
+            lost = batch.run_dask(todo, params, store, client)
+            report.workers = sum(client.nthreads().values())
+        elif report.workers == 1 or len(todo) <= 1:
+            report.workers = 1
+            lost = batch.run_serial(todo, params, store, hand=hand_obj)
+        else:
+            report.backend = "processes"
+            lost = batch.run_processes(todo, params, store, report.workers)
+        report.lost.extend(lost)
         report.elapsed = time.perf_counter() - t_start
         return report
     finally:
         con.close()
+        if client is not None and client is not scheduler:
+            client.close()
 
 
 # ---------------------------------------------------------------------------
@@ -475,6 +428,55 @@ class GraspDatabase:
             "SELECT DISTINCT o.name FROM tasks t JOIN objects o ON o.id = t.object_id WHERE t.run_id=? "
             "ORDER BY o.name", (rid,))]
 
+    def _object_id(self, object: str, run: int) -> int:
+        """The object of the run named ``object`` (its name, or its path when
+        two files share a name)."""
+        found = self._con.execute(
+            "SELECT o.id, o.path FROM tasks t JOIN objects o ON o.id = t.object_id WHERE t.run_id=? "
+            "AND (o.name=? OR o.path=?) ORDER BY o.path", (run, str(object), str(object))).fetchall()
+        if len(found) == 1:
+            return int(found[0][0])
+        if not found:
+            for path, message in self.failures(run):
+                if str(object) in (path, Path(path).stem):
+                    raise DatabaseError(f"{self.path}: {path} failed in run {run}: {message}")
+            names = self.object_names(run)
+            raise DatabaseError(f"{self.path}: no object named {object!r} in run {run} "
+                                f"(objects: {', '.join(names) or 'none'})")
+        raise DatabaseError(f"{self.path}: {len(found)} objects are named {object!r} in run {run}; "
+                            f"give the path: {', '.join(p for _, p in found)}")
+
+    def load_object(self, object: str, run: int | None = None):
+        """The :class:`handplanner.GraspObject` of a stored object (name or
+        path), loaded from its file with the build's scale; the file must
+        still have the content that was planned."""
+        from .objects import GraspObject
+
+        rid = self._run_id(run)
+        path, sha, scale = self._con.execute("SELECT path, sha256, scale FROM objects WHERE id=?",
+                                             (self._object_id(object, rid),)).fetchone()
+        try:
+            now = file_sha256(path)
+        except OSError as exc:
+            raise DatabaseError(f"{self.path}: the mesh of {object!r}, {path}, is not readable ({exc.strerror})") from None
+        if now != sha:
+            raise DatabaseError(f"{self.path}: {path} changed since its grasps were planned (sha256 {now[:12]}... "
+                                f"!= {sha[:12]}...)")
+        return GraspObject.load(path, scale=scale)
+
+    def hand(self, run: int | None = None):
+        """The :class:`handplanner.Hand` the run planned with (checked
+        against the stored description hash)."""
+        from .hand import Hand
+
+        rid = self._run_id(run)
+        params = json.loads(self._con.execute("SELECT parameters FROM runs WHERE id=?", (rid,)).fetchone()[0])
+        hand = Hand.load(params["hand"])
+        if hand_description_sha256(hand) != params["hand_description_sha256"]:
+            raise DatabaseError(f"{self.path}: hand {params['hand']!r} has another description now than when run "
+                                f"{rid} was built (its URDF or hand.toml changed)")
+        return hand
+
     def failures(self, run: int | None = None) -> list[tuple[str, str]]:
         """(path, message) of every object that failed in the run."""
         rid = self._run_id(run)
@@ -487,12 +489,8 @@ class GraspDatabase:
         rid = self._run_id(run)
         where, args = ["g.run_id = ?"], [rid]
         if object is not None:
-            names = self.object_names(rid)
-            if object not in names:
-                raise DatabaseError(f"{self.path}: no object named {object!r} in run {rid} "
-                                    f"(objects: {', '.join(names) or 'none'})")
-            where.append("o.name = ?")
-            args.append(object)
+            where.append("o.id = ?")
+            args.append(self._object_id(object, rid))
         if min_quality is not None:
             where.append("g.qm_bf >= ?")
             args.append(float(min_quality))
@@ -529,8 +527,10 @@ class GraspDatabase:
 def export(db_path: str | os.PathLike, out: str | os.PathLike, format: str = "json", run: int | None = None) -> int:
     """Write every grasp of the run as one row each (joint values by name):
     ``json`` (a list of :meth:`GraspDatabase.rows` dicts, readable by
-    ``Grasp.from_dict``) or ``parquet`` (needs pyarrow; nested fields as JSON
-    strings). Returns the number of rows."""
+    ``Grasp.from_dict``) or ``parquet`` (needs pyarrow: one column per
+    quality, ``joint_values`` a struct with one field per joint name,
+    ``pose`` the 4x4 hand-to-object transform as nested lists, ``contacts``
+    a JSON string). Returns the number of rows."""
     if format not in ("json", "parquet"):
         raise InputError(f"db export: --format {format!r} must be 'json' or 'parquet'")
     if format == "parquet":
@@ -538,7 +538,7 @@ def export(db_path: str | os.PathLike, out: str | os.PathLike, format: str = "js
             import pyarrow as pa
             import pyarrow.parquet as pq
         except ImportError:
-            raise InputError("db export --format parquet needs pyarrow (pip install pyarrow); "
+            raise InputError("db export --format parquet needs pyarrow (pip install 'handplanner[parquet]'); "
                              "--format json works without it") from None
     with GraspDatabase(db_path) as db:
         rows = db.rows(run=run)
@@ -550,7 +550,7 @@ def export(db_path: str | os.PathLike, out: str | os.PathLike, format: str = "js
                  "object_sha256": r["object_sha256"], "rank": r["rank"], "hand": r["hand"],
                  "preshape": r["preshape"], "force_closure": r["force_closure"],
                  **{c: r["qualities"].get(c) for c in QUALITY_COLUMNS},
-                 "pose": json.dumps(r["pose"]), "joint_values": json.dumps(r["joint_values"]),
+                 "pose": r["pose"], "joint_values": r["joint_values"],
                  "contacts": json.dumps(r["contacts"])} for r in rows]
         pq.write_table(pa.Table.from_pylist(flat), str(out))
     return len(rows)

@@ -203,12 +203,6 @@ def test_cli_query_and_export(reference, tmp_path, capsys):
     assert len(rows) == n_all
     g = Grasp.from_dict(rows[0])
     assert g.quality == best and all(isinstance(v, float) for v in rows[0]["joint_values"].values())
-    try:
-        import pyarrow  # noqa: F401
-    except ImportError:
-        capsys.readouterr()
-        assert main(["db", "export", str(out), "--format", "parquet", str(tmp_path / "g.parquet")]) == 2
-        assert "pyarrow" in capsys.readouterr().err
 
 
 def test_bad_input_is_a_clear_error(reference, tmp_path, capsys):
@@ -231,3 +225,152 @@ def test_bad_input_is_a_clear_error(reference, tmp_path, capsys):
     assert "nothing_here" in capsys.readouterr().err
     with pytest.raises(HandplannerError, match="missing.sqlite"):
         GraspDatabase(missing)
+
+
+# ------------------------------------------------------------------ Dask
+def test_dask_local_cluster_gives_the_same_grasps(reference, tmp_path, capsys):
+    distributed = pytest.importorskip("distributed")
+    out, broken, _ = reference
+    db = tmp_path / "dask.sqlite"
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        argv = ["db", "build", *reversed(OBJECTS), broken, "--out", str(db), "--scheduler",
+                cluster.scheduler_address, *CLI_BUDGET]
+        assert main(argv) == 0
+        assert "3 planned" in capsys.readouterr().out
+        assert _content(db) == _content(out)
+        # the Python API with a Client: a resumed build has nothing left to do
+        with distributed.Client(cluster, set_as_default=False) as client:
+            rep = build(OBJECTS + [broken], db, scheduler=client, **BUDGET)
+        assert (rep.backend, rep.skipped, rep.planned) == ("dask", 4, 0)
+    assert _content(db) == _content(out)
+
+
+def test_unreachable_scheduler_is_a_clear_error_and_writes_nothing(tmp_path, capsys):
+    db = tmp_path / "none.sqlite"
+    for address, problem in (("tcp://127.0.0.1:1", "cannot connect"), ("127.0.0.1", "not a Dask scheduler address")):
+        assert main(["db", "build", OBJECTS[0], "--out", str(db), "--scheduler", address, *CLI_BUDGET]) == 2
+        err = capsys.readouterr().err
+        assert address in err and problem in err
+    assert not db.exists()
+
+
+def test_results_the_writer_cannot_trust_are_not_stored(reference, tmp_path, monkeypatch):
+    """A worker with another handplanner version, or another copy of a mesh:
+    nothing is stored, the build says so, and a re-run plans the object."""
+    from handplanner import batch
+
+    out, _, _ = reference
+    real = batch.plan_object
+
+    def other_version(path, sha, params):
+        return {**real(path, sha, params), "version": "0.0.0", "host": "worker-7"}
+
+    monkeypatch.setattr(batch, "plan_object", other_version)
+    db = tmp_path / "lost.sqlite"
+    rep = build(OBJECTS[:1], db, workers=1, **BUDGET)
+    assert rep.planned == 0 and len(rep.lost) == 1
+    assert rep.lost[0][0] == OBJECTS[0] and "worker-7 runs handplanner 0.0.0" in rep.lost[0][1]
+    assert _content(db)["tasks"] == [] and _content(db)["grasps"] == []
+    monkeypatch.setattr(batch, "plan_object", real)
+    rep = build(OBJECTS[:1], db, workers=1, **BUDGET)
+    assert rep.planned == 1 and not rep.lost
+    ref = _content(out)
+    assert _content(db)["grasps"] == [g for g in ref["grasps"] if g[0] == OBJECTS[0]]
+    # a worker whose copy of the file differs reports it instead of planning it
+    params = json.loads(sqlite3.connect(db).execute("SELECT parameters FROM runs").fetchone()[0])
+    r = batch.plan_object(OBJECTS[0], "0" * 64, params)
+    assert r["lost"] and "differs from the writer's" in batch.check_result(r, params)
+
+
+# ------------------------------------------------------------------ show, parquet
+def test_db_show_writes_a_page_of_the_stored_grasps(reference, tmp_path, capsys):
+    out, _, _ = reference
+    with GraspDatabase(out) as db:
+        cube = db.grasps(object="cube")
+        assert str(db.load_object("cube").path) == OBJECTS[0]
+    page = tmp_path / "cube.html"
+    assert main(["db", "show", str(out), "--object", "cube", "--html", str(page), "--no-animation"]) == 0
+    text = page.read_text()
+    assert "handplanner: cube with dlr_hand_ii" in text and f"{len(cube)} grasps" in text
+    assert f"QM_BF {cube[0].quality:.4f}" in text
+    assert str(page) in capsys.readouterr().out
+    assert main(["db", "show", str(out), "--object", "teapot", "--html", str(page)]) == 2
+    assert "teapot" in capsys.readouterr().err
+    assert main(["db", "show", str(out), "--object", "broken", "--html", str(page)]) == 2
+    assert "broken.stl failed in run 1" in capsys.readouterr().err
+
+
+def test_objects_sharing_a_name_are_told_apart_by_path(tmp_path):
+    paths = []
+    for sub in ("a", "b"):
+        (tmp_path / sub).mkdir()
+        paths.append(tmp_path / sub / "cube.stl")
+        paths[-1].write_bytes(open(OBJECTS[0], "rb").read())
+    db = tmp_path / "twins.sqlite"
+    build([tmp_path], db, workers=1, **BUDGET)
+    with GraspDatabase(db) as gdb:
+        with pytest.raises(DatabaseError, match="2 objects are named 'cube'.*a/cube.stl.*b/cube.stl"):
+            gdb.grasps(object="cube")
+        a, b = (gdb.grasps(object=str(p)) for p in paths)
+        assert len(a) == len(b) >= 1 and {g.object_path for g in a} == {str(paths[0])}
+        # the same content gives the same grasps (the seed follows the content)
+        assert [g.quality for g in a] == [g.quality for g in b]
+
+
+def test_db_show_refuses_a_mesh_that_changed(reference, tmp_path, capsys):
+    out, _, _ = reference
+    mesh = tmp_path / "tri.stl"
+    import trimesh
+
+    trimesh.creation.box(extents=(0.05, 0.05, 0.05)).export(mesh)
+    db = tmp_path / "changed.sqlite"
+    build([str(mesh)], db, workers=1, **BUDGET)
+    trimesh.creation.box(extents=(0.06, 0.05, 0.05)).export(mesh)
+    assert main(["db", "show", str(db), "--object", "tri", "--html", str(tmp_path / "x.html")]) == 2
+    err = capsys.readouterr().err
+    assert "tri.stl changed since its grasps were planned" in err
+
+
+def test_parquet_export_matches_the_json_export(reference, tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet")
+    out, _, _ = reference
+    assert main(["db", "export", str(out), "--format", "json", str(tmp_path / "g.json")]) == 0
+    assert main(["db", "export", str(out), "--format", "parquet", str(tmp_path / "g.parquet")]) == 0
+    rows = json.load(open(tmp_path / "g.json"))
+    table = pq.read_table(tmp_path / "g.parquet").to_pylist()
+    assert len(table) == len(rows) >= 3
+    joints = set(Hand.load("dlr_hand_ii").joint_names)
+    for t, r in zip(table, rows):
+        assert (t["object"], t["rank"], t["object_sha256"]) == (r["object"]["name"], r["rank"], r["object_sha256"])
+        assert t["qm_bf"] == r["qualities"]["qm_bf"] and t["epsilon_l1"] == r["qualities"]["epsilon_l1"]
+        assert set(t["joint_values"]) == joints and t["joint_values"] == r["joint_values"]
+        assert t["pose"] == r["pose"]
+        assert json.loads(t["contacts"]) == r["contacts"]
+
+
+def test_a_task_lost_on_the_cluster_is_reported_and_planned_by_a_re_run(reference, tmp_path, monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    from handplanner import batch
+
+    out, _, _ = reference
+    real = batch.plan_object
+
+    def dies_on_the_sphere(path, sha, params):
+        if path.endswith("sphere.stl"):
+            raise MemoryError("worker out of memory")  # what a dying worker looks like to the client
+        return real(path, sha, params)
+
+    monkeypatch.setattr(batch, "plan_object", dies_on_the_sphere)
+    db = tmp_path / "lost.sqlite"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        rep = build(OBJECTS, db, scheduler=cluster.scheduler_address, **BUDGET)
+        assert rep.planned == 2 and [p for p, _ in rep.lost] == [OBJECTS[1]]
+        assert "Dask task lost: MemoryError: worker out of memory" in rep.lost[0][1]
+        assert OBJECTS[1] not in {t[0] for t in _content(db)["tasks"]}
+        monkeypatch.setattr(batch, "plan_object", real)
+        rep = build(OBJECTS, db, scheduler=cluster.scheduler_address, **BUDGET)
+        assert (rep.skipped, rep.planned, rep.lost) == (2, 1, [])
+    ref = _content(out)
+    assert _content(db)["grasps"] == [g for g in ref["grasps"] if g[0] in OBJECTS]

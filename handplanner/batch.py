@@ -1,0 +1,260 @@
+"""Batch planning: one object as a task, and the executors that run tasks.
+
+A task is ``plan_object(path, sha256, params)``: plan one mesh with the
+build's parameters and return a plain, picklable dict (never raise: a broken
+mesh or a planner error comes back as ``{"ok": False, "error": ...}``). The
+result depends only on the file's content and the parameters (the seed is
+:func:`object_seed` of the build seed and the file's sha256), so every
+executor gives the same grasps.
+
+The executors share one signature, ``run_*(tasks, params, store, ...)``:
+they run every ``(path, sha256)`` of ``tasks`` and call ``store(result)`` in
+the calling process as each result arrives (the database's single writer),
+and return the tasks they could not run, as ``[(path, reason), ...]``
+(a worker process that died, a lost cluster worker): those are not the
+object's fault, so they are not recorded as failures and a re-run retries
+them.
+
+- :func:`run_serial`: in this process.
+- :func:`run_processes`: a pool of spawned worker processes on this machine.
+- :func:`run_dask`: a Dask distributed scheduler (``tcp://HOST:8786``, or a
+  ``distributed.Client``); its workers must have handplanner installed and
+  read the object files at the same paths. Each result is checked against
+  the writer's view (handplanner version, hand description, file content)
+  before it is stored.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import socket
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from .errors import InputError
+
+Task = tuple[str, str]  # (path, sha256 of the file)
+Store = Callable[[dict], None]
+
+
+class ClusterError(InputError):
+    """The Dask scheduler cannot be reached, has no workers, or is not usable."""
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def object_seed(seed: int, sha256: str) -> int:
+    """The planning seed of one object: a 63-bit integer derived from the
+    build seed and the mesh file's sha256 (independent of order and worker)."""
+    digest = hashlib.sha256(f"handplanner-db:{int(seed)}:{sha256}".encode()).digest()
+    return int.from_bytes(digest[:8], "little") >> 1
+
+
+def hand_description_sha256(hand) -> str:
+    """sha256 over the hand's description file and its URDF."""
+    h = hashlib.sha256()
+    for p in (hand.description_path, hand.urdf_path):
+        h.update(Path(p).read_bytes())
+    return h.hexdigest()
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+# Hands are loaded once per worker thread: a Hand keeps Pinocchio/coal data
+# that one planning call mutates, and a Dask worker may run several threads.
+_LOCAL = threading.local()
+
+
+def worker_hand(name: str, hand=None):
+    """The hand ``name`` of this thread (loaded on first use, or ``hand``)."""
+    cache = getattr(_LOCAL, "hands", None)
+    if cache is None:
+        cache = _LOCAL.hands = {}
+    if name not in cache:
+        if hand is None:
+            from .hand import Hand
+
+            hand = Hand.load(name)
+        cache[name] = (hand, hand_description_sha256(hand))
+    return cache[name]
+
+
+def _init_worker(hand_name: str) -> None:
+    worker_hand(hand_name)  # load once per worker process
+
+
+def plan_object(path: str, sha256: str, params: dict) -> dict:
+    """Plan one object; never raises (errors are returned)."""
+    t0 = time.perf_counter()
+    seed = object_seed(params["seed"], sha256)
+    base = {"path": path, "sha256": sha256, "seed": seed, "version": _version(), "host": os.uname().nodename}
+    try:
+        from .objects import GraspObject
+        from .planner import plan
+
+        try:
+            hand, hand_sha = worker_hand(params["hand"])
+        except Exception as exc:  # noqa: BLE001 - the worker's installation, not the object
+            return {**base, "ok": False, "lost": True, "seconds": time.perf_counter() - t0,
+                    "error": f"cannot load hand {params['hand']!r} on {base['host']}: {exc}"}
+        base["hand_description_sha256"] = hand_sha
+        local_sha = file_sha256(path)
+        if local_sha != sha256:
+            # this worker's copy is not the file the writer hashed
+            return {**base, "ok": False, "lost": True, "seconds": time.perf_counter() - t0,
+                    "error": f"{path}: the file on {base['host']} differs from the writer's (sha256 {local_sha[:12]}"
+                             f"... != {sha256[:12]}...)"}
+        obj = GraspObject.load(path, scale=params["scale"])
+        result = plan(obj, hand, n=params["grasps"], time_budget=params["time"], seed=seed,
+                      mu=params["mu"], preshapes=params["preshapes"], max_evaluations=params["evaluations"])
+        info = {
+            "name": obj.name, "mass": float(obj.mass), "volume": float(obj.volume),
+            "center_of_mass": [float(v) for v in obj.center_of_mass],
+            "inertia": [[float(v) for v in row] for row in obj.inertia],
+            "extents": [float(v) for v in obj.extents], "mu": getattr(obj, "mu", None),
+        }
+        return {**base, "ok": True, "object": info, "grasps": [g.to_dict() for g in result],
+                "evaluated": result.evaluated, "valid": result.valid, "message": result.message,
+                "seconds": time.perf_counter() - t0}
+    except FileNotFoundError as exc:
+        return {**base, "ok": False, "lost": True, "seconds": time.perf_counter() - t0,
+                "error": f"{path}: not readable on {base['host']} ({exc.strerror})"}
+    except Exception as exc:  # noqa: BLE001 - one object's failure must not stop the build
+        return {**base, "ok": False, "error": f"{type(exc).__name__}: {exc}", "seconds": time.perf_counter() - t0}
+
+
+def check_result(r: dict, params: dict) -> str | None:
+    """Why a worker's result must not be stored (None if it may): another
+    handplanner version or hand description on the worker, or a file the
+    worker could not read as the writer did."""
+    if r.get("lost"):
+        return r["error"]
+    if r.get("version") != params["version"]:
+        return (f"{r['path']}: the worker on {r.get('host')} runs handplanner {r.get('version')}, "
+                f"the writer {params['version']}")
+    sha = r.get("hand_description_sha256")
+    if sha is not None and sha != params["hand_description_sha256"]:
+        return (f"{r['path']}: the worker on {r.get('host')} has another description of hand "
+                f"{params['hand']!r} (sha256 {sha[:12]}...)")
+    return None
+
+
+# ---------------------------------------------------------------------------
+# executors: run_*(tasks, params, store, ...) -> [(path, reason) not run]
+# ---------------------------------------------------------------------------
+def run_serial(tasks: Sequence[Task], params: dict, store: Store, hand=None) -> list[tuple[str, str]]:
+    """Run the tasks one after another in this process (``hand``: the
+    already loaded hand of ``params["hand"]``, to skip loading it again)."""
+    if hand is not None:
+        worker_hand(params["hand"], hand)
+    for path, sha in tasks:
+        store(plan_object(path, sha, params))
+    return []
+
+
+def run_processes(tasks: Sequence[Task], params: dict, store: Store, workers: int) -> list[tuple[str, str]]:
+    """Run the tasks in ``workers`` spawned processes of this machine."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    lost: list[tuple[str, str]] = []
+    ctx = multiprocessing.get_context("spawn")  # no fork of numba/pinocchio state
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                             initargs=(params["hand"],)) as pool:
+        futures = {pool.submit(plan_object, path, sha, params): path for path, sha in tasks}
+        try:
+            for f in as_completed(futures):
+                try:
+                    r = f.result()
+                except Exception as exc:  # noqa: BLE001 - a worker process died (e.g. out of memory)
+                    lost.append((futures[f], f"worker process lost: {type(exc).__name__}: {exc}"))
+                    continue
+                store(r)
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+    return lost
+
+
+def connect_dask(scheduler: Any, timeout: float = 10.0):
+    """A ``distributed.Client`` for ``scheduler`` (an address such as
+    ``tcp://HOST:8786``, or a Client, returned as is)."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ClusterError("--scheduler needs Dask distributed: pip install 'handplanner[cluster]'") from None
+    if isinstance(scheduler, Client):
+        return scheduler
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    address = str(scheduler)
+    try:
+        scheme, location = parse_address(address)
+        host, port = parse_host_port(location) if scheme in ("tcp", "tls") else (None, None)
+    except (ValueError, TypeError) as exc:
+        raise ClusterError(f"--scheduler {address!r}: not a Dask scheduler address such as tcp://HOST:8786 "
+                           f"({exc})") from None
+    if host is not None:
+        # a plain socket first: a refused or unroutable address fails in
+        # `timeout` without a half-made Client
+        try:
+            socket.create_connection((host, port), timeout=timeout).close()
+        except OSError as exc:
+            raise ClusterError(f"--scheduler {address}: cannot connect to a Dask scheduler "
+                               f"({exc.strerror or exc})") from None
+    try:
+        return Client(address, timeout=timeout, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ClusterError(f"--scheduler {address}: cannot connect to a Dask scheduler ({exc})") from None
+
+
+def run_dask(tasks: Sequence[Task], params: dict, store: Store, client: Any,
+             worker_timeout: float = 120.0) -> list[tuple[str, str]]:
+    """Run the tasks on a Dask distributed cluster (``client``: a
+    ``distributed.Client``, see :func:`connect_dask`); results stream back
+    here as they finish. Waits up to ``worker_timeout`` seconds for a first
+    worker. Returns the tasks that were lost (a killed worker, a worker
+    without handplanner).
+    """
+    from distributed import as_completed
+
+    lost: list[tuple[str, str]] = []
+    futures: dict = {}
+    try:
+        try:
+            client.wait_for_workers(1, timeout=worker_timeout)
+        except TimeoutError:
+            raise ClusterError(f"Dask scheduler {client.scheduler.address}: no worker joined within "
+                               f"{worker_timeout:.0f} s") from None
+        for path, sha in tasks:
+            # pure=False: never reuse a result cached under the same arguments
+            futures[client.submit(plan_object, path, sha, params, pure=False)] = path
+        for f in as_completed(list(futures), loop=client.loop):
+            try:
+                r = f.result()
+            except Exception as exc:  # noqa: BLE001 - KilledWorker, a worker without handplanner, ...
+                lost.append((futures[f], f"Dask task lost: {type(exc).__name__}: {exc}"))
+                continue
+            finally:
+                f.release()
+            store(r)
+    finally:
+        pending = [f for f in futures if not f.done()]
+        if pending:
+            client.cancel(pending)
+    return lost
