@@ -502,20 +502,29 @@ def _hpush(hk, hi, size, key, idx):
 
 @njit(cache=True)
 def _hpop(hk, hi, size):
-    """Drop the minimum of the heap; returns the new size."""
+    """Drop the minimum of the heap; returns the new size.
+
+    The vacated last slot gets +inf, so that the right child of the last
+    inner node needs no bounds check (inf < x is false, as the check was),
+    and the smaller child is a select, not a mispredicted branch.
+    """
     size -= 1
     key = hk[size]
     idx = hi[size]
+    hk[size] = np.inf
     pos = 0
     while True:
         child = 2 * pos + 1
         if child >= size:
             break
-        if child + 1 < size and hk[child + 1] < hk[child]:
-            child += 1
-        if hk[child] >= key:
+        a = hk[child]
+        b = hk[child + 1]
+        right = _opaque(np.int64(b < a))
+        child += right
+        kc = hk[child]
+        if kc >= key:
             break
-        hk[pos] = hk[child]
+        hk[pos] = kc
         hi[pos] = hi[child]
         pos = child
     if size > 0:
@@ -587,7 +596,7 @@ def _visible(FNB, FN, FD, FSTAMP, FDIST, stamp, X, pidx, f0, dist0, eps, stack, 
 
 
 @njit(cache=True)
-def _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newV, newN, newD, tolv, Qwork):
+def _new_planes(FV, FN, FD, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots, tolv, Qwork):
     """Planes of the facets conv(R + {p}) over the horizon ridges R = F_f cap F_g.
 
     Such a facet contains R, so its normal is orthogonal to aff(R) like n_f
@@ -597,26 +606,35 @@ def _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newV, newN
     check it against the facet's vertices; a plane that drifts (nearly
     parallel n_f, n_g, or round-off inherited over generations) is recomputed
     from the points. The offset is the largest n.x of the vertices.
-    The sorted vertex lists of the new facets go to newV (for _pair_new and
-    _commit). Returns False when a plane cannot be computed.
+    The new facets' sorted vertex lists, normals and offsets go straight to
+    their slots (free or fresh slots: no live facet is touched, so a failed
+    insertion leaves the hull as it was). Returns False when a plane cannot
+    be computed.
     """
-    verts = np.empty(6, dtype=np.int64)
-    nrm = np.empty(6)
-    hint = np.empty(6)
     for t in range(nhor):
         f = hor_f[t]
         g = hor_g[t]
         jt = hor_j[t]
+        sl = slots[t]
         for q in range(5):
-            newV[t, q] = FV[f, q + (q >= jt)]  # skip position jt, branch-free
-        newV[t, 5] = pidx
+            FV[sl, q] = FV[f, q + (q >= jt)]  # skip position jt, branch-free
+        FV[sl, 5] = pidx
         wa = FDIST[f]
         wb = -FDIST[g]
+        # the normal in scalars (no work arrays to allocate per call)
+        n0 = wb * FN[f, 0] + wa * FN[g, 0]
+        n1 = wb * FN[f, 1] + wa * FN[g, 1]
+        n2 = wb * FN[f, 2] + wa * FN[g, 2]
+        n3 = wb * FN[f, 3] + wa * FN[g, 3]
+        n4 = wb * FN[f, 4] + wa * FN[g, 4]
+        n5 = wb * FN[f, 5] + wa * FN[g, 5]
         nn = 0.0
-        for a in range(6):
-            v = wb * FN[f, a] + wa * FN[g, a]
-            nrm[a] = v
-            nn += v * v
+        nn += n0 * n0
+        nn += n1 * n1
+        nn += n2 * n2
+        nn += n3 * n3
+        nn += n4 * n4
+        nn += n5 * n5
         good = nn > 0.0
         d = 0.0
         if good:
@@ -624,26 +642,33 @@ def _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newV, newN
             smin = np.inf
             smax = -np.inf
             for k in range(6):
-                vk = newV[t, k]
-                s = (nrm[0] * X[vk, 0] + nrm[1] * X[vk, 1] + nrm[2] * X[vk, 2]
-                     + nrm[3] * X[vk, 3] + nrm[4] * X[vk, 4] + nrm[5] * X[vk, 5])
+                vk = FV[sl, k]
+                s = (n0 * X[vk, 0] + n1 * X[vk, 1] + n2 * X[vk, 2]
+                     + n3 * X[vk, 3] + n4 * X[vk, 4] + n5 * X[vk, 5])
                 smin = min(smin, s)
                 smax = max(smax, s)
             good = (smax - smin) * nn <= tolv
             if good:
-                for a in range(6):
-                    newN[t, a] = nrm[a] * nn
+                FN[sl, 0] = n0 * nn
+                FN[sl, 1] = n1 * nn
+                FN[sl, 2] = n2 * nn
+                FN[sl, 3] = n3 * nn
+                FN[sl, 4] = n4 * nn
+                FN[sl, 5] = n5 * nn
                 d = smax * nn
         if not good:
+            verts = np.empty(6, dtype=np.int64)
+            nrm = np.empty(6)
+            hint = np.empty(6)
             for a in range(6):
                 hint[a] = FN[g, a]
-                verts[a] = newV[t, a]
+                verts[a] = FV[sl, a]
             ok, d = _facet_plane(X, verts, hint, z, nrm, Qwork)
             if not ok:
                 return False
             for a in range(6):
-                newN[t, a] = nrm[a]
-        newD[t] = d
+                FN[sl, a] = nrm[a]
+        FD[sl] = d
     return True
 
 
@@ -686,7 +711,7 @@ def _pair_key(HT, shift, mask, stamp, st, key, t, m, pair_t):
 
 
 @njit(cache=True)
-def _pair_new(newV, nhor, stamp, HT, pair_t):
+def _pair_new(FV, slots, nhor, stamp, HT, pair_t):
     """Neighbours among the new facets.
 
     Two new facets meet across a ridge through p, named by the 4 vertices of
@@ -717,11 +742,12 @@ def _pair_new(newV, nhor, stamp, HT, pair_t):
     bad = 0
     for t in range(nhor):
         # the horizon ridge's vertices (FV[f] without position jt)
-        v0 = np.int64(newV[t, 0])
-        v1 = np.int64(newV[t, 1])
-        v2 = np.int64(newV[t, 2])
-        v3 = np.int64(newV[t, 3])
-        v4 = np.int64(newV[t, 4])
+        s = slots[t]
+        v0 = np.int64(FV[s, 0])
+        v1 = np.int64(FV[s, 1])
+        v2 = np.int64(FV[s, 2])
+        v3 = np.int64(FV[s, 3])
+        v4 = np.int64(FV[s, 4])
         k01 = (v0 << 16) | v1
         k34 = (v3 << 16) | v4
         k012 = (k01 << 16) | v2
@@ -746,33 +772,23 @@ def _pair_new(newV, nhor, stamp, HT, pair_t):
 
 
 @njit(cache=True)
-def _commit(FV, FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, nslots, free, nfree, hk, hi, hsize,
-            pidx, stamp, hor_f, hor_g, nhor, visl, nvis, newV, newN, newD, pair_t, slots,
+def _commit(FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, free, nfree, hk, hi, hsize,
+            stamp, hor_f, hor_g, nhor, visl, nvis, pair_t, slots,
             center, samples, lazy, thr):
     """Replace the visible facets by the new ones (capacities checked by the caller).
 
     New facets whose ratio already meets the stopping threshold thr never
-    enter the heap (see weakest_region). Returns (nslots, nfree, hsize).
+    enter the heap (see weakest_region). The slots (taken from the free list
+    by _take_slots) already hold the new facets' FV, FN, FD. Returns (nfree, hsize).
     """
-    for t in range(nhor):
-        if nfree > 0:
-            nfree -= 1
-            slots[t] = free[nfree]
-        else:
-            slots[t] = nslots
-            nslots += 1
     for t in range(nhor):
         s = slots[t]
         f = hor_f[t]
         g = hor_g[t]
-        for a in range(6):
-            FV[s, a] = newV[t, a]
         hE = 1.0
         for a in range(6):
-            FN[s, a] = newN[t, a]
-            hE += center[a] * newN[t, a]
-        d = newD[t]
-        FD[s] = d
+            hE += center[a] * FN[s, a]
+        d = FD[s]
         FALIVE[s] = True
         FSTAMP[s] = stamp
         FNB[s, 5] = g
@@ -809,7 +825,18 @@ def _commit(FV, FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, nslots, free, nfree, 
         FALIVE[f] = False
         free[nfree] = f
         nfree += 1
-    return nslots, nfree, hsize
+    return nfree, hsize
+
+
+@njit(cache=True)
+def _take_slots(free, nfree, nslots, nhor, slots):
+    """Slots of the new facets: the free list from its top, then fresh ones."""
+    nf = min(nfree, nhor)
+    for t in range(nf):
+        slots[t] = free[nfree - 1 - t]
+    for t in range(nf, nhor):
+        slots[t] = nslots + (t - nf)
+    return nfree - nf, nslots + (nhor - nf)
 
 
 @njit(cache=True)
@@ -950,7 +977,7 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
             q += 1
 
     # --- facet storage ----------------------------------------------------
-    fcap = 4096
+    fcap = 8192
     FV = np.empty((fcap, 6), dtype=np.int32)  # sorted vertex indices
     FN = np.empty((fcap, 6))  # unit outward normal
     FD = np.empty(fcap)  # offset: n.x <= d on the polytope
@@ -1011,9 +1038,6 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     hor_f = np.empty(hcap0, dtype=np.int64)
     hor_j = np.empty(hcap0, dtype=np.int64)
     hor_g = np.empty(hcap0, dtype=np.int64)
-    newV = np.empty((hcap0, 6), dtype=np.int32)
-    newN = np.empty((hcap0, 6))
-    newD = np.empty(hcap0)
     pair_t = np.empty((hcap0, 5), dtype=np.int64)
     slots = np.empty(hcap0, dtype=np.int64)
     tcap = 8 * hcap0
@@ -1130,9 +1154,6 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
             hor_f = np.empty(cap, dtype=np.int64)
             hor_j = np.empty(cap, dtype=np.int64)
             hor_g = np.empty(cap, dtype=np.int64)
-            newV = np.empty((cap, 6), dtype=np.int32)
-            newN = np.empty((cap, 6))
-            newD = np.empty(cap)
             pair_t = np.empty((cap, 5), dtype=np.int64)
             slots = np.empty(cap, dtype=np.int64)
         if 16 * nhor > HT.shape[0]:
@@ -1140,23 +1161,7 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
             while tcap < 16 * nhor:
                 tcap *= 2
             HT = np.zeros((tcap, 2), dtype=np.int64)
-        # everything is computed before anything is changed
-        ok = _new_planes(FV, FN, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, newV, newN, newD, tolv, Qwork)
-        if ok:
-            ok = _pair_new(newV, nhor, stamp, HT, pair_t)
-        if not ok:
-            status = STATUS_NUMERICAL
-            if not initial:
-                npts -= 1  # an iteration point: drop it and stop (bracket valid)
-                break
-            # an initial point: drop it and go on with the next
-            for t in range(pidx + 1, npts):
-                X[t - 1] = X[t]
-            npts -= 1
-            pending -= 1
-            status = STATUS_CONVERGED
-            continue
-        # capacities, so that the commit cannot run out
+        # capacities, so that the new facets' slots exist
         if nslots + nhor > FV.shape[0]:
             cap = 2 * FV.shape[0]
             while cap < nslots + nhor:
@@ -1181,9 +1186,27 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
                 cap *= 2
             hk = _grow1(hk, cap)
             hi = _grow1(hi, cap)
-        nslots, nfree, hsize = _commit(FV, FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, nslots, free, nfree,
-                                       hk, hi, hsize, pidx, stamp, hor_f, hor_g, nhor, visl, nvis,
-                                       newV, newN, newD, pair_t, slots, center, samples, lazy, thr)
+        # everything is computed before any live facet is changed
+        nfree2, nslots2 = _take_slots(free, nfree, nslots, nhor, slots)
+        ok = _new_planes(FV, FN, FD, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots, tolv, Qwork)
+        if ok:
+            ok = _pair_new(FV, slots, nhor, stamp, HT, pair_t)
+        if not ok:
+            status = STATUS_NUMERICAL
+            if not initial:
+                npts -= 1  # an iteration point: drop it and stop (bracket valid)
+                break
+            # an initial point: drop it and go on with the next
+            for t in range(pidx + 1, npts):
+                X[t - 1] = X[t]
+            npts -= 1
+            pending -= 1
+            status = STATUS_CONVERGED
+            continue
+        nslots = nslots2
+        nfree, hsize = _commit(FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, free, nfree2,
+                               hk, hi, hsize, stamp, hor_f, hor_g, nhor, visl, nvis,
+                               pair_t, slots, center, samples, lazy, thr)
         created += nhor
 
     nf = 0
