@@ -32,6 +32,8 @@ STATUS_MAX_ITER = 1
 STATUS_NOT_FORCE_CLOSURE = 2
 STATUS_DEGENERATE = 3
 STATUS_NUMERICAL = 4
+# fixed tilts of a query direction after a refused insertion (deterministic)
+PERTURB = np.random.default_rng(7).normal(size=(16, 6))
 
 
 # ---------------------------------------------------------------------------
@@ -865,6 +867,16 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     to refine, and the live facets are scanned (_alive_min) whenever the
     heap alone would decide the stop.
 
+    Round-off can make the set of facets visible from a new point pinched
+    (two facets sharing only a lower-dimensional face, so that a ridge of
+    the new facets would have three): the insertion is then refused before
+    anything changes, and up to three support points in directions tilted
+    by 1e-6, 1e-4 and 1e-2 from the facet's normal are tried instead (any
+    GWS point beyond the facet removes it; the tilted support values still
+    bound k* from above). Only when those fail too, or are not beyond the
+    facet, does the iteration stop, with STATUS_NUMERICAL and its (valid)
+    bracket.
+
     With ``samples`` (m, 6) the TWS is their convex hull (h_T = max over the
     samples); the ellipsoid (center + unit ball) then encloses them and its
     ratio d / h_E <= d / h_T (for d >= 0) is a cheap lower bound used to
@@ -1049,6 +1061,7 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     thr = upper - max(tol_rel * abs(upper), tol_abs)  # lower >= thr: converged
     pending = 7  # index of the next initial point to insert
     dist0 = 0.0
+    retry = 0
 
     while True:
         f0 = -1
@@ -1117,6 +1130,15 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
                 break
             for a in range(6):
                 nq[a] = FN[f, a]
+            if retry > 0:
+                # the last insertion near f failed (round-off made the visible
+                # set pinched): query a slightly tilted direction instead
+                dlt = 10.0 ** (-8 + 2 * retry)
+                for a in range(6):
+                    nq[a] += dlt * PERTURB[(retry * 7 + iterations) % 16, a]
+                nn = math.sqrt(_dot6(nq, nq))
+                for a in range(6):
+                    nq[a] /= nn
             h = _mapped_support(nq, P, AX, MU, model, Minv, u_buf, w_buf, y)
             r = _ratio(h, _tws_support_exact(nq, center, samples))
             if r < upper:
@@ -1133,9 +1155,19 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
                 lower = _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples)
                 status = STATUS_CONVERGED
                 break
-            dist0 = _dot6(nq, y) - FD[f]
+            dist0 = (FN[f, 0] * y[0] + FN[f, 1] * y[1] + FN[f, 2] * y[2] + FN[f, 3] * y[3]
+                     + FN[f, 4] * y[4] + FN[f, 5] * y[5]) - FD[f]
+            if dist0 <= eps and retry > 0:
+                # the tilted support point is not beyond f: tilt more, or give up
+                if retry < 3:
+                    retry += 1
+                    continue
+                status = STATUS_NUMERICAL
+                break
             if dist0 <= eps:
-                status = STATUS_CONVERGED  # f is (to round-off) a facet of the GWS
+                # f is (to round-off) a facet of the GWS: nothing to add
+                tight = upper - lower <= max(tol_rel * abs(upper), tol_abs)
+                status = STATUS_CONVERGED if tight else STATUS_NUMERICAL
                 break
             X[npts] = y
             pidx = npts
@@ -1194,7 +1226,11 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
         if not ok:
             status = STATUS_NUMERICAL
             if not initial:
-                npts -= 1  # an iteration point: drop it and stop (bracket valid)
+                npts -= 1  # an iteration point: drop it (the bracket stays valid)
+                if retry < 3:
+                    retry += 1
+                    status = STATUS_CONVERGED
+                    continue
                 break
             # an initial point: drop it and go on with the next
             for t in range(pidx + 1, npts):
@@ -1208,6 +1244,7 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
                                hk, hi, hsize, stamp, hor_f, hor_g, nhor, visl, nvis,
                                pair_t, slots, center, samples, lazy, thr)
         created += nhor
+        retry = 0
 
     nf = 0
     for f in range(nslots):

@@ -273,6 +273,31 @@ def test_marginal_grasp_terminates_with_an_honest_bracket():
     assert exact.upper <= capped.upper * (1 + 1e-9) + 1e-12
 
 
+def test_force_closure_certified_loosely_stays_certified_tightly():
+    """Random 3-contact grasps on the champagne glass (benchmarks/
+    bench_quality.py's sequence) certified force closure at tol 1e-3 must
+    stay certified at 1e-6, with brackets that overlap; where round-off made
+    an insertion's visible set pinched, two of these stopped at lower = 0
+    before tilted support points were tried."""
+    from handplanner import GraspObject
+
+    glass = GraspObject.load("champagne_glass")
+    r = ObjectWrenchSpace.from_mesh(glass, mu=0.5).reference
+    rng = np.random.default_rng(3)
+    checked = 0
+    while checked < 25:
+        pts, nrm = glass.sample_surface(3, seed=rng)
+        c = Contacts(pts, nrm, 0.5)
+        loose = inscribed_ball(c, r, tol=1e-3)
+        if not loose.force_closure:
+            continue
+        tight = inscribed_ball(c, r)
+        assert tight.force_closure and tight.lower > 0, (checked, tight)
+        assert max(loose.lower, tight.lower) <= min(loose.upper, tight.upper), (checked, loose, tight)
+        assert tight.upper - tight.lower <= 1e-4 * tight.upper, (checked, tight)
+        checked += 1
+
+
 def test_reference_point_moves_raw_ball_but_not_volume():
     c = fc_sphere_grasp(4, seed=50)
     r = np.array([0.1, -0.05, 0.08])
