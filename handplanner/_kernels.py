@@ -611,7 +611,11 @@ def _new_planes(FV, FN, FD, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots,
     The new facets' sorted vertex lists, normals and offsets go straight to
     their slots (free or fresh slots: no live facet is touched, so a failed
     insertion leaves the hull as it was). Returns False when a plane cannot
-    be computed.
+    be computed, or when p is beyond the horizon facet g too by more than
+    1e-3 of its distance beyond f (g invisible only because n_g.p - d_g <=
+    the threshold): the facet would fold back over the ridge (b < 0), a
+    sliver whose plane can pass on the far side of the origin and drag the
+    lower bound down; the caller retries with threshold 0.
     """
     for t in range(nhor):
         f = hor_f[t]
@@ -623,6 +627,8 @@ def _new_planes(FV, FN, FD, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots,
         FV[sl, 5] = pidx
         wa = FDIST[f]
         wb = -FDIST[g]
+        if wb < -1e-3 * wa:
+            return False  # p clearly beyond g too: a sliver folding back over the ridge
         # the normal in scalars (no work arrays to allocate per call)
         n0 = wb * FN[f, 0] + wa * FN[g, 0]
         n1 = wb * FN[f, 1] + wa * FN[g, 1]
@@ -875,7 +881,8 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     GWS point beyond the facet removes it; the tilted support values still
     bound k* from above). Only when those fail too, or are not beyond the
     facet, does the iteration stop, with STATUS_NUMERICAL and its (valid)
-    bracket.
+    bracket. Each insertion is tried with the visibility threshold eps,
+    then with 0 (see _new_planes).
 
     With ``samples`` (m, 6) the TWS is their convex hull (h_T = max over the
     samples); the ellipsoid (center + unit ball) then encloses them and its
@@ -1176,53 +1183,60 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
             f0 = f
 
         # ---- beneath-beyond update ----
-        while True:
-            stamp += 1
-            nvis, nhor = _visible(FNB, FN, FD, FSTAMP, FDIST, stamp, X, pidx, f0, dist0, eps,
-                                  stack, visl, hor_f, hor_j, hor_g)
-            if nhor >= 0:
+        # First with the visibility threshold eps; when that leaves p clearly
+        # beyond a horizon facet (a folded sliver, see _new_planes) or makes
+        # the visible set pinched, once more with threshold 0.
+        for attempt in range(2):
+            veps = eps if attempt == 0 else 0.0
+            while True:
+                stamp += 1
+                nvis, nhor = _visible(FNB, FN, FD, FSTAMP, FDIST, stamp, X, pidx, f0, dist0, veps,
+                                      stack, visl, hor_f, hor_j, hor_g)
+                if nhor >= 0:
+                    break
+                cap = 2 * hor_f.shape[0]
+                hor_f = np.empty(cap, dtype=np.int64)
+                hor_j = np.empty(cap, dtype=np.int64)
+                hor_g = np.empty(cap, dtype=np.int64)
+                pair_t = np.empty((cap, 5), dtype=np.int64)
+                slots = np.empty(cap, dtype=np.int64)
+            if 16 * nhor > HT.shape[0]:
+                tcap = HT.shape[0]
+                while tcap < 16 * nhor:
+                    tcap *= 2
+                HT = np.zeros((tcap, 2), dtype=np.int64)
+            # capacities, so that the new facets' slots exist
+            if nslots + nhor > FV.shape[0]:
+                cap = 2 * FV.shape[0]
+                while cap < nslots + nhor:
+                    cap *= 2
+                FV = _grow2(FV, cap)
+                FN = _grow2(FN, cap)
+                FD = _grow1(FD, cap)
+                FNB = _grow2(FNB, cap)
+                FALIVE = _grow1(FALIVE, cap)
+                FKEY = _grow1(FKEY, cap)
+                FEXACT = _grow1(FEXACT, cap)
+                FSTAMP = _grow1(FSTAMP, cap)
+                FDIST = _grow1(FDIST, cap)
+                FALIVE[nslots:] = False
+                FSTAMP[nslots:] = 0
+                free = _grow1(free, cap)
+                stack = np.empty(cap, dtype=np.int64)
+                visl = _grow1(visl, cap)  # holds this insertion's visible facets
+            if hsize + nhor > hk.shape[0]:
+                cap = 2 * hk.shape[0]
+                while cap < hsize + nhor:
+                    cap *= 2
+                hk = _grow1(hk, cap)
+                hi = _grow1(hi, cap)
+            # everything is computed before any live facet is changed
+            nfree2, nslots2 = _take_slots(free, nfree, nslots, nhor, slots)
+            ok = _new_planes(FV, FN, FD, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots, tolv, Qwork)
+            if ok:
+                ok = _pair_new(FV, slots, nhor, stamp, HT, pair_t)
+            if ok:
                 break
-            cap = 2 * hor_f.shape[0]
-            hor_f = np.empty(cap, dtype=np.int64)
-            hor_j = np.empty(cap, dtype=np.int64)
-            hor_g = np.empty(cap, dtype=np.int64)
-            pair_t = np.empty((cap, 5), dtype=np.int64)
-            slots = np.empty(cap, dtype=np.int64)
-        if 16 * nhor > HT.shape[0]:
-            tcap = HT.shape[0]
-            while tcap < 16 * nhor:
-                tcap *= 2
-            HT = np.zeros((tcap, 2), dtype=np.int64)
-        # capacities, so that the new facets' slots exist
-        if nslots + nhor > FV.shape[0]:
-            cap = 2 * FV.shape[0]
-            while cap < nslots + nhor:
-                cap *= 2
-            FV = _grow2(FV, cap)
-            FN = _grow2(FN, cap)
-            FD = _grow1(FD, cap)
-            FNB = _grow2(FNB, cap)
-            FALIVE = _grow1(FALIVE, cap)
-            FKEY = _grow1(FKEY, cap)
-            FEXACT = _grow1(FEXACT, cap)
-            FSTAMP = _grow1(FSTAMP, cap)
-            FDIST = _grow1(FDIST, cap)
-            FALIVE[nslots:] = False
-            FSTAMP[nslots:] = 0
-            free = _grow1(free, cap)
-            stack = np.empty(cap, dtype=np.int64)
-            visl = _grow1(visl, cap)  # holds this insertion's visible facets
-        if hsize + nhor > hk.shape[0]:
-            cap = 2 * hk.shape[0]
-            while cap < hsize + nhor:
-                cap *= 2
-            hk = _grow1(hk, cap)
-            hi = _grow1(hi, cap)
-        # everything is computed before any live facet is changed
-        nfree2, nslots2 = _take_slots(free, nfree, nslots, nhor, slots)
-        ok = _new_planes(FV, FN, FD, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots, tolv, Qwork)
-        if ok:
-            ok = _pair_new(FV, slots, nhor, stamp, HT, pair_t)
         if not ok:
             status = STATUS_NUMERICAL
             if not initial:

@@ -276,13 +276,16 @@ def test_marginal_grasp_terminates_with_an_honest_bracket():
 def test_force_closure_certified_loosely_stays_certified_tightly():
     """Random 3-contact grasps on the champagne glass (benchmarks/
     bench_quality.py's sequence) certified force closure at tol 1e-3 must
-    stay certified at 1e-6, with brackets that overlap; where round-off made
-    an insertion's visible set pinched, two of these stopped at lower = 0
-    before tilted support points were tried."""
+    stay certified at 1e-6, with brackets that overlap, and QM_BF's bracket
+    must be tight too. Round-off cases: two of these ball values stopped at
+    lower = 0 (a pinched visible set) before tilted support points were
+    tried, and grasp 15's QM_BF at a 65 % gap (a sliver folded back over a
+    ridge) before such insertions were retried with threshold 0."""
     from handplanner import GraspObject
 
     glass = GraspObject.load("champagne_glass")
-    r = ObjectWrenchSpace.from_mesh(glass, mu=0.5).reference
+    ows = ObjectWrenchSpace.from_mesh(glass, mu=0.5)
+    r = ows.reference
     rng = np.random.default_rng(3)
     checked = 0
     while checked < 25:
@@ -295,6 +298,8 @@ def test_force_closure_certified_loosely_stays_certified_tightly():
         assert tight.force_closure and tight.lower > 0, (checked, tight)
         assert max(loose.lower, tight.lower) <= min(loose.upper, tight.upper), (checked, loose, tight)
         assert tight.upper - tight.lower <= 1e-4 * tight.upper, (checked, tight)
+        q = qm_bf(c, ows)
+        assert q.force_closure and q.upper - q.lower <= 1e-4 * q.upper, (checked, q)
         checked += 1
 
 
