@@ -847,6 +847,251 @@ def _take_slots(free, nfree, nslots, nhor, slots):
     return nfree - nf, nslots + (nhor - nf)
 
 
+
+@njit(cache=True)
+def _hpush_ng(hk, hi, size, key, idx):
+    """_hpush without growth (the caller guarantees size < hk.shape[0])."""
+    pos = size
+    while pos > 0:
+        parent = (pos - 1) >> 1
+        if hk[parent] <= key:
+            break
+        hk[pos] = hk[parent]
+        hi[pos] = hi[parent]
+        pos = parent
+    hk[pos] = key
+    hi[pos] = idx
+    return size + 1
+
+
+@njit(cache=True)
+def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_iter,
+               X, z, Qwork, u_buf, w_buf, y, nq, best_dir,
+               FV, FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, FDIST, free, stack, visl,
+               hk, hi, hor_f, hor_j, hor_g, pair_t, slots, HT,
+               eps, tolv, lazy, ist, fst):
+    """The main loop of weakest_region, on arrays it never rebinds.
+
+    Returns 0 when done, 1 when the horizon arrays are too short (grow them,
+    call again: resumes at _visible), 2 when HT, the facet arrays or the heap
+    are too short for nhor new facets (grow them, call again: resumes after
+    _visible). The loop state is kept in ist / fst across calls.
+    """
+    npts = ist[0]
+    nslots = ist[1]
+    nfree = ist[2]
+    hsize = ist[3]
+    stamp = ist[4]
+    pending = ist[5]
+    iterations = ist[6]
+    retry = ist[7]
+    status = ist[8]
+    created = ist[9]
+    f0 = ist[10]
+    pidx = ist[11]
+    initial = ist[12] != 0
+    attempt = ist[13]
+    mode = ist[14]
+    nvis = ist[15]
+    nhor = ist[16]
+    upper = fst[0]
+    lower = fst[1]
+    thr = fst[2]
+    dist0 = fst[3]
+    code = 0
+    while True:
+        if mode == 0:
+            f0 = -1
+            pidx = -1
+            initial = pending < npts
+            if initial:
+                # initial points: find a visible facet by a scan (few facets yet)
+                while pending < npts and f0 < 0:
+                    bestv = eps
+                    for f in range(nslots):
+                        if FALIVE[f]:
+                            v = (FN[f, 0] * X[pending, 0] + FN[f, 1] * X[pending, 1] + FN[f, 2] * X[pending, 2]
+                                 + FN[f, 3] * X[pending, 3] + FN[f, 4] * X[pending, 4] + FN[f, 5] * X[pending, 5]) - FD[f]
+                            if v > bestv:
+                                bestv = v
+                                f0 = f
+                    if f0 >= 0:
+                        pidx = pending
+                        dist0 = bestv
+                    else:
+                        # inside: drop it, keeping indices dense and increasing
+                        for t in range(pending + 1, npts):
+                            X[t - 1] = X[t]
+                        npts -= 1
+                        continue
+                    pending += 1
+                if f0 < 0:
+                    continue
+            else:
+                # Weakest region: the facet of least ratio, exact h_T lazily.
+                # Facets whose ratio already met the stopping threshold were
+                # never pushed (the threshold only falls, as upper does): when
+                # they are all that is left, or when we stop, the live facets
+                # are scanned so that lower is still the minimum over all.
+                found = False
+                key = np.inf
+                f = -1
+                while hsize > 0:
+                    key = hk[0]
+                    f = hi[0]
+                    if (not FALIVE[f]) or FKEY[f] != key:
+                        hsize = _hpop(hk, hi, hsize)  # stale: the facet is gone
+                        continue
+                    if not FEXACT[f]:
+                        FKEY[f] = _ratio(FD[f], _tws_support_exact(FN[f], center, samples))
+                        FEXACT[f] = True
+                        hsize = _hpop(hk, hi, hsize)
+                        hsize = _hpush_ng(hk, hi, hsize, FKEY[f], f)
+                        continue
+                    found = True
+                    break
+                if not found or key >= thr:
+                    lower = _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples)
+                    if not found and not (lower >= thr):
+                        status = STATUS_NUMERICAL  # an empty heap below thr: cannot happen
+                        break
+                else:
+                    lower = key
+                if upper - lower <= max(tol_rel * abs(upper), tol_abs):
+                    # k* <= upper <= tol_abs is no certified force closure: the
+                    # sign of a lower bound within round-off of 0 must not decide
+                    status = STATUS_NOT_FORCE_CLOSURE if upper <= tol_abs else STATUS_CONVERGED
+                    break
+                if iterations >= max_iter:
+                    status = STATUS_MAX_ITER
+                    break
+                for a in range(6):
+                    nq[a] = FN[f, a]
+                if retry > 0:
+                    # the last insertion near f failed (round-off made the visible
+                    # set pinched): query a slightly tilted direction instead
+                    dlt = 10.0 ** (-8 + 2 * retry)
+                    for a in range(6):
+                        nq[a] += dlt * PERTURB[(retry * 7 + iterations) % 16, a]
+                    nn = math.sqrt(_dot6(nq, nq))
+                    for a in range(6):
+                        nq[a] /= nn
+                h = _mapped_support(nq, P, AX, MU, model, Minv, u_buf, w_buf, y)
+                r = _ratio(h, _tws_support_exact(nq, center, samples))
+                if r < upper:
+                    upper = r
+                    best_dir[:] = nq
+                    thr = upper - max(tol_rel * abs(upper), tol_abs)
+                iterations += 1
+                if upper <= tol_abs:
+                    # a direction in which the grasp cannot push: not force closure
+                    status = STATUS_NOT_FORCE_CLOSURE
+                    break
+                if upper - lower <= max(tol_rel * abs(upper), tol_abs):
+                    # lower was the heap's: include the facets kept out of it
+                    lower = _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples)
+                    status = STATUS_CONVERGED
+                    break
+                dist0 = (FN[f, 0] * y[0] + FN[f, 1] * y[1] + FN[f, 2] * y[2] + FN[f, 3] * y[3]
+                         + FN[f, 4] * y[4] + FN[f, 5] * y[5]) - FD[f]
+                if dist0 <= eps and retry > 0:
+                    # the tilted support point is not beyond f: tilt more, or give up
+                    if retry < 3:
+                        retry += 1
+                        continue
+                    status = STATUS_NUMERICAL
+                    break
+                if dist0 <= eps:
+                    # f is (to round-off) a facet of the GWS: nothing to add
+                    tight = upper - lower <= max(tol_rel * abs(upper), tol_abs)
+                    status = STATUS_CONVERGED if tight else STATUS_NUMERICAL
+                    break
+                X[npts] = y
+                pidx = npts
+                npts += 1
+                pending = npts  # (not an initial point to scan for)
+                f0 = f
+
+            attempt = 0
+
+        # ---- beneath-beyond update ----
+        # First with the visibility threshold eps; when that leaves p clearly
+        # beyond a horizon facet (a folded sliver, see _new_planes) or makes
+        # the visible set pinched, once more with threshold 0.
+        ok = False
+        nfree2 = nfree
+        nslots2 = nslots
+        while attempt < 2:
+            veps = eps if attempt == 0 else 0.0
+            if mode != 2:
+                stamp += 1
+                nvis, nhor = _visible(FNB, FN, FD, FSTAMP, FDIST, stamp, X, pidx, f0, dist0, veps,
+                                      stack, visl, hor_f, hor_j, hor_g)
+                if nhor < 0:
+                    code = 1
+                    break
+            mode = 0
+            if 16 * nhor > HT.shape[0] or nslots + nhor > FV.shape[0] or hsize + nhor > hk.shape[0]:
+                code = 2
+                break
+            # everything is computed before any live facet is changed
+            nfree2, nslots2 = _take_slots(free, nfree, nslots, nhor, slots)
+            ok = _new_planes(FV, FN, FD, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots, tolv, Qwork)
+            if ok:
+                ok = _pair_new(FV, slots, nhor, stamp, HT, pair_t)
+            if ok:
+                break
+            attempt += 1
+        if code != 0:
+            mode = code
+            break
+        if not ok:
+            status = STATUS_NUMERICAL
+            if not initial:
+                npts -= 1  # an iteration point: drop it (the bracket stays valid)
+                if retry < 3:
+                    retry += 1
+                    status = STATUS_CONVERGED
+                    continue
+                break
+            # an initial point: drop it and go on with the next
+            for t in range(pidx + 1, npts):
+                X[t - 1] = X[t]
+            npts -= 1
+            pending -= 1
+            status = STATUS_CONVERGED
+            continue
+        nslots = nslots2
+        nfree, hsize = _commit(FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, free, nfree2,
+                               hk, hi, hsize, stamp, hor_f, hor_g, nhor, visl, nvis,
+                               pair_t, slots, center, samples, lazy, thr)
+        created += nhor
+        retry = 0
+
+    ist[0] = npts
+    ist[1] = nslots
+    ist[2] = nfree
+    ist[3] = hsize
+    ist[4] = stamp
+    ist[5] = pending
+    ist[6] = iterations
+    ist[7] = retry
+    ist[8] = status
+    ist[9] = created
+    ist[10] = f0
+    ist[11] = pidx
+    ist[12] = 1 if initial else 0
+    ist[13] = attempt
+    ist[14] = mode
+    ist[15] = nvis
+    ist[16] = nhor
+    fst[0] = upper
+    fst[1] = lower
+    fst[2] = thr
+    fst[3] = dist0
+    return code
+
+
 @njit(cache=True)
 def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, tol_abs, max_iter):
     """The paper's iterative "weakest region" algorithm (section IV).
@@ -1070,195 +1315,81 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     dist0 = 0.0
     retry = 0
 
+    ist = np.zeros(17, dtype=np.int64)
+    fst = np.zeros(4)
+    ist[0] = npts
+    ist[1] = nslots
+    ist[2] = nfree
+    ist[3] = hsize
+    ist[4] = stamp
+    ist[5] = pending
+    ist[6] = iterations
+    ist[7] = retry
+    ist[8] = status
+    ist[9] = created
+    ist[10] = -1
+    ist[11] = -1
+    fst[0] = upper
+    fst[1] = lower
+    fst[2] = thr
+    fst[3] = dist0
     while True:
-        f0 = -1
-        pidx = -1
-        initial = pending < npts
-        if initial:
-            # initial points: find a visible facet by a scan (few facets yet)
-            while pending < npts and f0 < 0:
-                bestv = eps
-                for f in range(nslots):
-                    if FALIVE[f]:
-                        v = (FN[f, 0] * X[pending, 0] + FN[f, 1] * X[pending, 1] + FN[f, 2] * X[pending, 2]
-                             + FN[f, 3] * X[pending, 3] + FN[f, 4] * X[pending, 4] + FN[f, 5] * X[pending, 5]) - FD[f]
-                        if v > bestv:
-                            bestv = v
-                            f0 = f
-                if f0 >= 0:
-                    pidx = pending
-                    dist0 = bestv
-                else:
-                    # inside: drop it, keeping indices dense and increasing
-                    for t in range(pending + 1, npts):
-                        X[t - 1] = X[t]
-                    npts -= 1
-                    continue
-                pending += 1
-            if f0 < 0:
-                continue
-        else:
-            # Weakest region: the facet of least ratio, exact h_T lazily.
-            # Facets whose ratio already met the stopping threshold were
-            # never pushed (the threshold only falls, as upper does): when
-            # they are all that is left, or when we stop, the live facets
-            # are scanned so that lower is still the minimum over all.
-            found = False
-            key = np.inf
-            f = -1
-            while hsize > 0:
-                key = hk[0]
-                f = hi[0]
-                if (not FALIVE[f]) or FKEY[f] != key:
-                    hsize = _hpop(hk, hi, hsize)  # stale: the facet is gone
-                    continue
-                if not FEXACT[f]:
-                    FKEY[f] = _ratio(FD[f], _tws_support_exact(FN[f], center, samples))
-                    FEXACT[f] = True
-                    hsize = _hpop(hk, hi, hsize)
-                    hk, hi, hsize = _hpush(hk, hi, hsize, FKEY[f], f)
-                    continue
-                found = True
-                break
-            if not found or key >= thr:
-                lower = _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples)
-                if not found and not (lower >= thr):
-                    status = STATUS_NUMERICAL  # an empty heap below thr: cannot happen
-                    break
-            else:
-                lower = key
-            if upper - lower <= max(tol_rel * abs(upper), tol_abs):
-                # k* <= upper <= tol_abs is no certified force closure: the
-                # sign of a lower bound within round-off of 0 must not decide
-                status = STATUS_NOT_FORCE_CLOSURE if upper <= tol_abs else STATUS_CONVERGED
-                break
-            if iterations >= max_iter:
-                status = STATUS_MAX_ITER
-                break
-            for a in range(6):
-                nq[a] = FN[f, a]
-            if retry > 0:
-                # the last insertion near f failed (round-off made the visible
-                # set pinched): query a slightly tilted direction instead
-                dlt = 10.0 ** (-8 + 2 * retry)
-                for a in range(6):
-                    nq[a] += dlt * PERTURB[(retry * 7 + iterations) % 16, a]
-                nn = math.sqrt(_dot6(nq, nq))
-                for a in range(6):
-                    nq[a] /= nn
-            h = _mapped_support(nq, P, AX, MU, model, Minv, u_buf, w_buf, y)
-            r = _ratio(h, _tws_support_exact(nq, center, samples))
-            if r < upper:
-                upper = r
-                best_dir[:] = nq
-                thr = upper - max(tol_rel * abs(upper), tol_abs)
-            iterations += 1
-            if upper <= tol_abs:
-                # a direction in which the grasp cannot push: not force closure
-                status = STATUS_NOT_FORCE_CLOSURE
-                break
-            if upper - lower <= max(tol_rel * abs(upper), tol_abs):
-                # lower was the heap's: include the facets kept out of it
-                lower = _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples)
-                status = STATUS_CONVERGED
-                break
-            dist0 = (FN[f, 0] * y[0] + FN[f, 1] * y[1] + FN[f, 2] * y[2] + FN[f, 3] * y[3]
-                     + FN[f, 4] * y[4] + FN[f, 5] * y[5]) - FD[f]
-            if dist0 <= eps and retry > 0:
-                # the tilted support point is not beyond f: tilt more, or give up
-                if retry < 3:
-                    retry += 1
-                    continue
-                status = STATUS_NUMERICAL
-                break
-            if dist0 <= eps:
-                # f is (to round-off) a facet of the GWS: nothing to add
-                tight = upper - lower <= max(tol_rel * abs(upper), tol_abs)
-                status = STATUS_CONVERGED if tight else STATUS_NUMERICAL
-                break
-            X[npts] = y
-            pidx = npts
-            npts += 1
-            pending = npts  # (not an initial point to scan for)
-            f0 = f
-
-        # ---- beneath-beyond update ----
-        # First with the visibility threshold eps; when that leaves p clearly
-        # beyond a horizon facet (a folded sliver, see _new_planes) or makes
-        # the visible set pinched, once more with threshold 0.
-        for attempt in range(2):
-            veps = eps if attempt == 0 else 0.0
-            while True:
-                stamp += 1
-                nvis, nhor = _visible(FNB, FN, FD, FSTAMP, FDIST, stamp, X, pidx, f0, dist0, veps,
-                                      stack, visl, hor_f, hor_j, hor_g)
-                if nhor >= 0:
-                    break
-                cap = 2 * hor_f.shape[0]
-                hor_f = np.empty(cap, dtype=np.int64)
-                hor_j = np.empty(cap, dtype=np.int64)
-                hor_g = np.empty(cap, dtype=np.int64)
-                pair_t = np.empty((cap, 5), dtype=np.int64)
-                slots = np.empty(cap, dtype=np.int64)
-            if 16 * nhor > HT.shape[0]:
-                tcap = HT.shape[0]
-                while tcap < 16 * nhor:
-                    tcap *= 2
-                HT = np.zeros((tcap, 2), dtype=np.int64)
-            # capacities, so that the new facets' slots exist
-            if nslots + nhor > FV.shape[0]:
-                cap = 2 * FV.shape[0]
-                while cap < nslots + nhor:
-                    cap *= 2
-                FV = _grow2(FV, cap)
-                FN = _grow2(FN, cap)
-                FD = _grow1(FD, cap)
-                FNB = _grow2(FNB, cap)
-                FALIVE = _grow1(FALIVE, cap)
-                FKEY = _grow1(FKEY, cap)
-                FEXACT = _grow1(FEXACT, cap)
-                FSTAMP = _grow1(FSTAMP, cap)
-                FDIST = _grow1(FDIST, cap)
-                FALIVE[nslots:] = False
-                FSTAMP[nslots:] = 0
-                free = _grow1(free, cap)
-                stack = np.empty(cap, dtype=np.int64)
-                visl = _grow1(visl, cap)  # holds this insertion's visible facets
-            if hsize + nhor > hk.shape[0]:
-                cap = 2 * hk.shape[0]
-                while cap < hsize + nhor:
-                    cap *= 2
-                hk = _grow1(hk, cap)
-                hi = _grow1(hi, cap)
-            # everything is computed before any live facet is changed
-            nfree2, nslots2 = _take_slots(free, nfree, nslots, nhor, slots)
-            ok = _new_planes(FV, FN, FD, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots, tolv, Qwork)
-            if ok:
-                ok = _pair_new(FV, slots, nhor, stamp, HT, pair_t)
-            if ok:
-                break
-        if not ok:
-            status = STATUS_NUMERICAL
-            if not initial:
-                npts -= 1  # an iteration point: drop it (the bracket stays valid)
-                if retry < 3:
-                    retry += 1
-                    status = STATUS_CONVERGED
-                    continue
-                break
-            # an initial point: drop it and go on with the next
-            for t in range(pidx + 1, npts):
-                X[t - 1] = X[t]
-            npts -= 1
-            pending -= 1
-            status = STATUS_CONVERGED
+        code = _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_iter,
+                          X, z, Qwork, u_buf, w_buf, y, nq, best_dir,
+                          FV, FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, FDIST, free, stack, visl,
+                          hk, hi, hor_f, hor_j, hor_g, pair_t, slots, HT,
+                          eps, tolv, lazy, ist, fst)
+        if code == 0:
+            break
+        if code == 1:
+            cap = 2 * hor_f.shape[0]
+            hor_f = np.empty(cap, dtype=np.int64)
+            hor_j = np.empty(cap, dtype=np.int64)
+            hor_g = np.empty(cap, dtype=np.int64)
+            pair_t = np.empty((cap, 5), dtype=np.int64)
+            slots = np.empty(cap, dtype=np.int64)
             continue
-        nslots = nslots2
-        nfree, hsize = _commit(FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, free, nfree2,
-                               hk, hi, hsize, stamp, hor_f, hor_g, nhor, visl, nvis,
-                               pair_t, slots, center, samples, lazy, thr)
-        created += nhor
-        retry = 0
+        nslots = ist[1]
+        hsize = ist[3]
+        nhor = ist[16]
+        if 16 * nhor > HT.shape[0]:
+            tcap = HT.shape[0]
+            while tcap < 16 * nhor:
+                tcap *= 2
+            HT = np.zeros((tcap, 2), dtype=np.int64)
+        # capacities, so that the new facets' slots exist
+        if nslots + nhor > FV.shape[0]:
+            cap = 2 * FV.shape[0]
+            while cap < nslots + nhor:
+                cap *= 2
+            FV = _grow2(FV, cap)
+            FN = _grow2(FN, cap)
+            FD = _grow1(FD, cap)
+            FNB = _grow2(FNB, cap)
+            FALIVE = _grow1(FALIVE, cap)
+            FKEY = _grow1(FKEY, cap)
+            FEXACT = _grow1(FEXACT, cap)
+            FSTAMP = _grow1(FSTAMP, cap)
+            FDIST = _grow1(FDIST, cap)
+            FALIVE[nslots:] = False
+            FSTAMP[nslots:] = 0
+            free = _grow1(free, cap)
+            stack = np.empty(cap, dtype=np.int64)
+            visl = _grow1(visl, cap)  # holds this insertion's visible facets
+        if hsize + nhor > hk.shape[0]:
+            cap = 2 * hk.shape[0]
+            while cap < hsize + nhor:
+                cap *= 2
+            hk = _grow1(hk, cap)
+            hi = _grow1(hi, cap)
+    npts = ist[0]
+    nslots = ist[1]
+    hsize = ist[3]
+    iterations = ist[6]
+    status = ist[8]
+    created = ist[9]
+    upper = fst[0]
+    lower = fst[1]
 
     nf = 0
     for f in range(nslots):
