@@ -80,16 +80,23 @@ _LOCAL = threading.local()
 
 
 def worker_hand(name: str, hand=None):
-    """The hand ``name`` of this thread (loaded on first use, or ``hand``)."""
+    """(hand, description sha256) of ``name`` for this thread: ``hand`` if
+    given, else the cached one while its files are unchanged, else loaded."""
     cache = getattr(_LOCAL, "hands", None)
     if cache is None:
         cache = _LOCAL.hands = {}
-    if name not in cache:
-        if hand is None:
-            from .hand import Hand
+    if hand is None and name in cache:
+        cached, sha = cache[name]
+        try:
+            if hand_description_sha256(cached) == sha:
+                return cached, sha
+        except OSError:
+            pass  # moved or removed: load again (and report that)
+    if hand is None:
+        from .hand import Hand
 
-            hand = Hand.load(name)
-        cache[name] = (hand, hand_description_sha256(hand))
+        hand = Hand.load(name)
+    cache[name] = (hand, hand_description_sha256(hand))
     return cache[name]
 
 
@@ -98,26 +105,37 @@ def _init_worker(hand_name: str) -> None:
 
 
 def plan_object(path: str, sha256: str, params: dict) -> dict:
-    """Plan one object; never raises (errors are returned)."""
+    """Plan one object; never raises (errors are returned).
+
+    What is the worker's problem, not the object's (the package or the hand
+    cannot be imported or loaded, the file cannot be read here or differs
+    from the writer's, memory runs out) comes back with ``lost=True``: not
+    recorded as a failure, so that a re-run retries it.
+    """
     t0 = time.perf_counter()
     seed = object_seed(params["seed"], sha256)
-    base = {"path": path, "sha256": sha256, "seed": seed, "version": _version(), "host": os.uname().nodename}
+    base = {"path": path, "sha256": sha256, "seed": seed, "version": _version(), "host": socket.gethostname()}
+
+    def lost(message: str) -> dict:
+        return {**base, "ok": False, "lost": True, "seconds": time.perf_counter() - t0, "error": message}
+
     try:
         from .objects import GraspObject
         from .planner import plan
 
-        try:
-            hand, hand_sha = worker_hand(params["hand"])
-        except Exception as exc:  # noqa: BLE001 - the worker's installation, not the object
-            return {**base, "ok": False, "lost": True, "seconds": time.perf_counter() - t0,
-                    "error": f"cannot load hand {params['hand']!r} on {base['host']}: {exc}"}
-        base["hand_description_sha256"] = hand_sha
+        hand, hand_sha = worker_hand(params["hand"])
+    except Exception as exc:  # noqa: BLE001 - the worker's installation, not the object
+        return lost(f"cannot load hand {params['hand']!r} on {base['host']}: {type(exc).__name__}: {exc}")
+    base["hand_description_sha256"] = hand_sha
+    try:
         local_sha = file_sha256(path)
-        if local_sha != sha256:
-            # this worker's copy is not the file the writer hashed
-            return {**base, "ok": False, "lost": True, "seconds": time.perf_counter() - t0,
-                    "error": f"{path}: the file on {base['host']} differs from the writer's (sha256 {local_sha[:12]}"
-                             f"... != {sha256[:12]}...)"}
+    except OSError as exc:
+        return lost(f"{path}: not readable on {base['host']} ({exc.strerror or exc})")
+    if local_sha != sha256:
+        # this worker's copy is not the file the writer hashed
+        return lost(f"{path}: the file on {base['host']} differs from the writer's (sha256 {local_sha[:12]}"
+                    f"... != {sha256[:12]}...)")
+    try:
         obj = GraspObject.load(path, scale=params["scale"])
         result = plan(obj, hand, n=params["grasps"], time_budget=params["time"], seed=seed,
                       mu=params["mu"], preshapes=params["preshapes"], max_evaluations=params["evaluations"])
@@ -130,9 +148,8 @@ def plan_object(path: str, sha256: str, params: dict) -> dict:
         return {**base, "ok": True, "object": info, "grasps": [g.to_dict() for g in result],
                 "evaluated": result.evaluated, "valid": result.valid, "message": result.message,
                 "seconds": time.perf_counter() - t0}
-    except FileNotFoundError as exc:
-        return {**base, "ok": False, "lost": True, "seconds": time.perf_counter() - t0,
-                "error": f"{path}: not readable on {base['host']} ({exc.strerror})"}
+    except MemoryError:
+        return lost(f"{path}: out of memory on {base['host']}")
     except Exception as exc:  # noqa: BLE001 - one object's failure must not stop the build
         return {**base, "ok": False, "error": f"{type(exc).__name__}: {exc}", "seconds": time.perf_counter() - t0}
 
@@ -235,26 +252,39 @@ def run_dask(tasks: Sequence[Task], params: dict, store: Store, client: Any,
 
     lost: list[tuple[str, str]] = []
     futures: dict = {}
+    handled: set = set()
     try:
         try:
             client.wait_for_workers(1, timeout=worker_timeout)
         except TimeoutError:
             raise ClusterError(f"Dask scheduler {client.scheduler.address}: no worker joined within "
                                f"{worker_timeout:.0f} s") from None
-        for path, sha in tasks:
-            # pure=False: never reuse a result cached under the same arguments
-            futures[client.submit(plan_object, path, sha, params, pure=False)] = path
-        for f in as_completed(list(futures), loop=client.loop):
-            try:
-                r = f.result()
-            except Exception as exc:  # noqa: BLE001 - KilledWorker, a worker without handplanner, ...
-                lost.append((futures[f], f"Dask task lost: {type(exc).__name__}: {exc}"))
-                continue
-            finally:
-                f.release()
-            store(r)
+        try:
+            for path, sha in tasks:
+                # pure=False: never reuse a result cached under the same arguments
+                futures[client.submit(plan_object, path, sha, params, pure=False)] = path
+            for f in as_completed(list(futures), loop=client.loop):
+                try:
+                    r = f.result()
+                except (OSError, TimeoutError):
+                    raise  # the scheduler is gone: below
+                except Exception as exc:  # noqa: BLE001 - KilledWorker, a worker without handplanner, ...
+                    lost.append((futures[f], f"Dask task lost: {type(exc).__name__}: {exc}"))
+                    handled.add(f)
+                    continue
+                finally:
+                    f.release()
+                store(r)
+                handled.add(f)
+        except (OSError, TimeoutError) as exc:
+            # what was stored stays stored; the rest is retried by a re-run
+            lost.extend((p, f"Dask scheduler lost: {type(exc).__name__}: {exc}")
+                        for f, p in futures.items() if f not in handled)
     finally:
         pending = [f for f in futures if not f.done()]
         if pending:
-            client.cancel(pending)
+            try:
+                client.cancel(pending)
+            except Exception:  # noqa: BLE001 - the scheduler may be gone already
+                pass
     return lost

@@ -308,7 +308,8 @@ def build(
     meshes = collect_meshes(objects)
     params = _run_parameters(hand_obj, grasps, time_budget, evaluations, seed, scale, mu, preshapes)
     # what the workers load: a name, or an absolute path (workers run elsewhere)
-    params["hand"] = str(Path(hand).resolve()) if Path(hand).exists() else str(hand)
+    hand_path = Path(str(hand)).expanduser()
+    params["hand"] = str(hand_path.resolve()) if hand_path.exists() else str(hand)
     # connect before the database file is made: a wrong address changes nothing
     client = batch.connect_dask(scheduler) if scheduler is not None else None
     try:
@@ -368,7 +369,10 @@ def build(
         if client is not None:
             report.backend = "dask"
             lost = batch.run_dask(todo, params, store, client)
-            report.workers = sum(client.nthreads().values())
+            try:
+                report.workers = sum(client.nthreads().values())
+            except Exception:  # noqa: BLE001 - only a report figure; the scheduler may be gone
+                report.workers = 0
         elif report.workers == 1 or len(todo) <= 1:
             report.workers = 1
             lost = batch.run_serial(todo, params, store, hand=hand_obj)
@@ -433,7 +437,8 @@ class GraspDatabase:
         two files share a name)."""
         found = self._con.execute(
             "SELECT o.id, o.path FROM tasks t JOIN objects o ON o.id = t.object_id WHERE t.run_id=? "
-            "AND (o.name=? OR o.path=?) ORDER BY o.path", (run, str(object), str(object))).fetchall()
+            "AND (o.name=? OR o.path=?) ORDER BY o.path",
+            (run, str(object), str(Path(str(object)).expanduser().resolve()))).fetchall()
         if len(found) == 1:
             return int(found[0][0])
         if not found:
@@ -497,7 +502,7 @@ class GraspDatabase:
         sql = ("SELECT g.rank, o.name, o.path, o.scale, o.sha256, r.parameters, g.pose, g.joint_values, g.contacts, "
                "g.qualities, g.force_closure, g.preshape, g.stats FROM grasps g JOIN objects o ON o.id = g.object_id "
                "JOIN runs r ON r.id = g.run_id WHERE " + " AND ".join(where) +
-               " ORDER BY g.qm_bf DESC, o.name, g.rank")
+               " ORDER BY g.qm_bf DESC, o.name, o.path, g.rank")
         if top is not None:
             if int(top) < 1:
                 raise InputError(f"--top {top} must be >= 1")

@@ -301,7 +301,7 @@ def test_db_show_writes_a_page_of_the_stored_grasps(reference, tmp_path, capsys)
     assert "broken.stl failed in run 1" in capsys.readouterr().err
 
 
-def test_objects_sharing_a_name_are_told_apart_by_path(tmp_path):
+def test_objects_sharing_a_name_are_told_apart_by_path(tmp_path, monkeypatch):
     paths = []
     for sub in ("a", "b"):
         (tmp_path / sub).mkdir()
@@ -316,6 +316,8 @@ def test_objects_sharing_a_name_are_told_apart_by_path(tmp_path):
         assert len(a) == len(b) >= 1 and {g.object_path for g in a} == {str(paths[0])}
         # the same content gives the same grasps (the seed follows the content)
         assert [g.quality for g in a] == [g.quality for g in b]
+        monkeypatch.chdir(tmp_path)
+        assert [g.object_path for g in gdb.grasps(object="b/cube.stl")] == [g.object_path for g in b]
 
 
 def test_db_show_refuses_a_mesh_that_changed(reference, tmp_path, capsys):
@@ -374,3 +376,31 @@ def test_a_task_lost_on_the_cluster_is_reported_and_planned_by_a_re_run(referenc
         assert (rep.skipped, rep.planned, rep.lost) == (2, 1, [])
     ref = _content(out)
     assert _content(db)["grasps"] == [g for g in ref["grasps"] if g[0] in OBJECTS]
+
+
+def test_out_of_memory_while_planning_is_not_the_objects_failure(reference, tmp_path, monkeypatch):
+    import handplanner.planner
+
+    out, _, _ = reference
+    real = handplanner.planner.plan
+
+    def no_memory(*args, **kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr(handplanner.planner, "plan", no_memory)
+    db = tmp_path / "oom.sqlite"
+    rep = build(OBJECTS[:1], db, workers=1, **BUDGET)
+    assert rep.failed == 0 and [p for p, _ in rep.lost] == [OBJECTS[0]] and "out of memory" in rep.lost[0][1]
+    assert _content(db)["failures"] == [] and _content(db)["tasks"] == []
+    monkeypatch.setattr(handplanner.planner, "plan", real)
+    assert build(OBJECTS[:1], db, workers=1, **BUDGET).planned == 1
+    assert _content(db)["grasps"] == [g for g in _content(out)["grasps"] if g[0] == OBJECTS[0]]
+
+
+def test_parquet_without_pyarrow_is_a_clear_error(reference, tmp_path, monkeypatch, capsys):
+    out, _, _ = reference
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow now raises ImportError
+    monkeypatch.setitem(sys.modules, "pyarrow.parquet", None)
+    target = tmp_path / "g.parquet"
+    assert main(["db", "export", str(out), "--format", "parquet", str(target)]) == 2
+    assert "pyarrow" in capsys.readouterr().err and not target.exists()
