@@ -489,17 +489,7 @@ def _hpush(hk, hi, size, key, idx):
     if size >= hk.shape[0]:
         hk = _grow1(hk, 2 * hk.shape[0])
         hi = _grow1(hi, 2 * hi.shape[0])
-    pos = size
-    while pos > 0:
-        parent = (pos - 1) >> 1
-        if hk[parent] <= key:
-            break
-        hk[pos] = hk[parent]
-        hi[pos] = hi[parent]
-        pos = parent
-    hk[pos] = key
-    hi[pos] = idx
-    return hk, hi, size + 1
+    return hk, hi, _hpush_ng(hk, hi, size, key, idx)
 
 
 @njit(cache=True)
@@ -845,7 +835,6 @@ def _take_slots(free, nfree, nslots, nhor, slots):
     for t in range(nf, nhor):
         slots[t] = nslots + (t - nf)
     return nfree - nf, nslots + (nhor - nf)
-
 
 
 @njit(cache=True)
