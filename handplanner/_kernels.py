@@ -853,6 +853,33 @@ def _hpush_ng(hk, hi, size, key, idx):
     return size + 1
 
 
+@njit(cache=True, inline="always")
+def _save_state(ist, fst, npts, nslots, nfree, hsize, stamp, pending, iterations, retry, status, created,
+                f0, pidx, initial, attempt, mode, nvis, nhor, upper, lower, thr, dist0):
+    """The loop state of _main_loop in ist (17 integers) and fst (4 floats)."""
+    ist[0] = npts
+    ist[1] = nslots
+    ist[2] = nfree
+    ist[3] = hsize
+    ist[4] = stamp
+    ist[5] = pending
+    ist[6] = iterations
+    ist[7] = retry
+    ist[8] = status
+    ist[9] = created
+    ist[10] = f0
+    ist[11] = pidx
+    ist[12] = 1 if initial else 0
+    ist[13] = attempt
+    ist[14] = mode
+    ist[15] = nvis
+    ist[16] = nhor
+    fst[0] = upper
+    fst[1] = lower
+    fst[2] = thr
+    fst[3] = dist0
+
+
 @njit(cache=True)
 def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_iter,
                X, z, Qwork, u_buf, w_buf, y, nq, best_dir,
@@ -1057,27 +1084,8 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
         created += nhor
         retry = 0
 
-    ist[0] = npts
-    ist[1] = nslots
-    ist[2] = nfree
-    ist[3] = hsize
-    ist[4] = stamp
-    ist[5] = pending
-    ist[6] = iterations
-    ist[7] = retry
-    ist[8] = status
-    ist[9] = created
-    ist[10] = f0
-    ist[11] = pidx
-    ist[12] = 1 if initial else 0
-    ist[13] = attempt
-    ist[14] = mode
-    ist[15] = nvis
-    ist[16] = nhor
-    fst[0] = upper
-    fst[1] = lower
-    fst[2] = thr
-    fst[3] = dist0
+    _save_state(ist, fst, npts, nslots, nfree, hsize, stamp, pending, iterations, retry, status, created,
+                f0, pidx, initial, attempt, mode, nvis, nhor, upper, lower, thr, dist0)
     return code
 
 
@@ -1295,33 +1303,15 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     slots = np.empty(hcap0, dtype=np.int64)
     tcap = 8 * hcap0
     HT = np.zeros((tcap, 2), dtype=np.int64)  # see _pair_new
-    status = STATUS_CONVERGED
-    iterations = 0
-    created = 7
     tolv = 1e-13 * scale  # accepted spread of a derived plane over its vertices
     thr = upper - max(tol_rel * abs(upper), tol_abs)  # lower >= thr: converged
-    pending = 7  # index of the next initial point to insert
-    dist0 = 0.0
-    retry = 0
 
+    # the loop starts with the initial points (pending = 7: the first after
+    # the simplex), 7 facets created, nothing pending from an insertion
     ist = np.zeros(17, dtype=np.int64)
     fst = np.zeros(4)
-    ist[0] = npts
-    ist[1] = nslots
-    ist[2] = nfree
-    ist[3] = hsize
-    ist[4] = stamp
-    ist[5] = pending
-    ist[6] = iterations
-    ist[7] = retry
-    ist[8] = status
-    ist[9] = created
-    ist[10] = -1
-    ist[11] = -1
-    fst[0] = upper
-    fst[1] = lower
-    fst[2] = thr
-    fst[3] = dist0
+    _save_state(ist, fst, npts, nslots, nfree, hsize, stamp, 7, 0, 0, STATUS_CONVERGED, 7,
+                -1, -1, False, 0, 0, 0, 0, upper, lower, thr, 0.0)
     while True:
         code = _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_iter,
                           X, z, Qwork, u_buf, w_buf, y, nq, best_dir,
