@@ -30,6 +30,12 @@ def _random_q(hand: Hand, rng) -> np.ndarray:
     return rng.uniform(hand.lower_q, hand.upper_q)
 
 
+def _object_in_hand(rng) -> pin.SE3:
+    """A random object pose in the hand frame, around the grasp region."""
+    R = pin.rpy.rpyToMatrix(*rng.uniform(-np.pi, np.pi, 3))
+    return pin.SE3(R, np.array([0.06, 0.0, 0.1]) + rng.normal(0, 0.03, 3))
+
+
 def test_known_hands_and_unknown_name():
     assert set(HANDS) <= set(known_hands())
     with pytest.raises(HandDescriptionError, match="dlr_hand_ii"):
@@ -296,8 +302,7 @@ def test_nonconvex_fast_path_matches_coal(hand, mesh_name):
     n_exact = n_bound = 0
     for _ in range(15):
         q = _random_q(hand, rng)
-        R = pin.rpy.rpyToMatrix(*rng.uniform(-np.pi, np.pi, 3))
-        T = pin.SE3(R, np.array([0.06, 0.0, 0.1]) + rng.normal(0, 0.03, 3))  # object in the hand frame
+        T = _object_in_hand(rng)
         ref = _coal_mesh_reference(hand, q, T, mesh)
         d_all = query.compute(q, T.inverse())
         d = query.compute(q, T.inverse(), max_d)
@@ -455,8 +460,7 @@ def test_convex_fast_path_matches_coal(hand, mesh_name):
     n_exact = n_bound = n_pen = 0
     for _ in range(25):
         q = _random_q(hand, rng)
-        R = pin.rpy.rpyToMatrix(*rng.uniform(-np.pi, np.pi, 3))
-        T = pin.SE3(R, np.array([0.06, 0.0, 0.1]) + rng.normal(0, 0.03, 3))  # object in the hand frame
+        T = _object_in_hand(rng)
         ref = _coal_hull_reference(hand, q, T, mesh)
         d_all = query.compute(q, T.inverse())
         d = query.compute(q, T.inverse(), max_d)
