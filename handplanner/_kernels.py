@@ -483,6 +483,22 @@ def _initial_points(P, AX, MU, model, Minv, center, samples, init_dirs, X, best_
     return init_dirs.shape[0], upper
 
 
+@njit(cache=True, inline="always")
+def _hpush_ng(hk, hi, size, key, idx):
+    """Push onto the binary min-heap without growth (the caller guarantees size < hk.shape[0])."""
+    pos = size
+    while pos > 0:
+        parent = (pos - 1) >> 1
+        if hk[parent] <= key:
+            break
+        hk[pos] = hk[parent]
+        hi[pos] = hi[parent]
+        pos = parent
+    hk[pos] = key
+    hi[pos] = idx
+    return size + 1
+
+
 @njit(cache=True)
 def _hpush(hk, hi, size, key, idx):
     """Push onto the binary min-heap (hk keys, hi facets); grows the arrays."""
@@ -803,17 +819,7 @@ def _commit(FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, free, nfree, hk, hi, hsiz
             FEXACT[s] = True
         FKEY[s] = key
         if not (thr > 0.0 and key >= thr):
-            pos = hsize
-            hsize += 1
-            while pos > 0:
-                parent = (pos - 1) >> 1
-                if hk[parent] <= key:
-                    break
-                hk[pos] = hk[parent]
-                hi[pos] = hi[parent]
-                pos = parent
-            hk[pos] = key
-            hi[pos] = s
+            hsize = _hpush_ng(hk, hi, hsize, key, s)
     for t in range(nhor):
         s = slots[t]
         for m in range(5):
@@ -835,22 +841,6 @@ def _take_slots(free, nfree, nslots, nhor, slots):
     for t in range(nf, nhor):
         slots[t] = nslots + (t - nf)
     return nfree - nf, nslots + (nhor - nf)
-
-
-@njit(cache=True)
-def _hpush_ng(hk, hi, size, key, idx):
-    """_hpush without growth (the caller guarantees size < hk.shape[0])."""
-    pos = size
-    while pos > 0:
-        parent = (pos - 1) >> 1
-        if hk[parent] <= key:
-            break
-        hk[pos] = hk[parent]
-        hi[pos] = hi[parent]
-        pos = parent
-    hk[pos] = key
-    hi[pos] = idx
-    return size + 1
 
 
 @njit(cache=True, inline="always")
