@@ -2,8 +2,10 @@
 
 Random force-closure grasps (3/4/5 contacts on a 5 cm sphere, mu 0.5), the
 unit-ball TWS (inscribed ball) and a sphere's OWS ellipsoid (QM_BF), tol 1e-6
-and 1e-3; plus the symmetric tetrahedral grasp. Per call: the best of 3 runs.
-Target (issue): median <= 1 ms for 4 contacts at a relative gap of 1e-6.
+and 1e-3, with the stabilised queries (tilt = K.TILT, the default) and the
+plain iteration (tilt = 0); plus the symmetric tetrahedral grasp. Per call:
+the best of 3 runs. Target (issue): median <= 1 ms for 4 contacts at a
+relative gap of 1e-6.
 """
 
 from __future__ import annotations
@@ -33,11 +35,11 @@ def grasps(k, n, rng):
     return out
 
 
-def call(P, AX, MU, Minv, c, tol, repeat=3):
+def call(P, AX, MU, Minv, c, tol, tilt=K.TILT, repeat=3):
     best = np.inf
     for _ in range(repeat):
         t = time.perf_counter()
-        out = K.weakest_region(P, AX, MU, K.MODEL_MINKOWSKI, Minv, c, NONE, INIT, tol, 1e-10, 2000)
+        out = K.weakest_region(P, AX, MU, K.MODEL_MINKOWSKI, Minv, c, NONE, INIT, tol, 1e-10, 2000, tilt)
         best = min(best, time.perf_counter() - t)
     return best * 1e3, out
 
@@ -48,17 +50,23 @@ def main(n: int = 30) -> None:
     Mo = np.ascontiguousarray(ows.inverse_map)
     tws = {"ball": (np.eye(6), np.zeros(6)), "ows": (Mo, Mo @ ows.center)}
     sets = {k: grasps(k, n, rng) for k in (3, 4, 5)}
-    call(*sets[4][0], np.eye(6), np.zeros(6), 1e-6)  # compile
-    print(f"{'TWS':5s} {'k':>2s} {'tol':>6s} {'median ms':>10s} {'p90 ms':>8s} {'iters':>6s} {'facets':>7s}")
+    for tilt in (K.TILT, 0.0):
+        call(*sets[4][0], np.eye(6), np.zeros(6), 1e-6, tilt)  # compile
+    print(f"| TWS | contacts | tol | median ms | p90 ms | iterations | created facets | plain (tilt 0): median ms | p90 ms | iterations | created facets |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, (Minv, c) in tws.items():
         for k, cases in sets.items():
             for tol in (1e-6, 1e-3):
-                rows = [call(P, AX, MU, Minv, c, tol) for P, AX, MU in cases]
-                t = np.array([r[0] for r in rows])
-                it = np.median([r[1][3] for r in rows])
-                cr = np.median([r[1][7] for r in rows])
-                print(f"{name:5s} {k:2d} {tol:6.0e} {np.median(t):10.3f} {np.percentile(t, 90):8.3f} {it:6.0f} {cr:7.0f}")
+                cells = []
+                for tilt in (K.TILT, 0.0):
+                    rows = [call(P, AX, MU, Minv, c, tol, tilt) for P, AX, MU in cases]
+                    t = np.array([r[0] for r in rows])
+                    it = np.median([r[1][3] for r in rows])
+                    cr = np.median([r[1][7] for r in rows])
+                    cells.append(f"{np.median(t):.3f} | {np.percentile(t, 90):.3f} | {it:.0f} | {cr:.0f}")
+                print(f"| {name} | {k} | {tol:.0e} | {cells[0]} | {cells[1]} |")
     v = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float) / np.sqrt(3)
+    print()
     for name, (Minv, c) in tws.items():
         for tol in (1e-6, 1e-3):
             ms, out = call(np.ascontiguousarray(0.05 * v), np.ascontiguousarray(-v), np.full(4, 0.5), Minv, c, tol)

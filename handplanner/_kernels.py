@@ -32,6 +32,11 @@ STATUS_MAX_ITER = 1
 STATUS_NOT_FORCE_CLOSURE = 2
 STATUS_DEGENERATE = 3
 STATUS_NUMERICAL = 4
+# Stabilised queries (see weakest_region): the facet normal is tilted by
+# TILT (quality.py's ``tilt``) toward the best direction found so far,
+# when within 0.3 rad of it.
+TILT = 0.4
+TILT_COS = math.cos(0.3)
 # fixed tilts of a query direction after a refused insertion (deterministic)
 PERTURB = np.random.default_rng(7).normal(size=(16, 6))
 
@@ -453,6 +458,18 @@ def _facet_plane(X, verts, hint, z, n_out, Q):
 
 
 @njit(cache=True)
+def _plane_spread(X, verts, n, ulp):
+    """Bound on |n.x - d| over the 6 vertices of a plane computed from them."""
+    smin = np.inf
+    smax = -np.inf
+    for k in range(6):
+        s = _dot6(n, X[verts[k]])
+        smin = min(smin, s)
+        smax = max(smax, s)
+    return smax - smin + ulp
+
+
+@njit(cache=True)
 def _ratio(d, hT):
     """Largest k with k * TWS inside the half-space n.x <= d, given h_TWS(n)."""
     if hT > 1e-300:
@@ -508,7 +525,7 @@ def _hpush(hk, hi, size, key, idx):
     return hk, hi, _hpush_ng(hk, hi, size, key, idx)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _hpop(hk, hi, size):
     """Drop the minimum of the heap; returns the new size.
 
@@ -603,17 +620,25 @@ def _visible(FNB, FN, FD, FSTAMP, FDIST, stamp, X, pidx, f0, dist0, eps, stack, 
     return nvis, nhor
 
 
-@njit(cache=True)
-def _new_planes(FV, FN, FD, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots, tolv, Qwork):
+@njit(cache=True, inline="always")
+def _new_planes(FV, FN, FD, FERR, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots, tolv, ulp, Qwork):
     """Planes of the facets conv(R + {p}) over the horizon ridges R = F_f cap F_g.
 
     Such a facet contains R, so its normal is orthogonal to aff(R) like n_f
     and n_g: it lies in span(n_f, n_g), and vanishing on p - r (r in R) gives
     n ~ b n_f + a n_g with a = n_f.p - d_f > 0, b = -(n_g.p - d_g) >= 0
-    (outward for free): 12 flops instead of a Gram-Schmidt. Six dot products
-    check it against the facet's vertices; a plane that drifts (nearly
-    parallel n_f, n_g, or round-off inherited over generations) is recomputed
-    from the points. The offset is the largest n.x of the vertices.
+    (outward for free): 12 flops instead of a Gram-Schmidt. Its residuals on
+    the vertices are not evaluated (six dot products per facet, 8 % of the
+    kernel) but estimated (FERR): on a ridge vertex x, n.x - n.p =
+    (b e_f(x) + a e_g(x)) / |n| with e the parents' residuals, plus this
+    step's rounding, amplified by (a + b) / |n|. A plane whose estimate
+    exceeds tolv (1e-13 of the scale: nearly opposite n_f, n_g, or round-off
+    inherited over generations) is recomputed from the points, with the
+    measured spread as its estimate. The offset is n.p raised by the
+    estimate, so that the vertices lie on or below the plane, as with the
+    vertices' largest n.x that a direct check gives. (The plane exactly
+    through p instead made 15 rather than 3 of 1,080 benchmark-like
+    evaluations stop with numerical_limit.)
     The new facets' sorted vertex lists, normals and offsets go straight to
     their slots (free or fresh slots: no live facet is touched, so a failed
     insertion leaves the hull as it was). Returns False when a plane cannot
@@ -651,17 +676,14 @@ def _new_planes(FV, FN, FD, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots,
         nn += n5 * n5
         good = nn > 0.0
         d = 0.0
+        err = 0.0
         if good:
             nn = 1.0 / math.sqrt(nn)
-            smin = np.inf
-            smax = -np.inf
-            for k in range(6):
-                vk = FV[sl, k]
-                s = (n0 * X[vk, 0] + n1 * X[vk, 1] + n2 * X[vk, 2]
-                     + n3 * X[vk, 3] + n4 * X[vk, 4] + n5 * X[vk, 5])
-                smin = min(smin, s)
-                smax = max(smax, s)
-            good = (smax - smin) * nn <= tolv
+            # residual bound on the ridge vertices x: n.x - n.p =
+            # (wb e_f(x) + wa e_g(x)) / |n| with e the parents' residuals,
+            # plus the rounding of this step, amplified by (wa + |wb|) / |n|
+            err = nn * (abs(wb) * FERR[f] + wa * FERR[g] + (wa + abs(wb)) * ulp)
+            good = err <= tolv
             if good:
                 FN[sl, 0] = n0 * nn
                 FN[sl, 1] = n1 * nn
@@ -669,7 +691,9 @@ def _new_planes(FV, FN, FD, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots,
                 FN[sl, 3] = n3 * nn
                 FN[sl, 4] = n4 * nn
                 FN[sl, 5] = n5 * nn
-                d = smax * nn
+                # n.p raised by the estimate: the vertices on or below the plane
+                d = (n0 * X[pidx, 0] + n1 * X[pidx, 1] + n2 * X[pidx, 2]
+                     + n3 * X[pidx, 3] + n4 * X[pidx, 4] + n5 * X[pidx, 5]) * nn + err
         if not good:
             verts = np.empty(6, dtype=np.int64)
             nrm = np.empty(6)
@@ -682,7 +706,9 @@ def _new_planes(FV, FN, FD, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots,
                 return False
             for a in range(6):
                 FN[sl, a] = nrm[a]
+            err = _plane_spread(X, verts, nrm, ulp)
         FD[sl] = d
+        FERR[sl] = err
     return True
 
 
@@ -724,7 +750,7 @@ def _pair_key(HT, shift, mask, stamp, st, key, t, m, pair_t):
     return taken, third
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _pair_new(FV, slots, nhor, stamp, HT, pair_t):
     """Neighbours among the new facets.
 
@@ -785,7 +811,7 @@ def _pair_new(FV, slots, nhor, stamp, HT, pair_t):
     return 2 * npair == 5 * nhor
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _commit(FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, free, nfree, hk, hi, hsize,
             stamp, hor_f, hor_g, nhor, visl, nvis, pair_t, slots,
             center, samples, lazy, thr):
@@ -832,7 +858,7 @@ def _commit(FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, free, nfree, hk, hi, hsiz
     return nfree, hsize
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _take_slots(free, nfree, nslots, nhor, slots):
     """Slots of the new facets: the free list from its top, then fresh ones."""
     nf = min(nfree, nhor)
@@ -873,9 +899,9 @@ def _save_state(ist, fst, npts, nslots, nfree, hsize, stamp, pending, iterations
 @njit(cache=True)
 def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_iter,
                X, z, Qwork, u_buf, w_buf, y, nq, best_dir,
-               FV, FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, FDIST, free, stack, visl,
+               FV, FN, FD, FERR, FNB, FALIVE, FKEY, FEXACT, FSTAMP, FDIST, free, stack, visl,
                hk, hi, hor_f, hor_j, hor_g, pair_t, slots, HT,
-               eps, tolv, lazy, ist, fst):
+               eps, tolv, ulp, lazy, tilt, ist, fst):
     """The main loop of weakest_region, on arrays it never rebinds.
 
     Returns 0 when done, 1 when the horizon arrays are too short (grow them,
@@ -905,6 +931,7 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
     thr = fst[2]
     dist0 = fst[3]
     code = 0
+    untilted = False  # the tilted query of this facet was not beyond it
     while True:
         if mode == 0:
             f0 = -1
@@ -971,8 +998,18 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
                 if iterations >= max_iter:
                     status = STATUS_MAX_ITER
                     break
+                # stabilised query: toward the best direction (a level-bundle
+                # step) when f is near it; a tilted support point that is not
+                # beyond f is dropped and f's own normal queried
+                tilted = (tilt != 0.0 and retry == 0 and not untilted and iterations > 0
+                          and _dot6(FN[f], best_dir) > TILT_COS)
+                tw = tilt if tilted else 0.0
                 for a in range(6):
-                    nq[a] = FN[f, a]
+                    nq[a] = FN[f, a] + tw * (best_dir[a] - FN[f, a])
+                if tilted:
+                    nn = math.sqrt(_dot6(nq, nq))
+                    for a in range(6):
+                        nq[a] /= nn
                 if retry > 0:
                     # the last insertion near f failed (round-off made the visible
                     # set pinched): query a slightly tilted direction instead
@@ -1000,6 +1037,9 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
                     break
                 dist0 = (FN[f, 0] * y[0] + FN[f, 1] * y[1] + FN[f, 2] * y[2] + FN[f, 3] * y[3]
                          + FN[f, 4] * y[4] + FN[f, 5] * y[5]) - FD[f]
+                if dist0 <= eps and tilted:
+                    untilted = True
+                    continue
                 if dist0 <= eps and retry > 0:
                     # the tilted support point is not beyond f: tilt more, or give up
                     if retry < 3:
@@ -1042,7 +1082,7 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
                 break
             # everything is computed before any live facet is changed
             nfree2, nslots2 = _take_slots(free, nfree, nslots, nhor, slots)
-            ok = _new_planes(FV, FN, FD, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots, tolv, Qwork)
+            ok = _new_planes(FV, FN, FD, FERR, FDIST, X, z, pidx, hor_f, hor_j, hor_g, nhor, slots, tolv, ulp, Qwork)
             if ok:
                 ok = _pair_new(FV, slots, nhor, stamp, HT, pair_t)
             if ok:
@@ -1073,6 +1113,7 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
                                pair_t, slots, center, samples, lazy, thr)
         created += nhor
         retry = 0
+        untilted = False
 
     _save_state(ist, fst, npts, nslots, nfree, hsize, stamp, pending, iterations, retry, status, created,
                 f0, pidx, initial, attempt, mode, nvis, nhor, upper, lower, thr, dist0)
@@ -1080,7 +1121,7 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
 
 
 @njit(cache=True)
-def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, tol_abs, max_iter):
+def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, tol_abs, max_iter, tilt):
     """The paper's iterative "weakest region" algorithm (section IV).
 
     Finds k* = min over unit n of h_G'(n) / h_T'(n) in task space: the largest
@@ -1096,7 +1137,20 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     plane follows from the two facets at its horizon ridge (_new_planes), its
     neighbours from a hash of ridge keys (_pair_new). The hot loops live in
     helpers whose arrays are never rebound, so that numba emits no
-    reference counting inside them.
+    reference counting inside them, and the per-insertion helpers are
+    inlined into _main_loop (a call costs two atomic reference-count
+    updates per array argument).
+
+    Stabilised queries: the facet's normal n_f is the minimiser of the inner
+    polytope's ratio, and querying it alone (Kelley's cutting-plane step)
+    zigzags around the weakest region. As in a level-bundle method, when n_f
+    is within 0.3 rad of the best direction found so far (the upper bound's)
+    the query is n_f + tilt (best - n_f), normalised; if that support point
+    is not beyond f, f's own normal is queried instead, so every iteration
+    still removes f. Only the query changes, not the certificate: any support
+    point is a GWS point and any direction's ratio bounds k* from above.
+    tilt = 0 gives the plain iteration; the default TILT = 0.4 cuts the
+    created facets (the cost) by 20-35 % on the benchmark grasps.
 
     The certificate is that of the plain algorithm: lower is always the
     least exact ratio over ALL live facets of conv(support points), a subset
@@ -1232,6 +1286,7 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     FV = np.empty((fcap, 6), dtype=np.int32)  # sorted vertex indices
     FN = np.empty((fcap, 6))  # unit outward normal
     FD = np.empty(fcap)  # offset: n.x <= d on the polytope
+    FERR = np.empty(fcap)  # bound on |n.x - d| over the facet's vertices
     FNB = np.empty((fcap, 6), dtype=np.int32)  # FNB[f, j]: neighbour opposite FV[f, j]
     FALIVE = np.zeros(fcap, dtype=np.bool_)
     FKEY = np.empty(fcap)  # ratio d / h(n): h_T exact, or the ellipsoid's h_E >= h_T
@@ -1272,6 +1327,7 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
             FNB[f, a] = verts[a]  # the facet opposite simplex vertex m is facet m
             FN[f, a] = nrm[a]
         FD[f] = d
+        FERR[f] = _plane_spread(X, verts, nrm, 1e-15 * scale)
         FALIVE[f] = True
         hE = _dot6(center, nrm) + 1.0
         FKEY[f] = _ratio(d, hE)
@@ -1293,7 +1349,8 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     slots = np.empty(hcap0, dtype=np.int64)
     tcap = 8 * hcap0
     HT = np.zeros((tcap, 2), dtype=np.int64)  # see _pair_new
-    tolv = 1e-13 * scale  # accepted spread of a derived plane over its vertices
+    tolv = 1e-13 * scale  # accepted residual bound of a derived plane (else recomputed)
+    ulp = 1e-15 * scale  # rounding of one plane evaluation
     thr = upper - max(tol_rel * abs(upper), tol_abs)  # lower >= thr: converged
 
     # the loop starts with the initial points (pending = 7: the first after
@@ -1305,9 +1362,9 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     while True:
         code = _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_iter,
                           X, z, Qwork, u_buf, w_buf, y, nq, best_dir,
-                          FV, FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, FDIST, free, stack, visl,
+                          FV, FN, FD, FERR, FNB, FALIVE, FKEY, FEXACT, FSTAMP, FDIST, free, stack, visl,
                           hk, hi, hor_f, hor_j, hor_g, pair_t, slots, HT,
-                          eps, tolv, lazy, ist, fst)
+                          eps, tolv, ulp, lazy, tilt, ist, fst)
         if code == 0:
             break
         if code == 1:
@@ -1334,6 +1391,7 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
             FV = _grow2(FV, cap)
             FN = _grow2(FN, cap)
             FD = _grow1(FD, cap)
+            FERR = _grow1(FERR, cap)
             FNB = _grow2(FNB, cap)
             FALIVE = _grow1(FALIVE, cap)
             FKEY = _grow1(FKEY, cap)

@@ -287,10 +287,10 @@ def _evaluate(contacts, reference, model, Minv, center, samples, tol, max_iterat
         )
     samples = np.zeros((0, 6)) if samples is None else samples
     init = _INIT_DIRECTIONS
-    out = K.weakest_region(P, AX, MU, kmodel, Minv, center, samples, init, tol, ABSOLUTE_TOL, max_iterations)
+    out = K.weakest_region(P, AX, MU, kmodel, Minv, center, samples, init, tol, ABSOLUTE_TOL, max_iterations, K.TILT)
     if out[4] == K.STATUS_DEGENERATE:
         init = np.vstack([_INIT_DIRECTIONS, _EXTRA_DIRECTIONS])
-        out = K.weakest_region(P, AX, MU, kmodel, Minv, center, samples, init, tol, ABSOLUTE_TOL, max_iterations)
+        out = K.weakest_region(P, AX, MU, kmodel, Minv, center, samples, init, tol, ABSOLUTE_TOL, max_iterations, K.TILT)
     lower, upper, n, iterations, status, npts, nfacets = out[:7]
     fc = bool(lower > 0.0 and status not in (K.STATUS_DEGENERATE, K.STATUS_NOT_FORCE_CLOSURE))
     if not fc:

@@ -303,6 +303,34 @@ def test_force_closure_certified_loosely_stays_certified_tightly():
         checked += 1
 
 
+def test_stabilised_queries_certify_the_plain_iteration_value():
+    """The weakest-region kernel's stabilised queries (tilt toward the best
+    direction) and the plain iteration (tilt = 0, the facet normal) take
+    different support points, so their certified brackets are independent:
+    for ball and OWS-ellipsoid TWS, 3-5 contacts, both must converge to the
+    tolerance with overlapping brackets, and both lower bounds must stay
+    below the least ratio of 20,000 sampled directions."""
+    ows = ObjectWrenchSpace.from_mesh(trimesh.creation.icosphere(3, radius=0.05), mu=0.5)
+    Mo = np.ascontiguousarray(ows.inverse_map)
+    tws = [(np.eye(6), np.zeros(6)), (Mo, Mo @ ows.center)]
+    init = np.vstack([np.eye(6), -np.eye(6)])
+    U = unit(RNG.normal(size=(20000, 6)))
+    for k, seed in itertools.product((3, 4, 5), (1, 2, 3)):
+        c = fc_sphere_grasp(k, seed=10 * k + 100 * seed)
+        P, AX, MU = np.ascontiguousarray(c.positions), np.ascontiguousarray(-c.normals), np.full(k, c.mu)
+        for Minv, center in tws:
+            runs = [
+                K.weakest_region(P, AX, MU, K.MODEL_MINKOWSKI, Minv, center, np.zeros((0, 6)), init, 1e-6, 1e-12, 2000, tilt)
+                for tilt in (0.0, K.TILT)
+            ]
+            h, _ = support(c, U, linear_map=Minv)
+            sampled = np.min(h / (U @ center + 1.0))
+            for lower, upper, *_ in runs:
+                assert 0 < lower <= sampled * (1 + 1e-12), (k, seed, lower, sampled)
+                assert upper - lower <= 1e-6 * upper, (k, seed, lower, upper)
+            assert max(r[0] for r in runs) <= min(r[1] for r in runs), (k, seed, runs)
+
+
 def test_reference_point_moves_raw_ball_but_not_volume():
     c = fc_sphere_grasp(4, seed=50)
     r = np.array([0.1, -0.05, 0.08])
