@@ -52,7 +52,7 @@ def main(n: int = 30) -> None:
     sets = {k: grasps(k, n, rng) for k in (3, 4, 5)}
     for tilt in (K.TILT, 0.0):
         call(*sets[4][0], np.eye(6), np.zeros(6), 1e-6, tilt)  # compile
-    print(f"| TWS | contacts | tol | median ms | p90 ms | iterations | created facets | plain (tilt 0): median ms | p90 ms | iterations | created facets |")
+    print("| TWS | contacts | tol | median ms | p90 ms | iterations | created facets | plain (tilt 0): median ms | p90 ms | iterations | created facets |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, (Minv, c) in tws.items():
         for k, cases in sets.items():

@@ -33,7 +33,7 @@ STATUS_NOT_FORCE_CLOSURE = 2
 STATUS_DEGENERATE = 3
 STATUS_NUMERICAL = 4
 # Stabilised queries (see weakest_region): the facet normal is tilted by
-# TILT (quality.py's ``tilt``) toward the best direction found so far,
+# TILT (the ``tilt`` that quality.py passes) toward the best direction so far,
 # when within 0.3 rad of it.
 TILT = 0.4
 TILT_COS = math.cos(0.3)
