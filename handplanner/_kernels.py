@@ -1006,16 +1006,13 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
                 tw = tilt if tilted else 0.0
                 for a in range(6):
                     nq[a] = FN[f, a] + tw * (best_dir[a] - FN[f, a])
-                if tilted:
-                    nn = math.sqrt(_dot6(nq, nq))
-                    for a in range(6):
-                        nq[a] /= nn
                 if retry > 0:
                     # the last insertion near f failed (round-off made the visible
                     # set pinched): query a slightly tilted direction instead
                     dlt = 10.0 ** (-8 + 2 * retry)
                     for a in range(6):
                         nq[a] += dlt * PERTURB[(retry * 7 + iterations) % 16, a]
+                if tilted or retry > 0:
                     nn = math.sqrt(_dot6(nq, nq))
                     for a in range(6):
                         nq[a] /= nn
@@ -1197,6 +1194,8 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     if scale == 0.0:
         return 0.0, 0.0, best_dir, 0, STATUS_DEGENERATE, npts, 0, 0, 0
     eps = 1e-11 * scale
+    tolv = 1e-13 * scale  # accepted residual bound of a derived plane (else recomputed)
+    ulp = 1e-15 * scale  # rounding of one plane evaluation
 
     # --- initial simplex: greedy, affinely independent ------------------
     simplex = np.empty(7, dtype=np.int64)
@@ -1327,7 +1326,7 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
             FNB[f, a] = verts[a]  # the facet opposite simplex vertex m is facet m
             FN[f, a] = nrm[a]
         FD[f] = d
-        FERR[f] = _plane_spread(X, verts, nrm, 1e-15 * scale)
+        FERR[f] = _plane_spread(X, verts, nrm, ulp)
         FALIVE[f] = True
         hE = _dot6(center, nrm) + 1.0
         FKEY[f] = _ratio(d, hE)
@@ -1349,8 +1348,6 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     slots = np.empty(hcap0, dtype=np.int64)
     tcap = 8 * hcap0
     HT = np.zeros((tcap, 2), dtype=np.int64)  # see _pair_new
-    tolv = 1e-13 * scale  # accepted residual bound of a derived plane (else recomputed)
-    ulp = 1e-15 * scale  # rounding of one plane evaluation
     thr = upper - max(tol_rel * abs(upper), tol_abs)  # lower >= thr: converged
 
     # the loop starts with the initial points (pending = 7: the first after
