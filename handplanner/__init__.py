@@ -6,7 +6,8 @@ The public API is small; everything else lives in its own module:
 - ``handplanner.wrench``: support functions of grasp wrench spaces (pure, vectorised).
 - ``handplanner.quality``: inscribed ball, QM_BF, L1 epsilon, GWS volume, force closure.
 - ``handplanner.ows``: :class:`ObjectWrenchSpace`, the paper's task wrench space.
-- :class:`Hand` (``handplanner.hand``): a URDF hand loaded with Pinocchio.
+- :class:`Hand` (``handplanner.hand``): a URDF hand loaded with Pinocchio;
+  its distances to an object in ``handplanner.distance``.
 - :class:`GraspObject` (``handplanner.objects``): an object mesh with mass properties.
 - :func:`plan` (``handplanner.planner``): ranked, distinct, valid grasps -> :class:`Grasp`.
 
@@ -34,7 +35,8 @@ _LAZY = {
     "MeshError": "handplanner.errors",
     "HandDescriptionError": "handplanner.errors",
 }
-_SUBMODULES = {"contacts", "wrench", "quality", "ows", "hand", "objects", "errors", "closing", "planner", "grasp", "paper"}
+_SUBMODULES = {"contacts", "wrench", "quality", "ows", "hand", "distance", "objects", "errors", "closing",
+               "planner", "grasp", "paper"}
 
 __all__ = sorted(_LAZY) + sorted(_SUBMODULES)
 

@@ -141,7 +141,7 @@ def close_fingers(
         transform_hand_to_object: pose of the hand's root frame in the object frame.
         mu: friction coefficient of the contacts.
         resolution: bisection stops when a tip's gap is within this [m].
-        distance: optional :class:`handplanner.hand.HandObjectDistance` of this
+        distance: optional :class:`handplanner.distance.HandObjectDistance` of this
             hand and object; with it a finger also stops when another of its
             links (a phalanx) touches first, reported in ``link_contacts``.
     """

@@ -198,6 +198,69 @@ def _size_hint(largest: float, scale: float) -> str:
             "to metres as scale=..." + (f" (you passed scale={scale:g})" if scale != 1.0 else ""))
 
 
+def _union_of_shells(m: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, str] | None:
+    """The union of a closed mesh's shells when they overlap (with a repair
+    note), else None.
+
+    A mesh made of several closed shells (a CAD export, an asset built as a
+    union of primitives but written shell by shell) encloses the points of
+    winding number >= 1. Its faces that lie inside another shell are not on
+    the object's surface, yet a closest-feature inside test takes them as
+    such: a point inside shell A but outside shell B whose nearest face is a
+    face of B inside A reads as outside, and its distance is to a face that
+    nobody can touch. The union (manifold3d's exact boolean) keeps the outer
+    surface only; shells of negative volume (cavities, wound inward) are
+    subtracted from it. Shells that neither overlap nor touch give back the
+    same volume and triangles, and the mesh is kept as it is.
+    """
+    n = len(m.faces)
+    adj = np.asarray(m.face_adjacency)
+    if len(adj) == n * 3 // 2 and n > 0:
+        import scipy.sparse as sp
+        from scipy.sparse.csgraph import connected_components
+
+        graph = sp.coo_matrix((np.ones(len(adj)), (adj[:, 0], adj[:, 1])), shape=(n, n))
+        count, label = connected_components(graph, directed=False)
+    else:  # not a closed 2-manifold: left to the checks that follow
+        return None
+    if count < 2:
+        return None
+    import manifold3d
+
+    vertices = np.asarray(m.vertices, dtype=np.float64)
+    tri = vertices[m.faces]
+    signed = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    shell_volume = np.bincount(label, weights=signed, minlength=count)
+    solids, cavities = [], []
+    try:
+        for k in range(count):
+            faces = m.faces[label == k]
+            if shell_volume[k] < 0:
+                faces = faces[:, ::-1]  # a cavity: its solid, subtracted below
+            used, local = np.unique(faces, return_inverse=True)
+            part = manifold3d.Manifold(manifold3d.Mesh64(np.ascontiguousarray(vertices[used]),
+                                                         np.ascontiguousarray(local.reshape(-1, 3), np.uint64)))
+            (cavities if shell_volume[k] < 0 else solids).append(part)
+        union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add)
+        if cavities:
+            union = manifold3d.Manifold.batch_boolean([union, *cavities], manifold3d.OpType.Subtract)
+        out = union.to_mesh64()
+    except Exception as exc:  # noqa: BLE001 - manifold3d refuses a shell that is not an oriented 2-manifold
+        warnings.warn(f"{where}: the mesh has {count} shells and their union could not be formed "
+                      f"({type(exc).__name__}: {exc}); where shells overlap, inside tests and mass "
+                      f"properties may be wrong", MeshRepairWarning, stacklevel=5)
+        return None
+    total = float(shell_volume.sum())
+    volume = float(union.volume())
+    if abs(volume - total) <= 1e-9 * abs(total) and union.num_tri() == n:
+        return None  # disjoint shells: the same solid
+    merged = trimesh.Trimesh(np.asarray(out.vert_properties[:, :3], dtype=np.float64),
+                             np.asarray(out.tri_verts, dtype=np.int64), process=False)
+    merged.merge_vertices()
+    return merged, (f"merged {count} overlapping shells into their union (outer surface only; "
+                    f"volume {total * 1e6:.4g} -> {volume * 1e6:.4g} cm^3)")
+
+
 class GraspObject:
     """A rigid object to grasp: a watertight triangle mesh plus mass and friction.
 
@@ -396,6 +459,11 @@ class GraspObject:
                 warnings.warn(f"{where}: the mesh is not watertight and could not be closed; "
                               f"its convex hull is used for mass properties and inside tests",
                               MeshRepairWarning, stacklevel=4)
+        if not self.approximate:
+            merged = _union_of_shells(m, where)
+            if merged is not None:
+                m, note = merged
+                self.repairs.append(note)
         mm = self._hull if self.approximate else m
         with np.errstate(invalid="ignore", divide="ignore"):
             volume = float(mm.volume)

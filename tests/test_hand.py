@@ -333,12 +333,12 @@ def _placements(hand, q, transform_object_to_hand):
 def test_fast_path_kernels_against_coal_primitives():
     """The numba cylinder/box-vs-triangle distances (closed form and GJK) against
     coal on single triangles in random poses, cap cases included."""
-    from handplanner import hand as H
+    from handplanner import _distance_kernels as K
 
     rng = np.random.default_rng(3)
     Y, t9 = np.empty((4, 3)), np.empty(9)
-    for kind, geom, prm in [(H._K_CYLINDER, coal.Cylinder(0.012, 0.03), [0.012, 0.015, 0.0]),
-                            (H._K_BOX, coal.Box(0.02, 0.05, 0.03), [0.01, 0.025, 0.015])]:
+    for kind, geom, prm in [(K.K_CYLINDER, coal.Cylinder(0.012, 0.03), [0.012, 0.015, 0.0]),
+                            (K.K_BOX, coal.Box(0.02, 0.05, 0.03), [0.01, 0.025, 0.015])]:
         prm = np.array(prm)
         for _ in range(300):
             tri = rng.normal(0, 0.04, 9)
@@ -351,7 +351,7 @@ def test_fast_path_kernels_against_coal_primitives():
             one.endModel()
             ref = coal.distance(geom, coal.Transform3s(R, c), one, coal.Transform3s(),
                                 coal.DistanceRequest(), coal.DistanceResult())
-            d = H._gjk_triangle(kind, np.ascontiguousarray(R), c, prm, tri, np.inf, Y, t9)
+            d = K.gjk_triangle(kind, np.ascontiguousarray(R), c, prm, tri, np.inf, Y, t9)
             if ref > 1e-6:
                 assert d == pytest.approx(ref, abs=2e-6)
             else:
@@ -392,7 +392,7 @@ def _coal_hull_reference(hand, q, transform_object_to_hand, mesh):
 
 def test_geometry_kinematics_match_pinocchio(hand):
     """The numba forward kinematics of the collision geometries against Pinocchio."""
-    from handplanner import hand as H
+    from handplanner import _distance_kernels as K
 
     kin = hand._geometry_kinematics()
     assert kin is not None
@@ -403,7 +403,7 @@ def test_geometry_kinematics_match_pinocchio(hand):
         q = _random_q(hand, rng)
         T = pin.SE3(pin.rpy.rpyToMatrix(*rng.uniform(-np.pi, np.pi, 3)), rng.normal(0, 0.1, 3))
         Rs, cs = np.empty((n, 3, 3)), np.empty((n, 3))
-        H._fk_geometries(q, *kin, T.rotation, T.translation, Rs, cs)
+        K.fk_geometries(q, *kin, T.rotation, T.translation, Rs, cs)
         pin.updateGeometryPlacements(hand.model, hand.data, hand.collision_model, gd, q)
         for i in range(n):
             M = T * gd.oMg[i]
@@ -417,10 +417,11 @@ def test_bounded_hull(mesh_name):
     cap respected; hill-climbing support equals the brute-force maximum."""
     import trimesh
 
-    from handplanner import hand as H
+    from handplanner import _distance_kernels as K
+    from handplanner import distance as D
 
     mesh = _convex_meshes()[mesh_name]
-    h = H._bounded_hull(np.asarray(mesh.vertices, float))
+    h = D._bounded_hull(np.asarray(mesh.vertices, float))
     tm = trimesh.Trimesh(h.points, h.triangles, process=False)
     assert tm.is_watertight and tm.is_winding_consistent and tm.volume > 0
     assert tm.volume == pytest.approx(mesh.convex_hull.volume, rel=1e-9)
@@ -434,9 +435,9 @@ def test_bounded_hull(mesh_name):
             d = np.round(d)  # axis-aligned and diagonal directions: ties
             if not d.any():
                 continue
-        i = H._hull_support(h.points, h.adj_start, h.adj, h.seeds, int(start), *d)
+        i = K.hull_support(h.points, h.adj_start, h.adj, h.seeds, int(start), *d)
         assert h.points[i] @ d >= np.max(h.points @ d) - 1e-15
-        j = H._hull_support(h.points, h.adj_start, h.adj, h.seeds[:0].copy(), int(start), *d)  # climb only
+        j = K.hull_support(h.points, h.adj_start, h.adj, h.seeds[:0].copy(), int(start), *d)  # climb only
         assert h.points[j] @ d >= np.max(h.points @ d) - 1e-15
 
 
@@ -448,7 +449,7 @@ def test_convex_fast_path_matches_coal(hand, mesh_name):
     the penetration depth where they intersect (spheres exact; the others
     coal's EPA, to its 1e-6 tolerance); with penetration=False, 0 for
     intersecting non-spheres."""
-    from handplanner import hand as H
+    from handplanner import _distance_kernels as K
 
     mesh = _convex_meshes()[mesh_name]
     query = hand.object_distance(mesh)
@@ -456,7 +457,7 @@ def test_convex_fast_path_matches_coal(hand, mesh_name):
     assert query.convex and query._hull_kernel is not None
     rng = np.random.default_rng(17)
     max_d = 0.015
-    sphere = query._kinds == H._K_SPHERE
+    sphere = query._kinds == K.K_SPHERE
     n_exact = n_bound = n_pen = 0
     for _ in range(25):
         q = _random_q(hand, rng)

@@ -533,3 +533,103 @@ def test_coal_geometry():
     res = coal.DistanceResult()
     d = coal.distance(coal.Sphere(0.001), tf, bvh, coal.Transform3s(), coal.DistanceRequest(), res)
     assert d > 0 and cube.contains(np.zeros((1, 3)))[0]
+
+
+# ------------------------------------------------------------ overlapping shells
+def _shells(kind: str) -> list[trimesh.Trimesh]:
+    """Closed convex shells that overlap: two boxes (one sticking out of the
+    other) or three spheres in a triangle, 7-15 cm across overall."""
+    if kind == "boxes":
+        a = trimesh.creation.box(extents=[0.12, 0.08, 0.08])
+        b = trimesh.creation.box(extents=[0.05, 0.05, 0.05])
+        b.apply_translation([0.06, 0.0, 0.0])  # x in [0.035, 0.085]: half inside a
+        return [a, b]
+    out = []
+    for c in ([0.0, 0.0, 0.0], [0.03, 0.0, 0.0], [0.015, 0.026, 0.0]):
+        s = trimesh.creation.icosphere(subdivisions=3, radius=0.022)
+        s.apply_translation(c)
+        out.append(s)
+    return out
+
+
+def _shell_counts(shells, pts):
+    """How many of the (convex) shells hold each point strictly: inside every
+    face plane."""
+    return np.sum([np.all(pts @ s.face_normals.T < np.einsum("ij,ij->i", s.face_normals, s.triangles[:, 0]) - 1e-12,
+                          axis=1) for s in shells], axis=0)
+
+
+@pytest.mark.parametrize("kind", ["boxes", "spheres"])
+def test_overlapping_shells_inside_test_matches_winding(kind):
+    """A mesh of overlapping closed shells: the sign of the signed distance and
+    contains() match the generalised winding number of the file's mesh for
+    points in the overlap, in one shell only and outside; the closest point
+    is on the outer surface (inside no shell, on one of them) and no farther
+    than any sample of that surface."""
+    from scipy.spatial import cKDTree
+
+    shells = _shells(kind)
+    raw = trimesh.util.concatenate(shells)
+    obj = GraspObject.from_mesh(raw, name=kind)
+    assert any(f"merged {len(shells)} overlapping shells" in r for r in obj.repairs)
+    assert obj.is_watertight and not obj.approximate
+    rng = np.random.default_rng(3)
+    lo, hi = raw.bounds
+    pts = rng.uniform(lo - 0.01, hi + 0.01, size=(10000, 3))
+    count = _shell_counts(shells, pts)
+    # up to 150 points of each class: in two or more shells, in one, outside
+    pick = np.concatenate([np.flatnonzero(count >= 2)[:150], np.flatnonzero(count == 1)[:150],
+                           np.flatnonzero(count == 0)[:150]])
+    pts, count = pts[pick], count[pick]
+    assert (count >= 2).sum() >= 100 and (count == 1).sum() >= 100 and (count == 0).sum() >= 100
+    w = winding_number(raw, pts)
+    np.testing.assert_allclose(w, count, atol=1e-6)  # winding number = number of shells around
+    closest, normals, sd = obj.closest_points(pts)
+    np.testing.assert_array_equal(sd < 0, w > 0.5)
+    np.testing.assert_array_equal(obj.contains(pts), w > 0.5)
+    # the closest point lies on the outer surface: on some shell, inside none
+    per_shell = np.array([trimesh.proximity.signed_distance(s, closest) for s in shells])  # > 0 inside
+    assert np.all(per_shell.max(axis=0) <= 1e-9)
+    assert np.all(np.abs(per_shell).min(axis=0) <= 1e-9)
+    # and it is the nearest: no sample of the outer surface is nearer
+    outer = []
+    for i, s in enumerate(shells):
+        sample = s.sample(20000, seed=i)
+        others = [t for j, t in enumerate(shells) if j != i]
+        outer.append(sample[_shell_counts(others, sample) == 0])
+    outer = np.concatenate(outer)
+    d_ref, _ = cKDTree(outer).query(pts)
+    assert np.all(np.abs(sd) <= d_ref + 1e-12)
+
+
+def test_overlapping_boxes_mass_properties():
+    """Volume and centre of mass of two overlapping boxes are those of their
+    union (analytic), not of the shells counted twice in the overlap."""
+    a, b = _shells("boxes")
+    obj = GraspObject.from_mesh(trimesh.util.concatenate([a, b]), density=1000.0)
+    overlap = 0.025 * 0.05 * 0.05  # x in [0.035, 0.06]
+    volume = a.volume + b.volume - overlap
+    assert obj.volume == pytest.approx(volume, rel=1e-9)
+    assert obj.mass == pytest.approx(1000.0 * volume, rel=1e-9)
+    com_x = (b.volume * 0.06 - overlap * 0.0475) / volume  # a at x = 0, minus the overlap once
+    np.testing.assert_allclose(obj.center_of_mass, [com_x, 0.0, 0.0], atol=1e-12)
+
+
+def test_disjoint_shells_kept_as_they_are():
+    """Shells that do not overlap are not rewritten; a cavity shell (wound
+    inward) stays a cavity."""
+    a = trimesh.creation.box(extents=[0.04] * 3)
+    b = trimesh.creation.icosphere(subdivisions=2, radius=0.02)
+    b.apply_translation([0.08, 0, 0])
+    obj = GraspObject.from_mesh(trimesh.util.concatenate([a, b]))
+    assert not any("shells" in r for r in obj.repairs)
+    assert len(obj.mesh.faces) == len(a.faces) + len(b.faces)
+    outer = trimesh.creation.box(extents=[0.06] * 3)
+    inner = trimesh.creation.box(extents=[0.03] * 3)
+    hollow = trimesh.Trimesh(np.vstack([outer.vertices, inner.vertices]),
+                             np.vstack([outer.faces, inner.faces[:, ::-1] + len(outer.vertices)]), process=False)
+    obj = GraspObject.from_mesh(hollow)
+    assert not any("shells" in r for r in obj.repairs)
+    assert obj.volume == pytest.approx(0.06 ** 3 - 0.03 ** 3, rel=1e-12)
+    np.testing.assert_array_equal(obj.contains(np.array([[0.0, 0, 0], [0.022, 0, 0], [0.04, 0, 0]])),
+                                  [False, True, False])

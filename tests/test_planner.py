@@ -11,7 +11,7 @@ import trimesh
 from scipy.spatial import ConvexHull
 
 from handplanner import Hand, GraspObject, InputError
-from handplanner.closing import close_fingers, hand_pose
+from handplanner.closing import close_fingers, finger_geometries, hand_pose
 from handplanner.grasp import Grasp
 from handplanner.objects import library_objects
 from handplanner.planner import MIN_QUALITY, plan
@@ -200,3 +200,34 @@ def test_bad_planning_input_is_refused(hands):
     assert not result and "too small" in result.message
     with pytest.raises(InputError, match="strategy"):
         plan("cube", hands["dlr_hand_ii"], strategy="genetic")
+
+
+def test_fingertip_inside_overlapping_shells_is_rejected(hands):
+    """A mesh of two overlapping boxes (b half inside a): a fingertip sphere
+    wholly inside the solid, in the overlap or inside a only but nearest to
+    b's face that lies inside a, is inside: its distance is negative and the
+    closing rejects the finger as too deep."""
+    hand = hands["dlr_hand_ii"]
+    a = trimesh.creation.box(extents=[0.12, 0.08, 0.08])
+    b = trimesh.creation.box(extents=[0.05, 0.05, 0.05])
+    b.apply_translation([0.06, 0.0, 0.0])  # its face x = 0.035 lies inside a
+    obj = GraspObject.from_mesh(trimesh.util.concatenate([a, b]), name="two boxes")
+    ps = hand.preshape("precision4")
+    q = ps.q()
+    thumb = [f.name for f in hand.fingers].index("thumb")
+    tip = hand.fingertip_positions(q)[thumb]
+    radius = hand.fingers[thumb].tip_radius
+    distance = hand.object_distance(obj)
+    finger, is_tip, _ = finger_geometries(hand)
+    sphere = np.flatnonzero(is_tip & (finger == thumb))
+    # depths below the union's outer surface: b's side faces beyond a, a's side faces
+    for centre, depth in (([0.0475, 0.0, 0.0], np.hypot(0.0125, 0.025)), ([0.022, 0.0, 0.0], 0.040)):
+        # the sphere is clear of every face of the file (more than its radius away)
+        faces_d = np.abs(trimesh.proximity.closest_point(trimesh.util.concatenate([a, b]), [centre])[1])
+        assert faces_d[0] > radius
+        T = pin.SE3(np.eye(3), np.asarray(centre) - tip)  # the thumb's sphere centre on `centre`
+        assert obj.signed_distance(np.asarray([centre]))[0] == pytest.approx(-depth, abs=1e-12)
+        d = distance.compute(q, T)
+        assert len(sphere) == 1 and d[sphere[0]] == pytest.approx(-(depth - radius), abs=1e-9)
+        closure = close_fingers(hand, obj, ps, T, 0.5, distance=distance)
+        assert "thumb" not in closure.touching and "deep" in closure.link_contacts["thumb"]
