@@ -26,6 +26,7 @@ _LAZY = {
     "QualityResult": "handplanner.quality",
     "ObjectWrenchSpace": "handplanner.ows",
     "Hand": "handplanner.hand",
+    "HandRef": "handplanner.hand_ref",
     "Grasp": "handplanner.grasp",
     "plan": "handplanner.planner",
     "PlanResult": "handplanner.planner",
@@ -35,8 +36,8 @@ _LAZY = {
     "MeshError": "handplanner.errors",
     "HandDescriptionError": "handplanner.errors",
 }
-_SUBMODULES = {"contacts", "wrench", "quality", "ows", "hand", "distance", "objects", "errors", "closing",
-               "planner", "grasp", "paper"}
+_SUBMODULES = {"contacts", "wrench", "quality", "ows", "hand", "hand_ref", "distance", "objects", "errors",
+               "closing", "planner", "grasp", "paper"}
 
 __all__ = sorted(_LAZY) + sorted(_SUBMODULES)
 

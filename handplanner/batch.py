@@ -31,10 +31,10 @@ import os
 import socket
 import threading
 import time
-from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from .errors import InputError
+from .hand_ref import HandRef
 
 Task = tuple[str, str]  # (path, sha256 of the file)
 Store = Callable[[dict], None]
@@ -60,14 +60,6 @@ def object_seed(seed: int, sha256: str) -> int:
     return int.from_bytes(digest[:8], "little") >> 1
 
 
-def hand_description_sha256(hand) -> str:
-    """sha256 over the hand's description file and its URDF."""
-    h = hashlib.sha256()
-    for p in (hand.description_path, hand.urdf_path):
-        h.update(Path(p).read_bytes())
-    return h.hexdigest()
-
-
 def _version() -> str:
     from . import __version__
 
@@ -79,29 +71,25 @@ def _version() -> str:
 _LOCAL = threading.local()
 
 
-def worker_hand(name: str, hand=None):
-    """(hand, description sha256) of ``name`` for this thread: ``hand`` if
-    given, else the cached one while its files are unchanged, else loaded."""
+def worker_hand(ref: HandRef, hand=None):
+    """The hand of ``ref`` for this thread: ``hand`` if given (already loaded
+    by the caller), else the cached one while its files are unchanged, else
+    loaded (and checked) by :meth:`HandRef.load`."""
     cache = getattr(_LOCAL, "hands", None)
     if cache is None:
         cache = _LOCAL.hands = {}
-    if hand is None and name in cache:
-        cached, sha = cache[name]
+    if hand is None and ref in cache:
         try:
-            if hand_description_sha256(cached) == sha:
-                return cached, sha
+            if cache[ref].description_sha256() == ref.sha256:
+                return cache[ref]
         except OSError:
             pass  # moved or removed: load again (and report that)
-    if hand is None:
-        from .hand import Hand
-
-        hand = Hand.load(name)
-    cache[name] = (hand, hand_description_sha256(hand))
-    return cache[name]
+    cache[ref] = hand if hand is not None else ref.load()
+    return cache[ref]
 
 
-def _init_worker(hand_name: str) -> None:
-    worker_hand(hand_name)  # load once per worker process
+def _init_worker(hand: dict) -> None:
+    worker_hand(HandRef.from_dict(hand))  # load once per worker process
 
 
 def plan_object(path: str, sha256: str, params: dict) -> dict:
@@ -123,10 +111,9 @@ def plan_object(path: str, sha256: str, params: dict) -> dict:
         from .objects import GraspObject
         from .planner import plan
 
-        hand, hand_sha = worker_hand(params["hand"])
-    except Exception as exc:  # noqa: BLE001 - the worker's installation, not the object
-        return lost(f"cannot load hand {params['hand']!r} on {base['host']}: {type(exc).__name__}: {exc}")
-    base["hand_description_sha256"] = hand_sha
+        hand = worker_hand(HandRef.from_dict(params["hand"]))
+    except Exception as exc:  # noqa: BLE001 - the worker's installation or hand files, not the object
+        return lost(f"cannot load hand {params['hand']['name']!r} on {base['host']}: {type(exc).__name__}: {exc}")
     try:
         local_sha = file_sha256(path)
     except OSError as exc:
@@ -156,17 +143,13 @@ def plan_object(path: str, sha256: str, params: dict) -> dict:
 
 def check_result(r: dict, params: dict) -> str | None:
     """Why a worker's result must not be stored (None if it may): another
-    handplanner version or hand description on the worker, or a file the
-    worker could not read as the writer did."""
+    handplanner version on the worker, or what the worker reported as lost
+    (another hand description, a file it could not read as the writer did)."""
     if r.get("lost"):
         return r["error"]
     if r.get("version") != params["version"]:
         return (f"{r['path']}: the worker on {r.get('host')} runs handplanner {r.get('version')}, "
                 f"the writer {params['version']}")
-    sha = r.get("hand_description_sha256")
-    if sha is not None and sha != params["hand_description_sha256"]:
-        return (f"{r['path']}: the worker on {r.get('host')} has another description of hand "
-                f"{params['hand']!r} (sha256 {sha[:12]}...)")
     return None
 
 
@@ -177,7 +160,7 @@ def run_serial(tasks: Sequence[Task], params: dict, store: Store, hand=None) -> 
     """Run the tasks one after another in this process (``hand``: the
     already loaded hand of ``params["hand"]``, to skip loading it again)."""
     if hand is not None:
-        worker_hand(params["hand"], hand)
+        worker_hand(HandRef.from_dict(params["hand"]), hand)
     for path, sha in tasks:
         store(plan_object(path, sha, params))
     return []

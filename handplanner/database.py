@@ -53,8 +53,9 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from . import batch
-from .batch import ClusterError, file_sha256, hand_description_sha256, object_seed  # noqa: F401 (public)
-from .errors import InputError
+from .batch import ClusterError, file_sha256, object_seed  # noqa: F401 (public)
+from .errors import HandDescriptionError, InputError
+from .hand_ref import HandRef
 
 #: Mesh suffixes collected from directories.
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb")
@@ -187,13 +188,24 @@ class BuildReport:
 
 
 def _run_parameters(hand, grasps, time_budget, evaluations, seed, scale, mu, preshapes) -> dict:
+    """The run's parameters (stored as JSON; equal parameters resume a run).
+    ``hand`` is the :class:`~handplanner.hand_ref.HandRef` the workers load."""
     return {
-        "hand": hand.name, "hand_description_sha256": hand_description_sha256(hand),
+        "hand": hand.to_dict(),
         "grasps": int(grasps), "time": float(time_budget),
         "evaluations": None if evaluations is None else int(evaluations), "seed": int(seed),
         "scale": float(scale), "mu": None if mu is None else float(mu),
         "preshapes": None if preshapes is None else list(preshapes), "version": batch._version(),
     }
+
+
+def _hand_ref(params: dict) -> HandRef:
+    """The run's hand. Databases written before :class:`HandRef` stored its
+    name (or description path) and the sha256 as two parameters."""
+    hand = params["hand"]
+    if isinstance(hand, dict):
+        return HandRef.from_dict(hand)
+    return HandRef(str(hand), str(hand), str(params["hand_description_sha256"]))
 
 
 def _select_run(con: sqlite3.Connection, params: dict, new_run: bool, db_path) -> int:
@@ -210,10 +222,9 @@ def _select_run(con: sqlite3.Connection, params: dict, new_run: bool, db_path) -
             f"{db_path}: built with other parameters (run {last_id}): {'; '.join(diffs)}. "
             "Use the same parameters to resume, --new-run to add a run with these, or another --out")
     con.execute("BEGIN IMMEDIATE")
-    con.execute("INSERT OR IGNORE INTO hands (name, description_sha256) VALUES (?, ?)",
-                (params["hand"], params["hand_description_sha256"]))
-    hand_id = con.execute("SELECT id FROM hands WHERE name=? AND description_sha256=?",
-                          (params["hand"], params["hand_description_sha256"])).fetchone()[0]
+    hand = (params["hand"]["name"], params["hand"]["sha256"])
+    con.execute("INSERT OR IGNORE INTO hands (name, description_sha256) VALUES (?, ?)", hand)
+    hand_id = con.execute("SELECT id FROM hands WHERE name=? AND description_sha256=?", hand).fetchone()[0]
     cur = con.execute("INSERT INTO runs (hand_id, parameters, version, seed, created) VALUES (?, ?, ?, ?, ?)",
                       (hand_id, json.dumps(params, sort_keys=True), params["version"], params["seed"], time.time()))
     con.execute("COMMIT")
@@ -306,10 +317,7 @@ def build(
     for p in preshapes or ():
         hand_obj.preshape(p)
     meshes = collect_meshes(objects)
-    params = _run_parameters(hand_obj, grasps, time_budget, evaluations, seed, scale, mu, preshapes)
-    # what the workers load: a name, or an absolute path (workers run elsewhere)
-    hand_path = Path(str(hand)).expanduser()
-    params["hand"] = str(hand_path.resolve()) if hand_path.exists() else str(hand)
+    params = _run_parameters(hand_obj.ref, grasps, time_budget, evaluations, seed, scale, mu, preshapes)
     # connect before the database file is made: a wrong address changes nothing
     client = batch.connect_dask(scheduler) if scheduler is not None else None
     try:
@@ -472,15 +480,12 @@ class GraspDatabase:
     def hand(self, run: int | None = None):
         """The :class:`handplanner.Hand` the run planned with (checked
         against the stored description hash)."""
-        from .hand import Hand
-
         rid = self._run_id(run)
         params = json.loads(self._con.execute("SELECT parameters FROM runs WHERE id=?", (rid,)).fetchone()[0])
-        hand = Hand.load(params["hand"])
-        if hand_description_sha256(hand) != params["hand_description_sha256"]:
-            raise DatabaseError(f"{self.path}: hand {params['hand']!r} has another description now than when run "
-                                f"{rid} was built (its URDF or hand.toml changed)")
-        return hand
+        try:
+            return _hand_ref(params).load()
+        except HandDescriptionError as exc:
+            raise DatabaseError(f"{self.path}: run {rid}: {exc}") from None
 
     def failures(self, run: int | None = None) -> list[tuple[str, str]]:
         """(path, message) of every object that failed in the run."""
@@ -513,7 +518,7 @@ class GraspDatabase:
             out.append({
                 "run": rid, "rank": rank, "object_sha256": sha,
                 "object": {"name": name, "path": path, "scale": scale},
-                "hand": json.loads(params)["hand"], "preshape": preshape,
+                "hand": _hand_ref(json.loads(params)).name, "preshape": preshape,
                 "transform_hand_to_object": {"translation": [row[3] for row in M[:3]],
                                              "rotation": [row[:3] for row in M[:3]]},
                 "pose": M, "joint_values": json.loads(jv), "contacts": json.loads(contacts),

@@ -17,6 +17,7 @@ otherwise internal.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import math
 import os
@@ -32,6 +33,7 @@ import pinocchio as pin
 
 from handplanner._distance_kernels import fk_geometries
 from handplanner.errors import HandDescriptionError, InputError
+from handplanner.hand_ref import HandRef
 
 if TYPE_CHECKING:
     from handplanner.distance import HandObjectDistance
@@ -642,6 +644,19 @@ class Hand:
         from handplanner.distance import HandObjectDistance
 
         return HandObjectDistance(self, geometry, **kw)
+
+    # ------------------------------------------------------------ identity
+    def description_sha256(self) -> str:
+        """Hex sha256 of the description file and the URDF, as they are on disk now."""
+        h = hashlib.sha256()
+        for p in (self.description_path, self.urdf_path):
+            h.update(Path(p).read_bytes())
+        return h.hexdigest()
+
+    @property
+    def ref(self) -> HandRef:
+        """This hand as a :class:`HandRef` (name, description path, sha256 of its files now)."""
+        return HandRef(self.name, str(self.description_path), self.description_sha256())
 
     def __repr__(self) -> str:
         return f"Hand({self.name!r}, {len(self.fingers)} fingers, {len(self.joint_names)} joints)"

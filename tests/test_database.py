@@ -85,10 +85,12 @@ def test_build_stores_what_plan_returns(reference):
     # run parameters and the hand description hash
     (params, seed), = con.execute("SELECT parameters, seed FROM runs").fetchall()
     params = json.loads(params)
-    assert seed == 0 and params["grasps"] == 2 and params["evaluations"] == 200 and params["hand"] == "dlr_hand_ii"
+    assert seed == 0 and params["grasps"] == 2 and params["evaluations"] == 200
+    assert params["hand"] == {"name": "dlr_hand_ii", "description": str(hand.description_path),
+                              "sha256": params["hand"]["sha256"]}
     (hsha,), = con.execute("SELECT description_sha256 FROM hands").fetchall()
     h = hashlib.sha256(hand.description_path.read_bytes() + hand.urdf_path.read_bytes()).hexdigest()
-    assert hsha == h == params["hand_description_sha256"]
+    assert hsha == h == params["hand"]["sha256"]
     con.close()
 
 
@@ -281,6 +283,35 @@ def test_results_the_writer_cannot_trust_are_not_stored(reference, tmp_path, mon
     params = json.loads(sqlite3.connect(db).execute("SELECT parameters FROM runs").fetchone()[0])
     r = batch.plan_object(OBJECTS[0], "0" * 64, params)
     assert r["lost"] and "differs from the writer's" in batch.check_result(r, params)
+
+
+def test_a_worker_with_another_hand_description_is_lost(tmp_path):
+    """The hand is resolved once, into a HandRef (name, description path,
+    sha256): a worker whose copy of the hand's files differs from the hashed
+    one reports the task lost, naming the hand, and the database refuses to
+    show grasps with the changed hand."""
+    import shutil
+
+    from handplanner import batch
+    from handplanner.database import _run_parameters
+
+    copy = tmp_path / "my_hand"
+    shutil.copytree(Hand.load("dlr_hand_ii").description_path.parent, copy)
+    db = tmp_path / "hand.sqlite"
+    assert build(OBJECTS[:1], db, hand=str(copy), workers=1, grasps=1, time_budget=60.0,
+                 evaluations=60).planned == 1
+    ref = Hand.load(copy).ref
+    assert ref.description == str((copy / "hand.toml").resolve()) and ref.name == "dlr_hand_ii"
+    with GraspDatabase(db) as gdb:
+        assert gdb.hand().description_path == copy / "hand.toml"
+    params = _run_parameters(ref, 1, 60.0, 60, 0, 1.0, None, None)
+    with open(copy / "hand.toml", "a") as fh:
+        fh.write("# edited after the build\n")
+    r = batch.plan_object(OBJECTS[0], batch.file_sha256(OBJECTS[0]), params)
+    reason = batch.check_result(r, params)
+    assert r["lost"] and "another description" in reason and "dlr_hand_ii" in reason
+    with GraspDatabase(db) as gdb, pytest.raises(DatabaseError, match="another description"):
+        gdb.hand()
 
 
 # ------------------------------------------------------------------ show, parquet
