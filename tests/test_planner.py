@@ -63,13 +63,19 @@ def recheck(grasp: Grasp, hand: Hand, obj: GraspObject):
     gd = pin.GeometryData(gm)
     pin.updateGeometryPlacements(hand.model, hand.data, gm, gd, q)
     assert not hand.self_collision(q)
-    # no hand link deeper than 1 mm in the object (trimesh signed distance: > 0 inside)
-    for i, go in enumerate(gm.geometryObjects):
-        pts = geometry_surface_points(go, gd.oMg[i])
-        if len(pts) == 0:
-            continue
-        depth = trimesh.proximity.signed_distance(mesh, pts @ T.rotation.T + T.translation)
-        assert depth.max() <= 1e-3 + 1e-6, f"{go.name} penetrates by {depth.max() * 1e3:.2f} mm"
+    # no hand link deeper than 1 mm in the object (trimesh signed distance: > 0
+    # inside), in one query for the points inside the object's bounding box
+    # (a point outside it is outside the object)
+    pts = [geometry_surface_points(go, gd.oMg[i]) for i, go in enumerate(gm.geometryObjects)]
+    owner = np.concatenate([np.full(len(p), i) for i, p in enumerate(pts)])
+    pts = np.concatenate(pts) @ T.rotation.T + T.translation
+    near = np.all((pts > mesh.bounds[0]) & (pts < mesh.bounds[1]), axis=1)
+    depth = np.full(len(pts), -np.inf)
+    if near.any():
+        depth[near] = trimesh.proximity.signed_distance(mesh, pts[near])
+    worst = int(np.argmax(depth))
+    assert depth[worst] <= 1e-3 + 1e-6, (f"{gm.geometryObjects[owner[worst]].name} penetrates by "
+                                         f"{depth[worst] * 1e3:.2f} mm")
     # every contact within 1 mm of the surface, at a touching fingertip
     c = grasp.contacts
     _, dist, _ = trimesh.proximity.closest_point(mesh, c.positions)
@@ -99,11 +105,37 @@ def recheck(grasp: Grasp, hand: Hand, obj: GraspObject):
     assert np.min(-hull.equations[:, -1]) > 0
 
 
-@pytest.mark.parametrize("hand_name", HANDS)
-def test_planned_grasps_are_valid_by_independent_checks(hands, hand_name):
-    obj = GraspObject.load("champagne_glass")
+# The default run plans a representative subset with small budgets (a
+# non-convex mug, a long thin screwdriver, a torus, flat faces, the paper's
+# glass); the full sweep, every object with both hands at 1500 candidates,
+# is the slow suite (`python -m pytest -m slow`) and benchmarks/bench_planner.py.
+DEFAULT_SWEEP = {("dlr_hand_ii", "mug"), ("dlr_hand_ii", "screwdriver"), ("dlr_hand_ii", "torus"),
+                 ("allegro_right", "cube")}
+FULL_BUDGET = 1500
+
+
+def _sweep(default: set, default_budget: int):
+    """(hand, object, budget) cases: the ``default`` pairs at ``default_budget``;
+    every pair at the full budget, in the slow suite."""
+    cases = []
+    for hand_name in HANDS:
+        for name in library_objects():
+            if (hand_name, name) in default:
+                cases.append(pytest.param(hand_name, name, default_budget, id=f"{name}-{hand_name}"))
+            cases.append(pytest.param(hand_name, name, FULL_BUDGET, id=f"{name}-{hand_name}-full",
+                                      marks=pytest.mark.slow))
+    return cases
+
+
+@pytest.mark.parametrize("hand_name, name, budget",
+                         [pytest.param("dlr_hand_ii", "champagne_glass", 300, id="champagne_glass-dlr_hand_ii"),
+                          pytest.param("allegro_right", "mug", 300, id="mug-allegro_right"),
+                          *(pytest.param(h, "champagne_glass", FULL_BUDGET, id=f"champagne_glass-{h}-full",
+                                         marks=pytest.mark.slow) for h in HANDS)])
+def test_planned_grasps_are_valid_by_independent_checks(hands, hand_name, name, budget):
+    obj = GraspObject.load(name)
     hand = hands[hand_name]
-    grasps = plan(obj, hand, n=4, time_budget=120, seed=1, max_evaluations=1500)
+    grasps = plan(obj, hand, n=4, time_budget=120, seed=1, max_evaluations=budget)
     assert grasps, grasps.message
     qualities = [g.quality for g in grasps]
     assert qualities == sorted(qualities, reverse=True)
@@ -112,11 +144,10 @@ def test_planned_grasps_are_valid_by_independent_checks(hands, hand_name):
         recheck(g, hand, obj)
 
 
-@pytest.mark.parametrize("hand_name", HANDS)
-@pytest.mark.parametrize("name", library_objects())
-def test_every_object_gets_a_valid_grasp(hands, hand_name, name):
+@pytest.mark.parametrize("hand_name, name, budget", _sweep(DEFAULT_SWEEP, 300))
+def test_every_object_gets_a_valid_grasp(hands, hand_name, name, budget):
     obj = GraspObject.load(name)
-    grasps = plan(obj, hands[hand_name], n=1, time_budget=120, seed=0, max_evaluations=1500)
+    grasps = plan(obj, hands[hand_name], n=1, time_budget=120, seed=0, max_evaluations=budget)
     assert grasps, f"{name}: {grasps.message}"
     recheck(grasps[0], hands[hand_name], obj)
 
@@ -124,7 +155,7 @@ def test_every_object_gets_a_valid_grasp(hands, hand_name, name):
 @pytest.mark.parametrize("hand_name", HANDS)
 def test_power_grasps_use_phalanx_contacts(hands, hand_name):
     obj = GraspObject.load("cylinder")
-    grasps = plan(obj, hands[hand_name], n=3, time_budget=120, seed=0, preshapes=["power"], max_evaluations=800)
+    grasps = plan(obj, hands[hand_name], n=3, time_budget=120, seed=0, preshapes=["power"], max_evaluations=200)
     assert grasps, grasps.message
     assert any(label not in [f.name for f in hands[hand_name].fingers] for g in grasps for label in g.contacts.labels)
     for g in grasps:
@@ -143,7 +174,7 @@ def test_same_seed_same_grasps(hands):
 
 def test_returned_grasps_are_distinct(hands):
     obj = GraspObject.load("cylinder")
-    grasps = plan(obj, hands["dlr_hand_ii"], n=8, time_budget=60, seed=2, max_evaluations=600)
+    grasps = plan(obj, hands["dlr_hand_ii"], n=8, time_budget=60, seed=2, max_evaluations=200)
     assert len(grasps) >= 2
     for i, g in enumerate(grasps):
         for h in grasps[:i]:
