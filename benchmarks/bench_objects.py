@@ -6,7 +6,8 @@
 Targets (issue 4, one core): closest point + normal + signed distance for
 1,000 points on a 10k-face mesh <= 5 ms; loading and preparing a 100k-face
 mesh <= 1 s. Reference rows time trimesh's rtree-based proximity and a
-Python loop of coal point distances on the same data.
+Python loop of coal point distances on the same data. The last rows time
+the union of overlapping shells that loading makes (issue 12).
 """
 
 from __future__ import annotations
@@ -118,6 +119,18 @@ def main() -> int:
         pts = query_points(big, 1000, True)
         rows.append(("closest_points 1000 pts (near surface)", f"{nf_big}",
                      best_of(lambda: big.closest_points(pts), repeat), ""))
+
+    # a mesh of 8 overlapping closed shells (an asset written shell by shell):
+    # loading merges them into their union (manifold3d)
+    rng = np.random.default_rng(0)
+    shells = [trimesh.creation.icosphere(subdivisions=3, radius=r).apply_translation(c)
+              for r, c in zip(rng.uniform(0.015, 0.03, 8), rng.uniform(-0.03, 0.03, (8, 3)))]
+    raw = trimesh.util.concatenate(shells)
+    rows.append(("from_mesh, 8 overlapping shells (union at load)", f"{len(raw.faces)}",
+                 best_of(lambda: GraspObject.from_mesh(raw), 3), ""))
+    single = trimesh.util.concatenate(shells[:1])
+    rows.append(("  the same for one shell (no union)", f"{len(single.faces)}",
+                 best_of(lambda: GraspObject.from_mesh(single), 3), ""))
 
     print(f"\nGraspObject benchmark  (python {sys.version.split()[0]}, {os.cpu_count()} cpus, "
           f"best of {repeat})\n")

@@ -199,8 +199,8 @@ def _size_hint(largest: float, scale: float) -> str:
 
 
 def _union_of_shells(m: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, str] | None:
-    """The union of a closed mesh's shells when they overlap (with a repair
-    note), else None.
+    """The union of a watertight mesh's shells when they overlap (with a
+    repair note), else None.
 
     A mesh made of several closed shells (a CAD export, an asset built as a
     union of primitives but written shell by shell) encloses the points of
@@ -213,16 +213,16 @@ def _union_of_shells(m: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, s
     subtracted from it. Shells that neither overlap nor touch give back the
     same volume and triangles, and the mesh is kept as it is.
     """
-    n = len(m.faces)
-    adj = np.asarray(m.face_adjacency)
-    if len(adj) == n * 3 // 2 and n > 0:
-        import scipy.sparse as sp
-        from scipy.sparse.csgraph import connected_components
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
 
-        graph = sp.coo_matrix((np.ones(len(adj)), (adj[:, 0], adj[:, 1])), shape=(n, n))
-        count, label = connected_components(graph, directed=False)
-    else:  # not a closed 2-manifold: left to the checks that follow
-        return None
+    n = len(m.faces)
+    f = np.asarray(m.faces)
+    nv = len(m.vertices)
+    # shells: connected components of the vertex graph of the (watertight) mesh
+    graph = sp.coo_matrix((np.ones(2 * n), (f[:, 0].repeat(2), f[:, 1:].ravel())), shape=(nv, nv))
+    count, vertex_label = connected_components(graph, directed=False)
+    label = vertex_label[f[:, 0]]
     if count < 2:
         return None
     import manifold3d
