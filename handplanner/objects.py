@@ -228,16 +228,16 @@ def _union_of_shells(m: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, s
     import manifold3d
 
     vertices = np.asarray(m.vertices, dtype=np.float64)
-    tri = vertices[m.faces]
+    tri = vertices[f]
     signed = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
     shell_volume = np.bincount(label, weights=signed, minlength=count)
     solids, cavities = [], []
     try:
         for k in range(count):
-            faces = m.faces[label == k]
+            shell = f[label == k]
             if shell_volume[k] < 0:
-                faces = faces[:, ::-1]  # a cavity: its solid, subtracted below
-            used, local = np.unique(faces, return_inverse=True)
+                shell = shell[:, ::-1]  # a cavity: its solid, subtracted below
+            used, local = np.unique(shell, return_inverse=True)
             part = manifold3d.Manifold(manifold3d.Mesh64(np.ascontiguousarray(vertices[used]),
                                                          np.ascontiguousarray(local.reshape(-1, 3), np.uint64)))
             (cavities if shell_volume[k] < 0 else solids).append(part)
