@@ -16,7 +16,6 @@ def _fmt(value, width: int) -> str:
 
 def _cmd_plan(args: argparse.Namespace) -> None:
     import json
-    import time
 
     from .hand import Hand
     from .objects import GraspObject
@@ -25,7 +24,6 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     obj = GraspObject.load(args.object, scale=args.scale)
     hand = Hand.load(args.hand)
     interactive = sys.stderr.isatty()
-    t0 = time.perf_counter()
 
     def progress(state: dict) -> None:
         line = (
@@ -41,10 +39,11 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     )
     if interactive:
         print(file=sys.stderr)
-    elapsed = time.perf_counter() - t0
+    if grasps.warmup > 1.0:  # the first run on this installation: numba compiled the kernels
+        print(f"(compiled the planner's kernels first: {grasps.warmup:.0f} s, once per installation)")
     print(
         f"{obj.name} with {hand.name}: {len(grasps)} distinct valid grasps from {grasps.evaluated} candidates "
-        f"in {elapsed:.1f} s (first valid after "
+        f"in {grasps.elapsed:.1f} s (first valid after "
         + (f"{grasps.time_to_first:.2f} s)" if grasps.time_to_first is not None else "-)")
     )
     if not grasps:

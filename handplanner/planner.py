@@ -32,6 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 from .closing import close_fingers, closing_range, finger_geometries, hand_pose
+from .contacts import Contacts
 from .errors import InputError
 from .grasp import Grasp
 from .hand import Hand, Preshape
@@ -74,8 +75,11 @@ class PlanResult(list):
     Attributes:
         evaluated: candidates closed and scored.
         valid: how many of them were valid grasps (before distinctness).
-        elapsed: search time [s].
+        elapsed: search time [s] (the time budget's clock).
         time_to_first: time to the first valid grasp [s], or None.
+        warmup: time spent before the clock started [s]: one run of every
+            compiled kernel (numba compiles them on their first use in a
+            process, about a minute on a fresh installation; then ms).
         message: why the list is empty, when it is.
     """
 
@@ -84,6 +88,7 @@ class PlanResult(list):
         self.evaluated = 0
         self.valid = 0
         self.elapsed = 0.0
+        self.warmup = 0.0
         self.time_to_first: float | None = None
         self.message = ""
 
@@ -117,6 +122,24 @@ class _Problem:
         aperture = self.centres[name][2] + 0.15 * rng.normal()
         abd = rng.normal(size=len(self.hand.fingers)) * 0.15
         return np.concatenate([d, [roll], offset, [depth, aperture], abd])
+
+    def warm_up(self) -> None:
+        """Run every compiled kernel of a search once, so that numba compiles
+        (or loads from its cache) before the time budget's clock starts: the
+        closing of one posture per preshape, drawn from a generator of its
+        own (the search's random sequence is untouched), and every quality
+        on a fixed force-closure grasp (four contacts in a tetrahedron about
+        the centre of mass)."""
+        rng = np.random.default_rng(0)
+        directions = np.vstack([self.axes.T, -self.axes.T])
+        for name in self.preshapes:
+            self.evaluate(name, self.random_posture(rng, directions, name))
+        v = np.array([[1.0, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) / math.sqrt(3.0)
+        r = 0.25 * float(np.min(self.extents))
+        c = Contacts(self.com + r * v, v, 0.5)
+        qm_bf(c, self.ows, tol=1e-4)
+        inscribed_ball(c, self.ows.reference, torque_scale=self.obj.longest_axis)
+        epsilon_l1(c, self.ows.reference)
 
     def perturb(self, x: np.ndarray, rng: np.random.Generator, step: float) -> np.ndarray:
         y = x.copy()
@@ -363,6 +386,9 @@ def plan(
         )
         return result
     problem = _Problem(obj, hand, mu, preshapes)
+    problem.warm_up()
+    result.warmup = time.perf_counter() - t0
+    t0 = time.perf_counter()  # the time budget is for the search
     directions = np.vstack([fibonacci_sphere(64), problem.axes.T, -problem.axes.T])
 
     pool: list[Candidate] = []

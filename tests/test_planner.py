@@ -262,3 +262,22 @@ def test_fingertip_inside_overlapping_shells_is_rejected(hands):
         assert len(sphere) == 1 and d[sphere[0]] == pytest.approx(-(depth - radius), abs=1e-9)
         closure = close_fingers(hand, obj, ps, T, 0.5, distance=distance)
         assert "thumb" not in closure.touching and "deep" in closure.link_contacts["thumb"]
+
+
+def test_time_budget_is_for_the_search_not_the_warm_up(hands, monkeypatch):
+    """Compiling the kernels on a fresh installation takes about a minute
+    inside the first plan(): that warm-up runs before the budget's clock
+    starts (reported as `warmup`), so a 0.3 s budget still searches."""
+    import time
+
+    import handplanner.planner as P
+
+    real = P._Problem.warm_up
+
+    def slow_warm_up(self):  # a first run on a fresh installation, in miniature
+        time.sleep(0.5)
+        real(self)
+
+    monkeypatch.setattr(P._Problem, "warm_up", slow_warm_up)
+    result = plan("sphere", hands["dlr_hand_ii"], n=1, time_budget=0.3, seed=0, max_evaluations=5)
+    assert result.warmup >= 0.5 and result.evaluated >= 1  # charged to the budget, it would leave none
