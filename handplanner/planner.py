@@ -77,9 +77,11 @@ class PlanResult(list):
         valid: how many of them were valid grasps (before distinctness).
         elapsed: search time [s] (the time budget's clock).
         time_to_first: time to the first valid grasp [s], or None.
-        warmup: time spent before the clock started [s]: one run of every
-            compiled kernel (numba compiles them on their first use in a
-            process, about a minute on a fresh installation; then ms).
+        warmup: time spent before the clock started [s]: preparing the
+            search (the object's OWS, the distance structures) and one run
+            of every compiled kernel (numba compiles them on their first use
+            in a process, one to two minutes on a fresh installation; then
+            milliseconds).
         message: why the list is empty, when it is.
     """
 
