@@ -242,7 +242,8 @@ def test_fingertip_inside_overlapping_shells_is_rejected(hands):
     a = trimesh.creation.box(extents=[0.12, 0.08, 0.08])
     b = trimesh.creation.box(extents=[0.05, 0.05, 0.05])
     b.apply_translation([0.06, 0.0, 0.0])  # its face x = 0.035 lies inside a
-    obj = GraspObject.from_mesh(trimesh.util.concatenate([a, b]), name="two boxes")
+    raw = trimesh.util.concatenate([a, b])
+    obj = GraspObject.from_mesh(raw, name="two boxes")
     ps = hand.preshape("precision4")
     q = ps.q()
     thumb = [f.name for f in hand.fingers].index("thumb")
@@ -254,8 +255,7 @@ def test_fingertip_inside_overlapping_shells_is_rejected(hands):
     # depths below the union's outer surface: b's side faces beyond a, a's side faces
     for centre, depth in (([0.0475, 0.0, 0.0], np.hypot(0.0125, 0.025)), ([0.022, 0.0, 0.0], 0.040)):
         # the sphere is clear of every face of the file (more than its radius away)
-        faces_d = np.abs(trimesh.proximity.closest_point(trimesh.util.concatenate([a, b]), [centre])[1])
-        assert faces_d[0] > radius
+        assert trimesh.proximity.closest_point(raw, [centre])[1][0] > radius
         T = pin.SE3(np.eye(3), np.asarray(centre) - tip)  # the thumb's sphere centre on `centre`
         assert obj.signed_distance(np.asarray([centre]))[0] == pytest.approx(-depth, abs=1e-12)
         d = distance.compute(q, T)
