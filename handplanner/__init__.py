@@ -12,6 +12,10 @@ The public API is small; everything else lives in its own module:
 - :func:`plan` (``handplanner.planner``): ranked, distinct, valid grasps -> :class:`Grasp`.
 - :func:`optimise_forces` (``handplanner.forces``): contact forces over the
   exact friction cones (an SOCP) -> :class:`ForceResult`.
+- ``handplanner.simulate``: grasps replayed in MuJoCo (DexGraspBench's
+  force-closure test) -> :class:`SimulationResult` (the ``sim`` extra).
+- ``handplanner.generated``: seeded irregular benchmark objects
+  (:func:`irregular`, :func:`irregular_set`, ``scan_like``).
 
 Names are imported lazily so that ``import handplanner`` stays cheap.
 """
@@ -35,13 +39,16 @@ _LAZY = {
     "GraspObject": "handplanner.objects",
     "optimise_forces": "handplanner.forces",
     "ForceResult": "handplanner.forces",
+    "SimulationResult": "handplanner.simulate",
+    "irregular": "handplanner.generated",
+    "irregular_set": "handplanner.generated",
     "HandplannerError": "handplanner.errors",
     "InputError": "handplanner.errors",
     "MeshError": "handplanner.errors",
     "HandDescriptionError": "handplanner.errors",
 }
 _SUBMODULES = {"contacts", "wrench", "quality", "ows", "hand", "hand_ref", "distance", "objects", "errors",
-               "closing", "planner", "grasp", "paper", "forces"}
+               "closing", "planner", "grasp", "paper", "forces", "generated", "simulate"}
 
 __all__ = sorted(_LAZY) + sorted(_SUBMODULES)
 

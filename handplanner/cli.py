@@ -35,7 +35,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
 
     grasps = plan(
         obj, hand, n=args.n, time_budget=args.time, seed=args.seed, mu=args.mu,
-        preshapes=args.preshape, progress=progress, exact_hull=args.exact,
+        preshapes=args.preshape, progress=progress, exact_hull=args.exact, simulate=args.simulate,
     )
     if interactive:
         print(file=sys.stderr)
@@ -46,6 +46,8 @@ def _cmd_plan(args: argparse.Namespace) -> None:
         f"in {grasps.elapsed:.1f} s (first valid after "
         + (f"{grasps.time_to_first:.2f} s)" if grasps.time_to_first is not None else "-)")
     )
+    if args.simulate:
+        print(f"(re-ranked in MuJoCo: {grasps.simulation_time:.1f} s; 'held' = held in all 6 push directions)")
     if not grasps:
         print(grasps.message)
     else:
@@ -60,6 +62,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
                 f"{i:4d} {q['qm_bf']:8.4f} {_fmt(q.get('qm_bf_hull'), 10)} {q['inscribed_ball']:8.4f} "
                 f"{q['epsilon_l1']:8.4f} {g.forces.get('max_force', float('nan')):7.2f}  "
                 f"{g.preshape:10s} {g.stats.get('time', 0.0):7.2f}s  {per}"
+                + (f"  held {g.simulation['held_directions']}/6" if g.simulation else "")
             )
     if args.out:
         doc = {"object": {"name": obj.name, "path": str(obj.path) if obj.path else None, "scale": obj.scale},
@@ -187,6 +190,84 @@ def _cmd_hands(args: argparse.Namespace) -> None:
         print(f"{name:16s} {len(hand.joint_names):3d} joints; fingers: {fingers}; preshapes: {', '.join(hand.preshapes)}")
 
 
+def _sim_kwargs(args: argparse.Namespace) -> dict:
+    return {"mass": args.mass, "mu": args.mu, "bisect": args.bisect, "ows_samples": args.ows, "seed": args.seed}
+
+
+def _sim_table_header() -> str:
+    return (f"{'rank':>4s} {'QM_BF':>8s} {'held':>5s} {'worst mm':>8s} {'worst deg':>9s} {'closing mm':>10s} "
+            f"{'contacts':>8s} {'max N':>7s} {'OWS':>5s} {'sim s':>6s}  failed directions")
+
+
+def _sim_row(rank: int, g, r) -> str:
+    dirs = r.directions
+    worst = max((d.displacement for d in dirs), default=float("nan")) * 1000
+    rot = max((d.rotation for d in dirs), default=float("nan"))
+    md = f"{r.max_disturbance:7.2f}" if r.max_disturbance is not None else f"{'-':>7s}"
+    ows = f"{r.ows_share:5.2f}" if r.ows_share is not None else f"{'-':>5s}"
+    return (f"{rank:4d} {g.quality:8.4f} {r.held_directions:3d}/6 {min(worst, 99999):8.1f} {min(rot, 999):9.1f} "
+            f"{1000 * r.closing_displacement:10.1f} {r.contacts:8d} {md} {ows} {r.sim_time:6.2f}  {r.reason}")
+
+
+def _cmd_simulate(args: argparse.Namespace) -> None:
+    import json
+
+    from . import simulate as sim
+    from .viz import load_grasps_file
+
+    obj, hand, grasps = load_grasps_file(args.grasps)
+    if args.rank is not None:
+        if not 1 <= args.rank <= len(grasps):
+            raise sim.InputError(f"--rank {args.rank}: the file has grasps 1..{len(grasps)}")
+        picked = [(args.rank, grasps[args.rank - 1])]
+    else:
+        picked = list(enumerate(grasps, 1))
+    if not picked:
+        print(f"{args.grasps}: no grasps to simulate")
+        return
+    results = sim.simulate([g for _, g in picked], obj, hand, record=bool(args.html), **_sim_kwargs(args))
+    r0 = results[0]
+    print(f"{obj.name} with {hand.name}: {sum(r.held for r in results)} of {len(results)} grasps held "
+          f"(mass {r0.mass:.3f} kg, push {r0.force:.2f} N along +-x, +-y, +-z for "
+          f"{sim.SimulationOptions().push_time:.0f} s; held = moved < 5 cm and turned < 15 deg)")
+    print(_sim_table_header())
+    for (rank, g), r in zip(picked, results):
+        print(_sim_row(rank, g, r))
+        g.simulation = r.to_dict()
+    if args.out:
+        doc = json.load(open(args.grasps, encoding="utf-8"))
+        for (rank, g), r in zip(picked, results):
+            doc["grasps"][rank - 1]["simulation"] = r.to_dict()
+        with open(args.out, "w") as fh:
+            json.dump(doc, fh, indent=1)
+        print(f"wrote the grasps with their simulation to {args.out}")
+    if args.html:
+        rank, g = picked[0]
+        sim.replay_html(results[0], g, obj, hand, args.html)
+        print(f"wrote the replay of grasp {rank} to {args.html} (Open Controls -> Animations -> play)")
+
+
+def _sim_progress():
+    if not sys.stderr.isatty():
+        return None
+
+    def show(done: int, total: int, held: int) -> None:
+        print(f"\rsimulated {done}/{total} grasps, {held} held   ", end="", file=sys.stderr, flush=True)
+
+    return show
+
+
+def _cmd_db_simulate(args: argparse.Namespace) -> None:
+    from . import database
+
+    rep = database.simulate_database(args.database, object=args.object, top=args.top, run=args.run,
+                                     again=args.again, progress=_sim_progress(), **_sim_kwargs(args))
+    if rep["simulated"] and sys.stderr.isatty():
+        print(file=sys.stderr)
+    print(f"{args.database}: run {rep['run']}: simulated {rep['simulated']} grasps ({rep['skipped']} already "
+          f"simulated), {rep['held']} held; {rep['seconds']:.1f} s")
+
+
 def _cmd_db_build(args: argparse.Namespace) -> None:
     from . import database
 
@@ -201,6 +282,10 @@ def _cmd_db_build(args: argparse.Namespace) -> None:
     where = f"{rep.workers} Dask worker thread(s)" if rep.backend == "dask" else f"{rep.workers} worker(s)"
     print(f"{args.out}: run {rep.run_id}: {rep.objects} meshes, {rep.skipped} already done, {rep.planned} planned "
           f"({rep.grasps} grasps), {rep.failed} failed, {rep.elapsed:.1f} s with {where}")
+    if args.simulate:
+        rs = database.simulate_database(args.out, run=rep.run_id, progress=_sim_progress())
+        print(f"{args.out}: run {rep.run_id}: simulated {rs['simulated']} grasps, {rs['held']} held; "
+              f"{rs['seconds']:.1f} s")
     if rep.lost:
         for path, reason in rep.lost:
             print(f"not planned: {path}: {reason}", file=sys.stderr)
@@ -214,17 +299,20 @@ def _cmd_db_query(args: argparse.Namespace) -> None:
     from .database import GraspDatabase
 
     with GraspDatabase(args.database) as db:
-        rows = db.rows(object=args.object, min_quality=args.min_quality, top=args.top, run=args.run)
+        rows = db.rows(object=args.object, min_quality=args.min_quality, top=args.top, run=args.run,
+                       held=True if args.held else None)
     if args.json:
         print(json.dumps(rows, indent=1))
         return
     print(f"{len(rows)} grasps")
     if rows:
-        print(f"{'object':18s} {'rank':>4s} {'QM_BF':>8s} {'ball':>8s} {'eps L1':>8s}  preshape")
+        print(f"{'object':18s} {'rank':>4s} {'QM_BF':>8s} {'ball':>8s} {'eps L1':>8s}  {'preshape':10s} held")
     for r in rows:
         q = r["qualities"]
+        s = r.get("simulation")
+        held = "-" if not s else f"{s['held_directions']}/6" + (" yes" if s["held"] else " no")
         print(f"{r['object']['name']:18s} {r['rank']:4d} {q['qm_bf']:8.4f} {_fmt(q.get('inscribed_ball'), 8)} "
-              f"{_fmt(q.get('epsilon_l1'), 8)}  {r['preshape']}")
+              f"{_fmt(q.get('epsilon_l1'), 8)}  {r['preshape']:10s} {held}")
 
 
 def _cmd_db_show(args: argparse.Namespace) -> None:
@@ -248,6 +336,16 @@ def _cmd_db_export(args: argparse.Namespace) -> None:
     print(f"wrote {n} grasps to {args.out} ({args.format})")
 
 
+def _sim_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mass", type=float, default=None, help="object mass [kg] (default: the object's)")
+    p.add_argument("--mu", type=float, default=None, help="friction coefficient (default: each grasp's)")
+    p.add_argument("--bisect", action="store_true",
+                   help="also the largest push held in all 6 directions (bisection, about 6x the time)")
+    p.add_argument("--ows", type=int, default=0, metavar="N",
+                   help="also the share of N random OWS disturbances held (default 0: none)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the OWS disturbances (default 0)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="handplanner",
@@ -269,7 +367,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--show", action="store_true",
                    help="show the grasps in meshcat (prints the URL; waits for Ctrl-C on a terminal)")
     p.add_argument("--open", action="store_true", help="with --show: also open the page in a web browser")
+    p.add_argument("--simulate", action="store_true",
+                   help="re-rank the best grasps in MuJoCo: holding ones first (needs the sim extra)")
     p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser("simulate", help="replay grasps (the JSON of plan --out) in MuJoCo: DexGraspBench's "
+                       "force-closure test (needs the sim extra)")
+    p.add_argument("grasps", help="grasps JSON written by 'handplanner plan --out'")
+    p.add_argument("--rank", type=int, default=None, help="only the grasp of this rank (1 = best)")
+    p.add_argument("--out", default=None, help="write the grasps JSON again with each grasp's 'simulation'")
+    p.add_argument("--html", default=None, metavar="REPLAY.html",
+                   help="write a meshcat replay of the first simulated grasp (closing, squeeze, the 6 pushes)")
+    _sim_arguments(p)
+    p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("show", help="show grasps (the JSON of plan --out) in meshcat, or write a static page")
     p.add_argument("grasps", help="grasps JSON written by 'handplanner plan --out'")
@@ -322,7 +432,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",
                    help="plan on a running Dask distributed cluster (its workers need handplanner and the "
                    "object files at the same paths); results stream back to this process")
+    p.add_argument("--simulate", action="store_true",
+                   help="then simulate every stored grasp in MuJoCo (column 'held'; needs the sim extra)")
     p.set_defaults(func=_cmd_db_build)
+    p = dbsub.add_parser("simulate", help="simulate a database's grasps in MuJoCo and store the result per grasp")
+    p.add_argument("database", help="SQLite file written by 'handplanner db build'")
+    p.add_argument("--object", default=None, help="only this object (its name)")
+    p.add_argument("--top", type=int, default=None, help="only the best N grasps of each object (by rank)")
+    p.add_argument("--run", type=int, default=None, help="run id (default: the latest run)")
+    p.add_argument("--again", action="store_true", help="also grasps that were simulated before")
+    _sim_arguments(p)
+    p.set_defaults(func=_cmd_db_simulate)
     p = dbsub.add_parser("query", help="list grasps of a database, best QM_BF first")
     p.add_argument("database", help="SQLite file written by 'handplanner db build'")
     p.add_argument("--object", default=None, help="only this object (its name)")
@@ -330,6 +450,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--top", type=int, default=None, help="only the best N grasps (over the selection)")
     p.add_argument("--run", type=int, default=None, help="run id (default: the latest run)")
     p.add_argument("--json", action="store_true", help="print JSON rows (Grasp.to_dict() plus rank, run, pose)")
+    p.add_argument("--held", action="store_true", help="only grasps that held in simulation (db simulate)")
     p.set_defaults(func=_cmd_db_query)
     p = dbsub.add_parser("show", help="show an object's stored grasps in meshcat, or write a static page")
     p.add_argument("database", help="SQLite file written by 'handplanner db build'")

@@ -88,6 +88,38 @@ def contact_normals(query: np.ndarray, closest: np.ndarray, signed_distance: np.
     return out
 
 
+def contact_spread(obj, centres: np.ndarray, normals: np.ndarray, shift: float, directions: int = 4) -> np.ndarray:
+    """How fragile fingertip contacts are: the largest angle [rad] between
+    each contact normal and the normal the same sphere would have after a
+    small pose error.
+
+    Each sphere centre c_i (n, 3) is shifted by ``shift`` [m] along
+    ``directions`` tangent directions t_k (evenly spaced around the contact
+    normal n_i); the shifted sphere's contact normal is the direction from
+    its closest surface point to its centre (:func:`contact_normals`), and
+    the spread is max_k angle(n_i, n_ik). On a smooth surface of radius rho
+    it is about shift / (rho + tip radius); on an edge or a vertex, or on a
+    rim thinner than the shift, it is large: such a contact's force
+    direction changes abruptly with a millimetre of error, where the
+    friction cone (atan(mu), 27 deg for mu = 0.5) is what holds the object.
+    """
+    c = np.asarray(centres, float).reshape(-1, 3)
+    n = np.asarray(normals, float).reshape(-1, 3)
+    if len(c) == 0:
+        return np.zeros(0)
+    a = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    e1 = np.cross(n, a)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(n, e1)
+    ang = 2.0 * np.pi * np.arange(directions) / directions
+    t = np.cos(ang)[None, :, None] * e1[:, None, :] + np.sin(ang)[None, :, None] * e2[:, None, :]
+    q = (c[:, None, :] + shift * t).reshape(-1, 3)
+    closest, surface_normals, sd = obj.closest_points(q)
+    m = contact_normals(q, closest, sd, surface_normals).reshape(len(c), directions, 3)
+    cosines = np.clip(np.einsum("ikj,ij->ik", m, n), -1.0, 1.0)
+    return np.arccos(cosines.min(axis=1))
+
+
 def _link_contact(distance, obj, q: np.ndarray, transform_hand_to_object: pin.SE3,
                   i: int) -> tuple[np.ndarray, np.ndarray, float]:
     """Contact of collision geometry ``i`` from its closest-point pair with

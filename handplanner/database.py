@@ -39,7 +39,9 @@ seed), ``objects`` (path, sha256, scale, name, mass properties), ``tasks``
 name, contacts JSON, qualities JSON plus one column per quality, ``qm_bf``
 indexed, preshape, ``execution`` JSON: pregrasp and squeeze joint values by
 name, contact forces [N, object frame], joint torques [N m] and the force
-optimisation's figures; NULL in grasps stored before they existed) and ``failures`` (run, path, sha256, message).
+optimisation's figures; NULL in grasps stored before they existed;
+``simulation`` JSON and ``held`` 0/1: the MuJoCo check of
+:func:`simulate_database`, NULL until simulated) and ``failures`` (run, path, sha256, message).
 """
 
 from __future__ import annotations
@@ -88,6 +90,7 @@ CREATE TABLE IF NOT EXISTS grasps (
     pose TEXT NOT NULL, joint_values TEXT NOT NULL, contacts TEXT NOT NULL, qualities TEXT NOT NULL,
     {", ".join(f"{c} REAL" for c in QUALITY_COLUMNS)},
     force_closure INTEGER NOT NULL, preshape TEXT NOT NULL, stats TEXT NOT NULL, execution TEXT,
+    simulation TEXT, held INTEGER,
     UNIQUE (run_id, object_id, rank));
 CREATE INDEX IF NOT EXISTS grasps_qm_bf ON grasps (qm_bf);
 CREATE INDEX IF NOT EXISTS grasps_object ON grasps (object_id, run_id);
@@ -161,8 +164,12 @@ def _connect_for_build(path: str | os.PathLike) -> sqlite3.Connection:
     con.execute("PRAGMA synchronous=FULL")
     con.execute("PRAGMA foreign_keys=ON")
     con.executescript(_SCHEMA)
-    if "execution" not in _columns(con, "grasps"):  # a database from before grasps were executable
+    cols = _columns(con, "grasps")
+    if "execution" not in cols:  # a database from before grasps were executable
         con.execute("ALTER TABLE grasps ADD COLUMN execution TEXT")
+    if "simulation" not in cols:  # ... or simulated
+        con.execute("ALTER TABLE grasps ADD COLUMN simulation TEXT")
+        con.execute("ALTER TABLE grasps ADD COLUMN held INTEGER")
     con.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
     return con
 
@@ -507,10 +514,18 @@ class GraspDatabase:
             "SELECT path, message FROM failures WHERE run_id=? ORDER BY path", (rid,))]
 
     def rows(self, object: str | None = None, min_quality: float | None = None, top: int | None = None,
-             run: int | None = None) -> list[dict]:
-        """Grasps as dicts: ``Grasp.to_dict()`` plus run, rank, object sha256, pose (4x4)."""
+             run: int | None = None, held: bool | None = None) -> list[dict]:
+        """Grasps as dicts: ``Grasp.to_dict()`` plus run, rank, object sha256,
+        pose (4x4). ``held=True``: only grasps that held in simulation
+        (:func:`simulate_database`); ``held=False``: simulated ones that did not."""
         rid = self._run_id(run)
         where, args = ["g.run_id = ?"], [rid]
+        has_sim = "simulation" in _columns(self._con, "grasps")
+        if held is not None:
+            if not has_sim:
+                raise DatabaseError(f"{self.path}: no grasp has been simulated (run 'handplanner db simulate')")
+            where.append("g.held = ?")
+            args.append(int(bool(held)))
         if object is not None:
             where.append("o.id = ?")
             args.append(self._object_id(object, rid))
@@ -519,7 +534,8 @@ class GraspDatabase:
             args.append(float(min_quality))
         sql = ("SELECT g.rank, o.name, o.path, o.scale, o.sha256, r.parameters, g.pose, g.joint_values, g.contacts, "
                "g.qualities, g.force_closure, g.preshape, g.stats, " +
-               ("g.execution" if "execution" in _columns(self._con, "grasps") else "NULL") + " FROM grasps g JOIN objects o ON o.id = g.object_id "
+               ("g.execution" if "execution" in _columns(self._con, "grasps") else "NULL") + ", " +
+               ("g.simulation" if has_sim else "NULL") + " FROM grasps g JOIN objects o ON o.id = g.object_id "
                "JOIN runs r ON r.id = g.run_id WHERE " + " AND ".join(where) +
                " ORDER BY g.qm_bf DESC, o.name, o.path, g.rank")
         if top is not None:
@@ -528,7 +544,7 @@ class GraspDatabase:
             sql += f" LIMIT {int(top)}"
         out = []
         for (rank, name, path, scale, sha, params, pose, jv, contacts, q, fc, preshape, stats,
-             execution) in self._con.execute(sql, args):
+             execution, simulation) in self._con.execute(sql, args):
             M = json.loads(pose)
             out.append({
                 "run": rid, "rank": rank, "object_sha256": sha,
@@ -539,6 +555,7 @@ class GraspDatabase:
                 "pose": M, "joint_values": json.loads(jv), "contacts": json.loads(contacts),
                 "qualities": json.loads(q), "force_closure": bool(fc), "stats": json.loads(stats),
                 **(json.loads(execution) if execution else {}),
+                "simulation": json.loads(simulation) if simulation else None,
             })
         return out
 
@@ -556,7 +573,8 @@ def export(db_path: str | os.PathLike, out: str | os.PathLike, format: str = "js
     ``Grasp.from_dict``) or ``parquet`` (needs pyarrow: one column per
     quality, ``joint_values`` a struct with one field per joint name,
     ``pose`` the 4x4 hand-to-object transform as nested lists, ``contacts``
-    a JSON string). Returns the number of rows."""
+    a JSON string, ``held`` and ``simulation`` (JSON) when simulated).
+    Returns the number of rows."""
     if format not in ("json", "parquet"):
         raise InputError(f"db export: --format {format!r} must be 'json' or 'parquet'")
     if format == "parquet":
@@ -578,7 +596,9 @@ def export(db_path: str | os.PathLike, out: str | os.PathLike, format: str = "js
                  **{c: r["qualities"].get(c) for c in QUALITY_COLUMNS},
                  "pose": r["pose"], "joint_values": r["joint_values"],
                  "contacts": json.dumps(r["contacts"]),
-                 "execution": json.dumps({k: r.get(k) for k in EXECUTION_FIELDS})} for r in rows]
+                 "execution": json.dumps({k: r.get(k) for k in EXECUTION_FIELDS}),
+                 "held": None if not r.get("simulation") else bool(r["simulation"]["held"]),
+                 "simulation": None if not r.get("simulation") else json.dumps(r["simulation"])} for r in rows]
         pq.write_table(pa.Table.from_pylist(flat), str(out))
     return len(rows)
 
@@ -595,3 +615,75 @@ def progress_printer(stream=None) -> Callable[[dict], None] | None:
               f"{s['rate'] * 60:.1f} objects/min  ETA {eta}   ", end="", file=stream, flush=True)
 
     return show
+
+
+def simulate_database(db_path: str | os.PathLike, object: str | None = None, top: int | None = None,
+                      run: int | None = None, again: bool = False, progress: Callable[[int, int, int], None] | None = None,
+                      **simulate_kwargs: Any) -> dict:
+    """Simulate a run's grasps in MuJoCo (:func:`handplanner.simulate.simulate`)
+    and store each result in the ``simulation`` (JSON) and ``held`` (0/1)
+    columns, one transaction per object, so that ``rows(held=True)`` (``db
+    query --held``) selects the grasps that hold. Grasps already simulated
+    are skipped unless ``again``; ``top`` limits each object to its best N
+    ranks; ``simulate_kwargs`` go to :func:`~handplanner.simulate.simulate`
+    (mass, mu, bisect, ows_samples, seed). ``progress(done, total, held)``
+    after each grasp. Returns the run, the counts and the seconds."""
+    from .grasp import Grasp
+    from .simulate import simulate
+
+    t0 = time.perf_counter()
+    con = _connect_for_build(db_path)  # adds the columns to an older database
+    con.close()
+    with GraspDatabase(db_path) as db:
+        rid = db._run_id(run)
+        hand = db.hand(rid)
+        where, args = ["g.run_id = ?"], [rid]
+        if object is not None:
+            where.append("g.object_id = ?")
+            args.append(db._object_id(object, rid))
+        if top is not None:
+            if int(top) < 1:
+                raise InputError(f"--top {top} must be >= 1")
+            where.append("g.rank <= ?")
+            args.append(int(top))
+        todo = db._con.execute(
+            "SELECT o.id, o.path, g.rank, g.simulation IS NOT NULL FROM grasps g JOIN objects o ON o.id = g.object_id "
+            "WHERE " + " AND ".join(where) + " ORDER BY o.path, g.rank", args).fetchall()
+        skipped = 0 if again else sum(1 for *_, done in todo if done)
+        todo = [(oid, path, rank) for oid, path, rank, done in todo if again or not done]
+        by_object: dict[int, list[int]] = {}
+        paths = {}
+        for oid, path, rank in todo:
+            by_object.setdefault(oid, []).append(rank)
+            paths[oid] = path
+        work = []
+        for oid, ranks in by_object.items():
+            obj = db.load_object(paths[oid], rid)
+            rows = {r["rank"]: r for r in db.rows(object=paths[oid], run=rid)}
+            work.append((oid, obj, [Grasp.from_dict(rows[k]) for k in ranks], ranks))
+    done = held = 0
+    total = len(todo)
+    wcon = _connect_for_build(db_path)
+    try:
+        for oid, obj, grasps, ranks in work:
+            results = []
+
+            def step(i, g, r):
+                nonlocal done, held
+                done += 1
+                held += int(r.held)
+                if progress is not None:
+                    progress(done, total, held)
+
+            results = simulate(grasps, obj, hand, progress=step, **simulate_kwargs)
+            wcon.execute("BEGIN IMMEDIATE")
+            try:
+                wcon.executemany("UPDATE grasps SET simulation=?, held=? WHERE run_id=? AND object_id=? AND rank=?",
+                                 [(json.dumps(r.to_dict()), int(r.held), rid, oid, k) for r, k in zip(results, ranks)])
+                wcon.execute("COMMIT")
+            except BaseException:
+                wcon.execute("ROLLBACK")
+                raise
+    finally:
+        wcon.close()
+    return {"run": rid, "simulated": done, "skipped": skipped, "held": held, "seconds": time.perf_counter() - t0}

@@ -32,12 +32,14 @@ class Grasp:
             q_squeeze = q_grasp + K^-1 tau (K the hand's ``joint_stiffness``).
         contact_forces: (k, 3) forces the hand applies on the object at the
             contacts [N, object frame]: the balanced squeeze of the grasp
-            force optimisation (:mod:`handplanner.forces`).
+            force optimisation (:mod:`handplanner.forces`), preloaded to the
+            hand's ``squeeze_force`` (its largest contact force).
         joint_torques: the joint torques that produce them, tau = sum_i
             J_i^T f_i, by joint name [N m] (carried by the actuator, or by
             the joint stop of a joint at its limit that tau pushes into).
         forces: the force optimisation's figures: ``max_force`` (largest
             contact force over the disturbances it resists [N]),
+            ``squeeze_force`` (the squeeze's largest contact force [N]),
             ``disturbance`` (force at the centre of mass it balances in each
             of the 6 axis directions [N]), ``min_normal_force`` [N],
             ``solve_time`` [s].
@@ -48,6 +50,9 @@ class Grasp:
         force_closure: certified by the quality module.
         preshape: the preshape that was closed.
         stats: search statistics (candidates evaluated, time to this grasp...).
+        simulation: the physics check's summary when the grasp was simulated
+            (:meth:`handplanner.simulate.SimulationResult.to_dict`: ``held``,
+            ``held_directions``, displacements...), else None.
         object_path, object_scale: how to reload the object.
     """
 
@@ -67,6 +72,7 @@ class Grasp:
     contact_forces: np.ndarray | None = None
     joint_torques: dict[str, float] | None = None
     forces: dict[str, float] = field(default_factory=dict)
+    simulation: dict | None = None
 
     #: Keys of :meth:`to_dict` that files written before grasps were
     #: executable (pregrasp, squeeze, forces) lack.
@@ -105,6 +111,7 @@ class Grasp:
             "contact_forces": None if self.contact_forces is None else np.asarray(self.contact_forces, float).tolist(),
             "joint_torques": _joint_dict(self.joint_torques),
             "forces": {k: float(v) for k, v in self.forces.items()},
+            "simulation": self.simulation,
         }
 
     @classmethod
@@ -143,6 +150,7 @@ class Grasp:
                 contact_forces=_read_forces(data.get("contact_forces"), len(data["contacts"].get("positions", []))),
                 joint_torques=_read_joint_dict(data.get("joint_torques"), "joint_torques"),
                 forces={str(k): float(v) for k, v in (data.get("forces") or {}).items()},
+                simulation=_read_simulation(data.get("simulation")),
             )
         except KeyError as exc:
             raise InputError(f"Grasp.from_dict: missing key {exc.args[0]!r}") from None
@@ -167,3 +175,11 @@ def _read_forces(values, k: int) -> np.ndarray | None:
     if f.shape != (k, 3) or not np.all(np.isfinite(f)):
         raise InputError(f"Grasp.from_dict: contact_forces must be {k} finite 3-vectors (one per contact), got shape {f.shape}")
     return f
+
+
+def _read_simulation(values) -> dict | None:
+    if values is None:
+        return None
+    if not isinstance(values, dict) or "held" not in values:
+        raise InputError(f"Grasp.from_dict: simulation must be a dict with 'held', got {values!r:.80}")
+    return dict(values)

@@ -175,6 +175,12 @@ class Hand:
         self.approach: np.ndarray = self._unit(desc.get("approach"), "approach")
         self.mu: float = self._positive(desc.get("mu"), "mu")
         self.max_finger_force: float = self._positive(desc.get("max_finger_force"), "max_finger_force")
+        #: Preload of a grasp's squeeze [N]: its largest contact force (the
+        #: description's ``squeeze_force``, default half ``max_finger_force``).
+        self.squeeze_force: float = self._positive(desc.get("squeeze_force", 0.5 * self.max_finger_force),
+                                                   "squeeze_force")
+        if self.squeeze_force > self.max_finger_force:
+            raise self._err(f"squeeze_force {self.squeeze_force} N exceeds max_finger_force {self.max_finger_force} N")
         self.joint_stiffness: dict[str, float] = self._read_stiffness(desc.get("joint_stiffness"))
         effort = np.asarray(self.model.effortLimit, float)
         #: URDF effort limits by joint name [N m] (inf where the URDF gives none).
@@ -183,6 +189,11 @@ class Hand:
             for j, i in self._q_index.items()
         }
         self.fingers: tuple[Finger, ...] = self._read_fingers(desc.get("fingers"))
+        #: The opposing finger (the description's ``thumb``, default the
+        #: finger named "thumb"), or None for a hand without one.
+        self.thumb: str | None = desc.get("thumb", "thumb" if any(f.name == "thumb" for f in self.fingers) else None)
+        if self.thumb is not None and self.thumb not in {f.name for f in self.fingers}:
+            raise self._err(f"thumb {self.thumb!r} is not one of the fingers {[f.name for f in self.fingers]}")
         self._tip_ids = [self.model.getFrameId(f.tip_frame) for f in self.fingers]
         self._check_coupled(desc.get("coupled", {}))
         self.collision_model: pin.GeometryModel = self._load_geometry(pin.GeometryType.COLLISION)

@@ -31,7 +31,7 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from .closing import close_fingers, closing_range, finger_geometries, hand_pose
+from .closing import close_fingers, closing_range, contact_spread, finger_geometries, hand_pose
 from .contacts import Contacts
 from .errors import InputError
 from .forces import disturbance_wrenches, optimise_forces
@@ -62,11 +62,30 @@ PRECISION_CLEARANCE = 5e-4
 #: 50 % margin for disturbances (DexGraspBench's test pushes with 10 N/kg,
 #: about 1.02 times the weight).
 FORCE_MARGIN = 1.5
-#: Least normal force at every contact of a grasp [N]: every contact loaded.
+#: Least normal force at every contact of a grasp [N]: every contact
+#: loaded, by at least MIN_NORMAL_FORCE and MIN_NORMAL_SHARE of the hand's
+#: squeeze_force. A lightly loaded contact is the first to let go: the
+#: fingers deliver force through their compliance, and a millimetre of
+#: contact error costs about a newton at a fingertip (measured in MuJoCo: a
+#: grasp whose squeeze loaded two of four fingers with 0.3 N while the other
+#: two pushed 15 N squirted the object out while closing).
 MIN_NORMAL_FORCE = 1.0
+MIN_NORMAL_SHARE = 0.2
+#: A fingertip contact is fragile when a pose error of FRAGILE_SHIFT [m]
+#: (the sphere moved along the surface) turns its normal by more than
+#: MAX_CONTACT_SPREAD [rad] (:func:`handplanner.closing.contact_spread`): an
+#: edge, a vertex, a thin rim. The friction cone (27 deg for mu = 0.5) is
+#: what holds; a normal that jumps by more than half of it under a 4 mm error is a
+#: contact the search would exploit and a hand would lose.
+FRAGILE_SHIFT = 4e-3
+MAX_CONTACT_SPREAD = math.radians(15.0)
 #: The pregrasp opens each finger this far back along its closing motion
 #: [rad of joint travel], or to the preshape when that is not clear.
 PREGRASP_OPENING = 0.3
+#: Measures plan() can search and rank by.
+MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1")
+#: plan(simulate=True) replays this many times n distinct grasps.
+SIMULATE_POOL = 3
 #: Default search preshapes: a two-finger pinch of point contacts can never be
 #: force closure (it cannot resist torque about the line through its contacts).
 DEFAULT_PRESHAPES = ("precision4",)
@@ -101,6 +120,8 @@ class PlanResult(list):
             ("phalanx or palm contact", "not force closure", "forces not
             realisable", ...), most common first.
         message: why the list is empty, when it is.
+        simulation_time: with ``simulate``: seconds spent replaying
+            grasps in MuJoCo (after the search's clock), else 0.
     """
 
     def __init__(self) -> None:
@@ -112,15 +133,17 @@ class PlanResult(list):
         self.time_to_first: float | None = None
         self.rejections: dict[str, int] = {}
         self.message = ""
+        self.simulation_time = 0.0
 
 
 class _Problem:
     """Everything the search needs about one hand and one object."""
 
-    def __init__(self, obj, hand: Hand, mu: float, preshapes: list[str]):
+    def __init__(self, obj, hand: Hand, mu: float, preshapes: list[str], measure: str = "qm_bf"):
         self.obj = obj
         self.hand = hand
         self.mu = mu
+        self.measure = measure
         self.ows = ObjectWrenchSpace.from_mesh(obj, mu=0.5, mass=obj.mass)
         self.distance = hand.object_distance(obj)
         self.geom_finger, self.geom_tip, _ = finger_geometries(hand)
@@ -136,6 +159,21 @@ class _Problem:
         self.disturbance = float(np.linalg.norm(self.disturbances[0, :3]))  # N, each of the 6
         self.stiffness = np.array([hand.joint_stiffness[j] for j in hand.joint_names])
         self.tau_max = np.array([hand.torque_limits[j] for j in hand.joint_names])
+        self.f_min = max(MIN_NORMAL_FORCE, MIN_NORMAL_SHARE * hand.squeeze_force)
+        # the thumb's joints, and the links it carries (its link contacts' labels)
+        thumb = next((f for f in hand.fingers if f.name == hand.thumb), None)
+        self.thumb_joints = thumb.joints if thumb else ()
+        links: set[str] = set()
+        if thumb:
+            children: dict[str, list[str]] = {}
+            for parent, child in hand._links.values():
+                children.setdefault(parent, []).append(child)
+            stack = [hand._links[thumb.joints[0]][1]]
+            while stack:
+                link = stack.pop()
+                links.add(link)
+                stack.extend(children.get(link, []))
+        self.thumb_links = links
         self.q_index = np.array([hand.joint_index(j) for j in hand.joint_names])
 
     # posture vector: [d (3), roll, x offset (3), depth, aperture, abduction offsets (n_fingers)]
@@ -269,6 +307,12 @@ class _Problem:
             return Candidate(x, name, -3.0 + q_bf.value, False, "not force closure")
         if q_bf.lower < MIN_QUALITY:
             return Candidate(x, name, q_bf.lower - MIN_QUALITY, False, "marginal force closure")
+        opposed = self.opposition(closure, ps)
+        if opposed is not None:  # steer toward the thumb opposing the fingers
+            return Candidate(x, name, -3.5 - 0.25 * opposed, False, "thumb does not oppose the fingers")
+        spread = self.spread(closure, T)
+        if spread > MAX_CONTACT_SPREAD:  # steer toward robust contacts
+            return Candidate(x, name, -1.5 + 0.5 * MAX_CONTACT_SPREAD / spread, False, "fragile contact (edge or rim)")
         execution = self.execution(closure, ps, T)
         if isinstance(execution, tuple):  # force closure the hand cannot realise
             # steer toward grasps that need less: the share of the needed
@@ -288,7 +332,43 @@ class _Problem:
             object_scale=float(getattr(obj, "scale", 1.0)),
             **execution,
         )
-        return Candidate(x, name, q_bf.lower, True, "valid", grasp)
+        score = q_bf.lower
+        if self.measure != "qm_bf":
+            fn = inscribed_ball if self.measure == "inscribed_ball" else epsilon_l1
+            score = fn(closure.contacts, self.ows.reference, tol=1e-4).lower
+            grasp.qualities[self.measure] = score
+        return Candidate(x, name, score, True, "valid", grasp)
+
+    def opposition(self, closure, ps: Preshape) -> float | None:
+        """None when the grasp has thumb opposition, else how far it is from
+        it (in [0, 2]). When the preshape closes the hand's thumb, the thumb
+        must touch and push against the other fingers: its contact normal
+        n_t and the mean normal m of the other contacts face each other,
+        n_t . m < 0. A grasp without it holds the object on curled
+        fingertips or in a scissor pinch between two fingers, where the
+        balance of the squeeze rests on friction alone."""
+        thumb = self.hand.thumb
+        if thumb is None or not any(j in ps.closing and ps.closing[j] for j in self.thumb_joints):
+            return None
+        c = closure.contacts
+        is_thumb = np.array([lab == thumb or lab in self.thumb_links for lab in c.labels])
+        if not is_thumb.any():
+            return 2.0
+        if is_thumb.all():
+            return 1.0
+        d = float(np.mean(c.normals[is_thumb], axis=0) @ np.mean(c.normals[~is_thumb], axis=0))
+        return None if d < 0.0 else 1.0 + d
+
+    def spread(self, closure, T: pin.SE3) -> float:
+        """Largest normal spread [rad] of the closure's fingertip-sphere
+        contacts under a FRAGILE_SHIFT pose error (0 without any)."""
+        names = [f.name for f in self.hand.fingers]
+        c = closure.contacts
+        rows = [i for i, lab in enumerate(c.labels) if lab in names and lab not in closure.tip_links]
+        if not rows:
+            return 0.0
+        centres = self.hand.fingertip_positions(closure.q, T)[[names.index(c.labels[i]) for i in rows]]
+        return float(np.max(contact_spread(self.obj, centres, c.normals[rows], FRAGILE_SHIFT)))
 
     def execution(self, closure, ps: Preshape, T: pin.SE3) -> dict | tuple[str, float]:
         """What a hand controller needs to execute a grasp, or why it cannot
@@ -298,19 +378,21 @@ class _Problem:
         (:func:`handplanner.forces.optimise_forces`) over the exact friction
         cones, balancing FORCE_MARGIN times the object's weight along each
         of the 6 axis directions, every contact loaded with at least
-        MIN_NORMAL_FORCE, within the hand's ``max_finger_force`` and joint
-        torque limits, least maximum contact force; the squeeze forces are
-        the balanced mean of the 6 solutions. The joint torques tau =
-        sum_i J_i^T f_i (contact-point Jacobians, mimics folded in); the
-        squeeze targets q + K^-1 tau, which must lie within the joint
-        limits (a joint at a limit that tau pushes into keeps the limit: its
-        stop carries the torque); the pregrasp opened by PREGRASP_OPENING along the closing
+        ``f_min`` (MIN_NORMAL_FORCE, MIN_NORMAL_SHARE), within the hand's
+        ``max_finger_force`` and joint torque limits, least maximum contact
+        force. The squeeze forces: the balanced mean of the 6 solutions,
+        scaled up to the hand's ``squeeze_force`` (the preload, within the
+        torque and joint limits). The joint torques tau = sum_i J_i^T f_i
+        (contact-point Jacobians, mimics folded in); the squeeze targets
+        q + K^-1 tau, within the joint limits except for a joint at a limit
+        whose torque pushes into its stop (its target lies beyond it); the
+        pregrasp opened by PREGRASP_OPENING along the closing
         motion (the preshape itself when that is not clear of the object).
         """
         hand, c = self.hand, closure.contacts
         J = hand.contact_jacobians(closure.q, c.positions, c.labels, T)
         res = optimise_forces(c.positions, c.normals, c.mu, self.com, self.disturbances,
-                              f_min=MIN_NORMAL_FORCE, f_max=hand.max_finger_force, jacobians=J, tau_max=self.tau_max,
+                              f_min=self.f_min, f_max=hand.max_finger_force, jacobians=J, tau_max=self.tau_max,
                               joint_names=hand.joint_names)
         if not res.feasible:
             covered = 0.0
@@ -322,17 +404,40 @@ class _Problem:
                     if ok.any():
                         covered = min(covered, float(np.min(self.tau_max[ok] / need[ok])))
             return f"forces not realisable: {res.reason}", covered
+        # the squeeze preloads the grasp: the balanced forces scaled up until the
+        # largest is the hand's squeeze_force (never down; within every
+        # torque limit). Open-loop joint impedance delivers a contact force
+        # through a deflection of the fingers, f ~ K d / L^2; errors of a
+        # millimetre in contact position (the object settling, soft contacts)
+        # cost a fixed force, so a squeeze near the minimum loses most of it
+        # (measured in MuJoCo: 2 of 30 top-5 grasps held at the minimum, 22 at
+        # a 15 N preload). Scaling keeps balance and cone membership exactly.
+        forces = np.asarray(res.forces, float)
         tau = np.asarray(res.torques, float)
+        largest = float(np.max(np.linalg.norm(forces, axis=1)))
+        scale = max(1.0, hand.squeeze_force / largest) if largest > 0 else 1.0
+        limited = np.isfinite(self.tau_max) & (np.abs(tau) > 1e-12)
+        if limited.any():
+            scale = max(1.0, min(scale, float(np.min(self.tau_max[limited] / np.abs(tau[limited])))))
         q = closure.q[self.q_index]
         lo, hi = hand.lower_q[self.q_index], hand.upper_q[self.q_index]
+        # ... and within the joint limits for the joints that are not at one
+        room = np.where(tau > 0, (hi - q) * self.stiffness, (q - lo) * self.stiffness)
+        free = (np.abs(tau) > 1e-12) & (q < hi - 1e-6) & (q > lo + 1e-6)
+        if free.any():
+            scale = max(1.0, min(scale, float(np.min(room[free] / np.abs(tau[free])))))
+        forces, tau = scale * forces, scale * tau
         target = q + tau / self.stiffness
-        # a joint at a limit that its torque pushes into (the opposed thumb's
-        # palm joint, a finger splayed to its abduction limit) leans on its
-        # joint stop, which carries the torque: its target is the limit
-        target = np.where((q >= hi - 1e-6) & (tau > 0), hi, np.where((q <= lo + 1e-6) & (tau < 0), lo, target))
+        # a joint at a limit whose torque pushes into its stop (the opposed
+        # thumb's palm joint, a finger splayed to its abduction limit): its
+        # target lies beyond the limit by tau / K, so that the actuator
+        # still gives tau while the joint rests on the stop (a target AT the
+        # limit gives no torque there, and the object pushes the joint off
+        # the stop: measured in MuJoCo, the thumb lost a third of its force)
+        into_stop = ((q >= hi - 1e-6) & (tau > 0)) | ((q <= lo + 1e-6) & (tau < 0))
         q_squeeze = closure.q.copy()
         q_squeeze[self.q_index] = target
-        out = (target < lo - 1e-9) | (target > hi + 1e-9)
+        out = ((target < lo - 1e-9) | (target > hi + 1e-9)) & ~into_stop
         if np.any(out):
             k = int(np.flatnonzero(out)[0])
             j = hand.joint_names[k]
@@ -344,10 +449,11 @@ class _Problem:
         return {
             "pregrasp": hand.joint_values(q_pre),
             "squeeze": hand.joint_values(q_squeeze),
-            "contact_forces": np.asarray(res.forces, float),
+            "contact_forces": forces,
             "joint_torques": {j: float(v) for j, v in zip(hand.joint_names, tau)},
-            "forces": {"max_force": float(res.max_force), "disturbance": self.disturbance,
-                       "min_normal_force": MIN_NORMAL_FORCE, "solve_time": float(res.solve_time)},
+            "forces": {"max_force": float(res.max_force), "squeeze_force": scale * largest,
+                       "disturbance": self.disturbance,
+                       "min_normal_force": self.f_min, "solve_time": float(res.solve_time)},
         }
 
     def finalise(self, grasp: Grasp, hull: bool) -> Grasp:
@@ -412,6 +518,7 @@ def plan(
     max_evaluations: int | None = None,
     exact_hull: bool = False,
     strategy: str = "multistart",
+    simulate: bool = False,
 ) -> PlanResult:
     """Plan up to ``n`` distinct valid grasps, ranked by QM_BF.
 
@@ -422,10 +529,19 @@ def plan(
         time_budget: seconds of search (> 0).
         seed: seed or numpy Generator; with ``max_evaluations`` and an ample
             time budget the result is fully deterministic.
-        measure: ranking measure; "qm_bf" (the paper's).
+        measure: the measure the search maximises and ranks by: "qm_bf"
+            (the paper's, default), "inscribed_ball" (Ferrari-Canny, unit
+            ball, raw units) or "epsilon_l1" (GraspIt!'s); every grasp
+            carries all of them.
         mu: contact friction; default the object's (its metadata) else the hand's.
         preshapes: names to search; default every precision preshape of the hand.
         progress: called after every batch with a dict (evaluated, valid, best, elapsed).
+        simulate: re-rank in physics: the best ``SIMULATE_POOL * n``
+            distinct grasps are replayed in MuJoCo
+            (:func:`handplanner.simulate.simulate`, about 0.5 s each, after
+            the search's time budget) and ranked by holding first (all 6
+            directions, then the number held), QM_BF second; each grasp
+            carries its ``simulation``. Needs the ``sim`` extra.
         max_evaluations: iteration budget (candidate closings).
         exact_hull: also compute QM_BF on the exact OWS hull for the returned
             grasps ("qm_bf_hull", about 0.1 s each, after the search).
@@ -442,8 +558,8 @@ def plan(
 
     if strategy not in ("multistart", "anneal"):
         raise InputError(f"plan: strategy={strategy!r} must be 'multistart' or 'anneal'")
-    if measure != "qm_bf":
-        raise InputError(f"plan: measure={measure!r} is not supported; use 'qm_bf'")
+    if measure not in MEASURES:
+        raise InputError(f"plan: measure={measure!r} is not supported; use one of {', '.join(MEASURES)}")
     try:
         time_budget = float(time_budget)
     except (TypeError, ValueError):
@@ -484,7 +600,7 @@ def plan(
             f"{largest * 1000:.1f} mm, less than three fingertip radii ({3 * tip * 1000:.1f} mm)"
         )
         return result
-    problem = _Problem(obj, hand, mu, preshapes)
+    problem = _Problem(obj, hand, mu, preshapes, measure)
     problem.warm_up()
     result.warmup = time.perf_counter() - t0
     t0 = time.perf_counter()  # the time budget is for the search
@@ -511,13 +627,13 @@ def plan(
             c.grasp.stats = {"evaluation": evaluated, "time": time.perf_counter() - t0}
             found.append(c.grasp)
 
-    def select() -> list[Grasp]:
-        """The best distinct grasps, greedily by quality."""
+    def select(k: int = int(n)) -> list[Grasp]:
+        """The best ``k`` distinct grasps, greedily by quality."""
         chosen: list[Grasp] = []
-        for g in sorted(found, key=lambda g: -g.quality):
+        for g in sorted(found, key=lambda g: -g.qualities[measure]):
             if _distinct(g, chosen):
                 chosen.append(g)
-                if len(chosen) >= int(n):
+                if len(chosen) >= k:
                     break
         return chosen
 
@@ -558,16 +674,27 @@ def plan(
                     "evaluated": evaluated,
                     "valid": result.valid,
                     "distinct": len(select()),
-                    "best": max((g.quality for g in found), default=float("nan")),
+                    "best": max((g.qualities[measure] for g in found), default=float("nan")),
                     "elapsed": time.perf_counter() - t0,
                 }
             )
 
-    for g in select():
-        result.append(problem.finalise(g, exact_hull))
-    result.sort(key=lambda g: -g.quality)
     result.evaluated = evaluated
     result.elapsed = time.perf_counter() - t0
+    if simulate:
+        from .simulate import simulate as _simulate
+
+        t1 = time.perf_counter()
+        chosen = [problem.finalise(g, exact_hull) for g in select(SIMULATE_POOL * int(n))]
+        for g, r in zip(chosen, _simulate(chosen, obj, hand, mu=mu)):
+            g.simulation = r.to_dict()
+        chosen.sort(key=lambda g: (-int(g.simulation["held"]), -g.simulation["held_directions"], -g.qualities[measure]))
+        result.extend(chosen[:int(n)])
+        result.simulation_time = time.perf_counter() - t1
+    else:
+        for g in select():
+            result.append(problem.finalise(g, exact_hull))
+        result.sort(key=lambda g: -g.qualities[measure])
     result.rejections = dict(sorted(result.rejections.items(), key=lambda kv: -kv[1]))
     if not result:
         why = ", ".join(f"{k} {v}" for k, v in list(result.rejections.items())[:4])

@@ -14,7 +14,7 @@ from handplanner import Hand, GraspObject, InputError
 from handplanner.closing import close_fingers, finger_geometries, hand_pose
 from handplanner.grasp import Grasp
 from handplanner.objects import library_objects
-from handplanner.planner import MIN_NORMAL_FORCE, MIN_QUALITY, PRECISION, plan
+from handplanner.planner import MAX_CONTACT_SPREAD, MIN_NORMAL_FORCE, MIN_NORMAL_SHARE, MIN_QUALITY, PRECISION, plan
 
 HANDS = ("dlr_hand_ii", "allegro_right")
 
@@ -145,7 +145,8 @@ def recheck_execution(grasp: Grasp, hand: Hand, obj: GraspObject):
     assert np.abs(np.cross(r, f).sum(axis=0)).max() <= 1e-4 * max(1.0, np.abs(f).max())
     fn = -np.einsum("ij,ij->i", f, c.normals)
     ft = np.linalg.norm(f + fn[:, None] * c.normals, axis=1)
-    assert np.all(fn >= MIN_NORMAL_FORCE - 1e-4) and np.all(ft <= c.mu * fn + 1e-4)
+    assert grasp.forces["min_normal_force"] == pytest.approx(max(MIN_NORMAL_FORCE, MIN_NORMAL_SHARE * hand.squeeze_force))
+    assert np.all(fn >= grasp.forces["min_normal_force"] - 1e-4) and np.all(ft <= c.mu * fn + 1e-4)
     assert np.linalg.norm(f, axis=1).max() <= hand.max_finger_force + 1e-4
     assert grasp.forces["max_force"] <= hand.max_finger_force + 1e-6
     # joint torques tau = sum_i J_i^T f_i, J_i by central differences of each
@@ -165,15 +166,23 @@ def recheck_execution(grasp: Grasp, hand: Hand, obj: GraspObject):
     got = np.array([grasp.joint_torques[j] for j in hand.joint_names])
     np.testing.assert_allclose(got, tau, atol=1e-5 * max(1.0, np.abs(tau).max()))
     assert np.all(np.abs(got) <= np.array([hand.torque_limits[j] for j in hand.joint_names]) + 1e-6)
-    # squeeze = grasp + tau / K, within the joint limits; a joint at a limit
-    # that its torque pushes into stays there (its stop carries the torque)
+    # the squeeze is preloaded to the hand's squeeze_force unless a torque
+    # limit or a joint limit stops it first (or the least forces exceed it)
+    largest = np.linalg.norm(f, axis=1).max()
+    assert grasp.forces["squeeze_force"] == pytest.approx(largest, rel=1e-9)
+    if largest < hand.squeeze_force * (1 - 1e-6):
+        lim = np.array([hand.torque_limits[j] for j in hand.joint_names])
+        at_torque = np.isclose(np.abs(got), lim, rtol=1e-6)
+        at_joint = [min(abs(grasp.squeeze[j] - hand.upper[j]), abs(grasp.squeeze[j] - hand.lower[j])) < 1e-7
+                    for j in hand.joint_names]
+        assert at_torque.any() or any(at_joint), (largest, hand.squeeze_force)
+    # squeeze = grasp + tau / K, within the joint limits, except for a joint
+    # at a limit whose torque pushes into its stop (its target lies beyond)
     for j in hand.joint_names:
         v, t = grasp.joint_values[j], grasp.joint_torques[j]
-        if (v >= hand.upper[j] - 1e-6 and t > 0) or (v <= hand.lower[j] + 1e-6 and t < 0):
-            assert grasp.squeeze[j] == pytest.approx(hand.upper[j] if t > 0 else hand.lower[j], abs=1e-12)
-        else:
-            assert grasp.squeeze[j] == pytest.approx(v + t / hand.joint_stiffness[j], abs=1e-9)
-        assert hand.lower[j] - 1e-9 <= grasp.squeeze[j] <= hand.upper[j] + 1e-9
+        assert grasp.squeeze[j] == pytest.approx(v + t / hand.joint_stiffness[j], abs=1e-9)
+        if not ((v >= hand.upper[j] - 1e-6 and t > 0) or (v <= hand.lower[j] + 1e-6 and t < 0)):
+            assert hand.lower[j] - 1e-9 <= grasp.squeeze[j] <= hand.upper[j] + 1e-9
         assert hand.lower[j] - 1e-9 <= grasp.pregrasp[j] <= hand.upper[j] + 1e-9
     # the pregrasp is open: no hand geometry inside the object
     qp = hand.configuration(grasp.pregrasp)
@@ -188,11 +197,12 @@ def recheck_execution(grasp: Grasp, hand: Hand, obj: GraspObject):
 
 
 # The default run plans a representative subset with small budgets (a
-# non-convex mug, a long thin screwdriver, a torus, flat faces, the paper's
-# glass, a cylinder); the full sweep, every object with both hands at 1500 candidates,
+# non-convex mug, a long thin screwdriver, a torus, flat faces (the box), a
+# cylinder; the viewer's tests plan on the mug, the simulator's on the
+# cylinder); the full sweep, every object with both hands at 1500 candidates,
 # is the slow suite (`python -m pytest -m slow`) and benchmarks/bench_planner.py.
 DEFAULT_SWEEP = {("dlr_hand_ii", "mug"), ("dlr_hand_ii", "screwdriver"), ("dlr_hand_ii", "torus"),
-                 ("allegro_right", "cube")}
+                 ("allegro_right", "box")}
 FULL_BUDGET = 1500
 #: Pairs where the search finds no executable grasp at FULL_BUDGET (nor at
 #: 3000 candidates) since grasps must be realisable within the hand's force
@@ -227,7 +237,7 @@ def _sweep(default: set, default_budget: int):
 
 
 @pytest.mark.parametrize("hand_name, name, budget",
-                         [pytest.param("dlr_hand_ii", "champagne_glass", 300, id="champagne_glass-dlr_hand_ii"),
+                         [pytest.param("dlr_hand_ii", "mug", 300, id="mug-dlr_hand_ii"),
                           # (the Allegro on the 320 g mug: executable grasps within its
                           # 10 N in 2 of 6 seeds at this budget, so not this object)
                           pytest.param("allegro_right", "cylinder", 300, id="cylinder-allegro_right"),
@@ -456,3 +466,51 @@ def test_every_candidate_is_valid_or_has_a_rejection_reason(hands):
     assert grasps.valid + sum(grasps.rejections.values()) == grasps.evaluated == 60
     counts = list(grasps.rejections.values())
     assert counts == sorted(counts, reverse=True) and all(":" not in k for k in grasps.rejections)
+
+
+def test_contact_spread_is_the_normal_turn_under_a_pose_error():
+    """A sphere of radius R on a cylinder of radius rho, shifted by d around
+    it, turns its normal by atan(d / (rho + R)); along the axis, or on a
+    face's interior, not at all; on an edge, by far more."""
+    from handplanner.closing import contact_spread
+
+    R, rho, d = 0.0105, 0.03, 0.004
+    cyl = GraspObject.from_mesh(trimesh.creation.cylinder(radius=rho, height=0.2, sections=720), name="cyl")
+    n = np.array([[1.0, 0.0, 0.0]])
+    got = contact_spread(cyl, (rho + R) * n, n, d)[0]
+    # the tessellated cylinder's circumradius is rho, its inradius rho cos(pi/720)
+    assert got == pytest.approx(np.arctan(d / (rho + R)), abs=np.radians(0.3))
+    box = GraspObject.from_mesh(trimesh.creation.box(extents=(0.06, 0.06, 0.06)), name="box")
+    face = contact_spread(box, np.array([[0.03 + R, 0.0, 0.0]]), n, d)[0]
+    assert face == pytest.approx(0.0, abs=1e-9)
+    u = np.array([[1.0, 1.0, 0.0]]) / np.sqrt(2.0)
+    edge = contact_spread(box, np.array([[0.03, 0.03, 0.0]]) + R * u, u, d)[0]
+    # on the edge the shifted centre still faces the edge (atan(d / R) = 21
+    # deg < 45 deg): the normal turns by atan(d / R), a cylinder of radius 0
+    assert edge == pytest.approx(np.arctan(d / R), abs=1e-9)
+    assert edge > MAX_CONTACT_SPREAD > face
+
+
+def test_thumb_opposition_is_required(hands):
+    """A precision grasp whose preshape closes the thumb must touch with the
+    thumb against the other fingers (n_thumb . mean n_others < 0)."""
+    from types import SimpleNamespace
+
+    from handplanner.contacts import Contacts
+    from handplanner.planner import _Problem
+
+    hand = hands["dlr_hand_ii"]
+    problem = _Problem(GraspObject.load("cube"), hand, 0.5, ["precision4"])
+    ps = hand.preshape("precision4")
+
+    def closure(labels, normals):
+        n = np.asarray(normals, float)
+        return SimpleNamespace(contacts=Contacts(np.zeros((len(n), 3)), n, 0.5, labels))
+
+    x, y = [1.0, 0, 0], [0, 1.0, 0]
+    opposed = closure(["thumb", "index", "middle"], [[-1.0, 0, 0], x, x])
+    assert problem.opposition(opposed, ps) is None
+    assert problem.opposition(closure(["thumb_distal", "index"], [[-1.0, 0, 0], x]), ps) is None  # a thumb link
+    same_side = closure(["thumb", "index", "middle"], [x, x, y])
+    assert problem.opposition(same_side, ps) == pytest.approx(1.0 + 0.5)
+    assert problem.opposition(closure(["index", "middle", "ring"], [x, [-1.0, 0, 0], y]), ps) == 2.0

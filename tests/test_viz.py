@@ -75,17 +75,24 @@ def glass():
 
 
 @pytest.fixture(scope="module")
-def grasps(glass):
+def mug():
+    return GraspObject.load("mug")
+
+
+@pytest.fixture(scope="module")
+def grasps(mug):
     # an evaluation budget, not a time budget: the same grasps on every machine
-    gs = plan(glass, "dlr_hand_ii", n=2, time_budget=120.0, seed=0, max_evaluations=400)
+    # (the mug: the champagne glass's grasps within 400 candidates sat on its
+    # rims, fragile contacts the planner now refuses)
+    gs = plan(mug, "dlr_hand_ii", n=2, time_budget=120.0, seed=0, max_evaluations=400)
     assert gs, gs.message
     return gs
 
 
 @pytest.fixture(scope="module")
-def grasps_file(tmp_path_factory, glass, grasps):
+def grasps_file(tmp_path_factory, mug, grasps):
     path = tmp_path_factory.mktemp("grasps") / "grasps.json"
-    doc = {"object": {"name": glass.name, "path": None, "scale": 1.0}, "hand": "dlr_hand_ii", "seed": 0,
+    doc = {"object": {"name": mug.name, "path": None, "scale": 1.0}, "hand": "dlr_hand_ii", "seed": 0,
            "grasps": [g.to_dict() for g in grasps]}
     path.write_text(json.dumps(doc))
     return path
@@ -113,12 +120,12 @@ def test_close_stops_the_meshcat_server():
     assert proc.poll() is not None
 
 
-def test_scene_tree_has_every_part(viewer, glass, grasps):
+def test_scene_tree_has_every_part(viewer, mug, grasps):
     from handplanner import viz
 
-    viz.show(grasps, obj=glass, viewer=viewer)
+    viz.show(grasps, obj=mug, viewer=viewer)
     assert [r for r, _, _ in viewer.grasps] == list(range(len(grasps)))
-    assert "champagne_glass" in viewer.title()
+    assert "mug" in viewer.title()
 
 
 def test_cone_mesh_has_the_friction_half_angle():
@@ -132,13 +139,13 @@ def test_cone_mesh_has_the_friction_half_angle():
 
 
 @needs_chromium
-def test_live_viewer_draws_object_and_hand_in_chromium(viewer, glass, grasps, tmp_path):
+def test_live_viewer_draws_object_and_hand_in_chromium(viewer, mug, grasps, tmp_path):
     from handplanner import viz
 
-    viewer.show_object(glass)  # an empty scene first: background, camera, no object
+    viewer.show_object(mug)  # an empty scene first: background, camera, no object
     viewer.vis["object"].delete()
     empty = screenshot(viewer.url(), tmp_path / "empty.png", tmp_path)
-    viz.show(grasps, obj=glass, viewer=viewer)
+    viz.show(grasps, obj=mug, viewer=viewer)
     full = screenshot(viewer.url(), tmp_path / "full.png", tmp_path)
     for part in ("object", "hand"):
         c = viz.COLORS[part]
@@ -172,7 +179,7 @@ def test_static_html_opens_offline_in_chromium(grasps_file, tmp_path):
     out = tmp_path / "grasps.html"
     assert main(["show", str(grasps_file), "--html", str(out)]) == 0
     text = out.read_text()
-    assert "champagne_glass" in text and "http://" not in text.split("<script>")[0]
+    assert "mug" in text and "http://" not in text.split("<script>")[0]
     img = screenshot(out.as_uri(), tmp_path / "static.png", tmp_path)
     assert count_hue(img, viz.COLORS["object"]) > 500
     assert count_hue(img, viz.COLORS["hand"]) > 500
@@ -181,7 +188,7 @@ def test_static_html_opens_offline_in_chromium(grasps_file, tmp_path):
 def test_show_html_writes_the_object_name_without_a_browser(grasps_file, tmp_path, capsys):
     out = tmp_path / "page.html"
     assert main(["show", str(grasps_file), "--html", str(out), "--rank", "1", "--no-animation"]) == 0
-    assert "champagne_glass" in out.read_text()
+    assert "mug" in out.read_text()
     assert str(out) in capsys.readouterr().out
 
 
@@ -231,11 +238,11 @@ def test_ows_projections_png(glass, tmp_path):
     _png_ok(out)
 
 
-def test_gws_slice_holds_the_scaled_tws(glass, grasps, tmp_path):
+def test_gws_slice_holds_the_scaled_tws(mug, grasps, tmp_path):
     from handplanner import plots
     from handplanner.wrench import support
 
-    ows = ObjectWrenchSpace.from_mesh(glass, mu=0.5, mass=glass.mass)
+    ows = ObjectWrenchSpace.from_mesh(mug, mu=0.5, mass=mug.mass)
     c = grasps[0].contacts
     for plane in ((0, 1), (3, 4)):
         out = tmp_path / f"slice{plane[0]}{plane[1]}.png"

@@ -1,0 +1,254 @@
+"""MuJoCo validation (issue 14): the scene against the models it is built
+from, the pushes against rigid-body mechanics, the protocol's rules on
+grasps made to fail, and the command line / database paths."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import sqlite3
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+from handplanner import Grasp, GraspObject, Hand  # noqa: E402
+from handplanner.cli import main  # noqa: E402
+from handplanner.planner import plan  # noqa: E402
+from handplanner import simulate as sim  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def hand():
+    return Hand.load("dlr_hand_ii")
+
+
+@pytest.fixture(scope="module")
+def cylinder():
+    return GraspObject.load("cylinder")
+
+
+@pytest.fixture(scope="module")
+def grasps(hand, cylinder):
+    gs = plan(cylinder, hand, n=2, time_budget=300, seed=0, max_evaluations=150)
+    assert len(gs) == 2
+    return gs
+
+
+@pytest.fixture(scope="module")
+def scene(hand, cylinder):
+    return sim.Scene(hand, cylinder)
+
+
+def test_scene_matches_the_hand_and_object(hand, cylinder, scene, grasps):
+    m = scene.model
+    # the object: a free body with the mesh's mass properties (trimesh, independently)
+    mp = cylinder.mesh.mass_properties
+    b = scene.object_id
+    assert m.body_mass[b] == pytest.approx(cylinder.mass, rel=1e-9)
+    assert m.body_ipos[b] == pytest.approx(np.asarray(mp["center_mass"]), abs=1e-9)
+    I_mj = np.sort(m.body_inertia[b])
+    I_tm = np.sort(np.linalg.eigvalsh(np.asarray(mp["inertia"]) * cylinder.mass / mp["mass"]))
+    np.testing.assert_allclose(I_mj, I_tm, rtol=1e-6)
+    assert m.jnt_type[m.joint("object_free").id] == mujoco.mjtJoint.mjJNT_FREE
+    # protocol options
+    assert np.all(m.opt.gravity == 0) and m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+    assert m.opt.impratio == 10 and m.opt.noslip_iterations == 2
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert np.all(m.geom_condim == 3)
+    # actuators: one position actuator per independent joint, K and torque limit of the description
+    assert m.nu == len(hand.joint_names)
+    for i in range(m.nu):
+        j = m.actuator(i).name
+        assert m.actuator_gainprm[i, 0] == pytest.approx(hand.joint_stiffness[j])
+        assert m.actuator_biasprm[i, 1] == pytest.approx(-hand.joint_stiffness[j])
+        assert m.actuator_forcerange[i] == pytest.approx([-hand.torque_limits[j], hand.torque_limits[j]])
+        assert m.jnt_qposadr[m.actuator_trnid[i, 0]] == scene.hand_qadr[j]
+    # coupled joints as joint equalities with the URDF's multiplier and offset
+    assert m.neq == len(hand.coupled)
+    for e in range(m.neq):
+        mimic, src = m.joint(m.eq_obj1id[e]).name, m.joint(m.eq_obj2id[e]).name
+        assert hand.coupled[mimic][0] == src
+        assert m.eq_data[e, :2] == pytest.approx([hand.coupled[mimic][2], hand.coupled[mimic][1]])
+    # URDF damping and friction ignored
+    assert np.all(m.dof_damping == 0) and np.all(m.dof_frictionloss == 0)
+    # self-collision excluded for the thumb mount and up to two joints apart
+    excluded = {frozenset((m.body(m.exclude_signature[k] >> 16).name, m.body(m.exclude_signature[k] & 0xFFFF).name))
+                for k in range(m.nexclude)}
+    assert frozenset(("thumb_mount", "thumb_proximal")) in excluded
+    assert frozenset(("index_proximal", "index_distal")) in excluded
+    assert frozenset(("index_distal", "middle_distal")) not in excluded
+    # the root at transform_hand_to_object, fingers at the joint values: the
+    # fingertip frames where Pinocchio puts them
+    g = grasps[0]
+    scene.set_grasp(g)
+    scene.set_posture(g.joint_values)
+    T = g.transform_hand_to_object
+    tips = hand.fingertip_positions(hand.configuration(g.joint_values), T)
+    for f, p in zip(hand.fingers, tips):
+        assert scene.data.xpos[m.body(f.tip_frame).id] == pytest.approx(p, abs=1e-9)
+    assert np.all(m.geom_friction[:, 0] == g.contacts.mu)
+
+
+def test_a_free_object_follows_newton(hand, cylinder, scene, grasps):
+    """Fingers far away: the push accelerates the free body at F/m, no
+    rotation (the force acts at the centre of mass); a torque turns it at
+    tau/I about a principal axis."""
+    g = copy.deepcopy(grasps[0])
+    T = g.transform_hand_to_object
+    g.transform_hand_to_object = pin.SE3(T.rotation, T.translation + 0.5 * np.array([0.0, 0.0, 1.0]))
+    run = sim._Runner(scene, g, None, False)
+    assert run.contacts == 0 and np.linalg.norm(run.p1 - run.p0) < 1e-12
+    opt = scene.options
+    a = 1.5  # m/s^2
+    r = run.push(np.array([a * scene.mass, 0, 0, 0, 0, 0]), stop_early=False)
+    x_expected = 0.5 * a * opt.push_time**2
+    assert r.displacement == pytest.approx(x_expected, rel=2e-3)
+    assert r.rotation < 1e-6
+    assert not r.held
+    # a torque about a principal axis: angle = tau t^2 / (2 I)
+    w, V = np.linalg.eigh(np.asarray(cylinder.inertia))
+    axis, inertia = V[:, 0], w[0]
+    alpha = math.radians(3.0) / opt.push_time**2 * 2  # 3 deg over the push
+    r = run.push(np.concatenate([np.zeros(3), alpha * inertia * axis]), stop_early=False)
+    assert r.rotation == pytest.approx(3.0, rel=2e-3)
+    assert r.displacement < 1e-6 and r.held
+
+
+def test_planned_grasps_hold_and_an_open_hand_does_not(hand, cylinder, scene, grasps):
+    res = sim.simulate(grasps, cylinder, hand)
+    for r in res:  # the result is consistent with its directions
+        assert len(r.directions) == 6 and r.force == pytest.approx(10.0 * cylinder.mass)
+        held = [d.displacement < 0.05 and d.rotation < 15 for d in r.directions]
+        assert [d.held for d in r.directions] == held and r.held_directions == sum(held)
+        assert r.held == all(held) and (r.reason == "") == r.held
+        np.testing.assert_allclose([d.wrench[:3] for d in r.directions], r.force * sim.DIRECTIONS)
+    # the best planned grasp holds (measured: all 6 directions, < 1 cm)
+    assert res[0].held and res[0].contacts >= 3 and res[0].penetration < 0.002
+    # the same grasp with a squeeze that opens the hand: nothing holds
+    opened = copy.deepcopy(grasps[0])
+    opened.squeeze = dict(opened.pregrasp)
+    r = sim.simulate_grasp(opened, scene=scene)
+    assert not r.held and r.held_directions == 0
+    # and with no preload (squeeze = the touching posture) the grasp is weaker
+    # than the planned one: its largest held push is smaller
+    limp = copy.deepcopy(grasps[0])
+    limp.squeeze = dict(limp.joint_values)
+    strong = sim.simulate_grasp(grasps[0], scene=scene, bisect=True)
+    weak = sim.simulate_grasp(limp, scene=scene, bisect=True)
+    assert strong.max_force_multiple >= 10.0
+    assert weak.max_force_multiple < strong.max_force_multiple
+
+
+def test_deterministic(scene, grasps):
+    a = sim.simulate_grasp(grasps[1], scene=scene).to_dict()
+    b = sim.simulate_grasp(grasps[1], scene=scene).to_dict()
+    a.pop("sim_time"), b.pop("sim_time")
+    assert a == b
+
+
+def test_a_penetrating_start_fails(hand, scene, grasps):
+    g = copy.deepcopy(grasps[0])
+    T = g.transform_hand_to_object
+    # move the hand 15 mm into the object along the first contact's inward normal
+    g.transform_hand_to_object = pin.SE3(T.rotation, T.translation - 0.015 * g.contacts.normals[0])
+    r = sim.simulate_grasp(g, scene=scene)
+    assert r.penetration > 0.01 and not r.held and r.directions == []
+    assert "penetrates the object by" in r.reason
+
+
+def test_ows_disturbances_are_unit_pushes_in_the_cone(cylinder):
+    W = sim.ows_disturbances(cylinder, 500, mu=0.5, seed=3)
+    f, tau = W[:, :3], W[:, 3:]
+    np.testing.assert_allclose(np.linalg.norm(f, axis=1), 1.0, atol=1e-12)
+    assert np.abs(np.einsum("ij,ij->i", f, tau)).max() < 1e-12  # tau = r x f is orthogonal to f
+    r_max = np.linalg.norm(cylinder.mesh.vertices - cylinder.center_of_mass, axis=1).max()
+    assert np.linalg.norm(tau, axis=1).max() <= r_max + 1e-12
+    np.testing.assert_array_equal(W, sim.ows_disturbances(cylinder, 500, mu=0.5, seed=3))
+
+
+def test_convex_parts_cached(tmp_path, monkeypatch):
+    import trimesh
+
+    monkeypatch.setenv("HANDPLANNER_CACHE", str(tmp_path))
+    box = trimesh.creation.box((0.05, 0.04, 0.03))
+    parts = sim.convex_parts(box)
+    assert len(parts) == 1 and len(parts[0][0]) == len(box.vertices)  # convex: as it is
+    pytest.importorskip("coacd")
+    mug = GraspObject.load("mug").mesh
+    first = sim.convex_parts(mug)
+    files = list((tmp_path / "coacd").glob("*.npz"))
+    assert len(files) == 1 and len(first) > 1
+    again = sim.convex_parts(mug)
+    assert len(again) == len(first) and all(np.array_equal(a[0], b[0]) for a, b in zip(first, again))
+    # every piece is convex and inside the mesh's bounds (up to CoACD's slack)
+    for v, f in first:
+        piece = trimesh.Trimesh(v, f)
+        assert piece.is_convex
+        assert np.all(v >= mug.bounds[0] - 0.003) and np.all(v <= mug.bounds[1] + 0.003)
+
+
+def test_bad_input_is_a_clear_error(grasps, cylinder, hand):
+    g = copy.deepcopy(grasps[0])
+    g.squeeze = None
+    with pytest.raises(sim.SimulationError, match="no squeeze"):
+        sim.simulate([g], cylinder, hand)
+    with pytest.raises(sim.InputError, match="expected Grasp"):
+        sim.simulate(["not a grasp"], cylinder, hand)
+    with pytest.raises(sim.InputError, match="mass"):
+        sim.Scene(hand, cylinder, mass=-1.0)
+
+
+def test_cli_simulate_and_replay(tmp_path, grasps, cylinder, capsys):
+    path = tmp_path / "g.json"
+    doc = {"object": {"name": cylinder.name, "path": str(cylinder.path), "scale": 1.0}, "hand": "dlr_hand_ii",
+           "grasps": [g.to_dict() for g in grasps]}
+    path.write_text(json.dumps(doc))
+    out, html = tmp_path / "sim.json", tmp_path / "replay.html"
+    assert main(["simulate", str(path), "--rank", "1", "--out", str(out), "--html", str(html)]) == 0
+    text = capsys.readouterr().out
+    assert "1 of 1 grasps held" in text and " 6/6 " in text
+    back = json.loads(out.read_text())
+    assert back["grasps"][0]["simulation"]["held"] is True and back["grasps"][1]["simulation"] is None
+    g = Grasp.from_dict(back["grasps"][0])
+    assert g.simulation["held_directions"] == 6
+    page = html.read_text()
+    assert "<title>" in page and len(page) > 100_000
+    # the recorded trajectory: the closing (0.8 s) then the 6 pushes (2 s
+    # each, none stopped early for a grasp that holds), a frame every 20 ms
+    r = sim.simulate_grasp(grasps[0], cylinder, record=True)
+    frames = r.trajectory["frames"]
+    times = np.array([f[0] for f in frames])
+    assert r.held and len(frames) == 1 + 40 + 6 * 100
+    assert np.all(np.diff(times) > 0) and times[-1] == pytest.approx(0.8 + 6 * 2.0)
+    assert all(set(f[1]) == set(grasps[0].joint_values) for f in frames)
+    assert main(["simulate", str(path), "--rank", "7"]) == 2
+    assert "--rank 7" in capsys.readouterr().err
+
+
+def test_database_stores_the_simulation(tmp_path, capsys):
+    from handplanner.database import GraspDatabase, build
+    from handplanner.objects import objects_dir
+
+    db = str(tmp_path / "g.sqlite")
+    build([str(objects_dir() / "cylinder.stl")], db, grasps=2, time_budget=120.0, seed=0, evaluations=150, workers=1)
+    with GraspDatabase(db) as d:
+        before = d.rows()
+        assert before and all(r["simulation"] is None for r in before)
+    assert main(["db", "simulate", db, "--top", "1"]) == 0
+    assert "simulated 1 grasps" in capsys.readouterr().out
+    con = sqlite3.connect(db)
+    rows = con.execute("SELECT rank, held, simulation FROM grasps ORDER BY rank").fetchall()
+    con.close()
+    assert rows[0][1] in (0, 1) and json.loads(rows[0][2])["held"] == bool(rows[0][1])
+    assert rows[1][1] is None and rows[1][2] is None  # --top 1
+    with GraspDatabase(db) as d:
+        held = d.rows(held=True)
+        assert [r["rank"] for r in held] == ([1] if rows[0][1] else [])
+    # again: skips what was simulated
+    assert main(["db", "simulate", db]) == 0
+    assert "simulated 1 grasps (1 already simulated)" in capsys.readouterr().out
+    assert main(["db", "query", db, "--held"]) == 0
