@@ -225,7 +225,9 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     if not picked:
         print(f"{args.grasps}: no grasps to simulate")
         return
-    results = sim.simulate([g for _, g in picked], obj, hand, record=bool(args.html), **_sim_kwargs(args))
+    results = sim.simulate([g for _, g in picked[:1]], obj, hand, record=bool(args.html), **_sim_kwargs(args))
+    if len(picked) > 1:  # (only the first is replayed: record it alone)
+        results += sim.simulate([g for _, g in picked[1:]], obj, hand, **_sim_kwargs(args))
     r0 = results[0]
     print(f"{obj.name} with {hand.name}: {sum(r.held for r in results)} of {len(results)} grasps held "
           f"(mass {r0.mass:.3f} kg, push {r0.force:.2f} N along +-x, +-y, +-z for "

@@ -632,6 +632,10 @@ def simulate_database(db_path: str | os.PathLike, object: str | None = None, top
     from .simulate import simulate
 
     t0 = time.perf_counter()
+    if not Path(db_path).is_file():
+        raise DatabaseError(f"{db_path}: no such database (build one with 'handplanner db build')")
+    if top is not None and int(top) < 1:
+        raise InputError(f"--top {top} must be >= 1")
     con = _connect_for_build(db_path)  # adds the columns to an older database
     con.close()
     with GraspDatabase(db_path) as db:
@@ -642,8 +646,6 @@ def simulate_database(db_path: str | os.PathLike, object: str | None = None, top
             where.append("g.object_id = ?")
             args.append(db._object_id(object, rid))
         if top is not None:
-            if int(top) < 1:
-                raise InputError(f"--top {top} must be >= 1")
             where.append("g.rank <= ?")
             args.append(int(top))
         todo = db._con.execute(
@@ -666,8 +668,6 @@ def simulate_database(db_path: str | os.PathLike, object: str | None = None, top
     wcon = _connect_for_build(db_path)
     try:
         for oid, obj, grasps, ranks in work:
-            results = []
-
             def step(i, g, r):
                 nonlocal done, held
                 done += 1

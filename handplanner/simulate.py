@@ -10,13 +10,15 @@ ICRA 2025):
   of the mesh (CoACD, cached by mesh hash in :func:`cache_dir`; a convex mesh
   is used as it is). Gravity is off.
 - **Hand.** The hand's URDF through ``mujoco.MjSpec``, its root fixed at
-  ``transform_hand_to_object``; coupled (mimic) joints as joint equalities;
-  self-collision off between bodies up to two joints apart and for the hand
-  description's ``[self_collision] ignore`` pairs; the URDF's joint friction
-  and damping ignored. Position (impedance) actuators on the independent
-  joints: stiffness K from the hand description (``joint_stiffness``
-  [N m/rad]), damping ``DAMPING_TIME * K`` [N m s/rad], force limited to the
-  URDF's effort (``Hand.torque_limits``).
+  ``transform_hand_to_object``; coupled (mimic) joints as joint equalities
+  (as stiff as the time step allows); self-collision off between a body and
+  its ancestors up to two moving joints up and for the hand description's
+  ``[self_collision] ignore`` pairs; the URDF's joint friction and damping
+  ignored; a rotor inertia (``armature``) on every joint. Position
+  (impedance) actuators on the independent joints: stiffness K from the
+  hand description (``joint_stiffness`` [N m/rad]), damping
+  ``damping_time * K`` [N m s/rad], force limited to the URDF's effort
+  (``Hand.torque_limits``).
 - **Contacts.** condim 3 (point contacts with friction), the grasp's mu,
   elliptic cones, impratio 10, 2 noslip iterations, the implicitfast
   integrator, time step 2 ms.
@@ -52,7 +54,9 @@ import hashlib
 import math
 import os
 import re
+import tempfile
 import time
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -82,6 +86,11 @@ class SimulationOptions:
         max_penetration: a grasp posture penetrating deeper fails [m].
         impratio, noslip_iterations: MuJoCo's friction settings.
         damping_time: actuator damping kv = damping_time * kp [s].
+        armature: rotor inertia added to every hand joint [kg m^2] (a
+            geared drive's reflected inertia). A URDF's light links (the DLR
+            Hand II's 1e-5 kg m^2) make MuJoCo's soft constraints soft in
+            proportion: without it a coupled distal joint strayed 0.2 rad
+            from its medial joint under a squeeze.
         coacd_threshold: CoACD's concavity threshold (its default 0.05).
     """
 
@@ -95,6 +104,7 @@ class SimulationOptions:
     impratio: float = 10.0
     noslip_iterations: int = 2
     damping_time: float = 0.01
+    armature: float = 1e-3
     coacd_threshold: float = 0.05
 
 
@@ -224,27 +234,40 @@ def convex_parts(mesh, threshold: float = 0.05, seed: int = 0) -> list[tuple[np.
     f = np.asarray(mesh.faces, np.int64)
     if getattr(mesh, "is_convex", False):
         return [(v, f)]
-    key = f"{mesh_hash(v, f)}-t{threshold:g}-s{seed}"
-    path = cache_dir() / f"{key}.npz"
-    if path.is_file():
-        with np.load(path) as z:
-            n = int(z["n"])
-            return [(z[f"v{i}"], z[f"f{i}"]) for i in range(n)]
     try:
         import coacd
     except ImportError:
         raise SimulationError(
             'the object is not convex and its convex decomposition needs CoACD: install the sim extra, '
             'pip install -e ".[sim]"') from None
+    version = getattr(coacd, "__version__", None) or _dist_version("coacd")
+    key = f"{mesh_hash(v, f)}-t{threshold:g}-s{seed}-coacd{version}"
+    path = cache_dir() / f"{key}.npz"
+    if path.is_file():
+        try:
+            with np.load(path) as z:
+                n = int(z["n"])
+                return [(z[f"v{i}"], z[f"f{i}"]) for i in range(n)]
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+            pass  # a damaged cache file: decompose again and replace it
     coacd.set_log_level("error")
     parts = coacd.run_coacd(coacd.Mesh(v, f), threshold=float(threshold), seed=int(seed))
     out = [(np.asarray(pv, float), np.asarray(pf, np.int64)) for pv, pf in parts]
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-    np.savez(tmp, n=len(out), **{f"v{i}": pv for i, (pv, _) in enumerate(out)},
-             **{f"f{i}": pf for i, (_, pf) in enumerate(out)})
-    os.replace(tmp, path)
+    with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".tmp.npz", delete=False) as fh:
+        np.savez(fh, n=len(out), **{f"v{i}": pv for i, (pv, _) in enumerate(out)},
+                 **{f"f{i}": pf for i, (_, pf) in enumerate(out)})
+    os.replace(fh.name, path)  # atomic: readers see the old file or the whole new one
     return out
+
+
+def _dist_version(name: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return "unknown"
 
 
 # ------------------------------------------------------------------ scene
@@ -307,33 +330,35 @@ class Scene:
         root = spec.body(hand.root_frame)
         if root is None:
             raise SimulationError(f"{hand.urdf_path}: MuJoCo's model has no body {hand.root_frame!r} (the root link)")
-        for j in spec.joints:  # URDF joint friction and damping ignored
+        for j in spec.joints:  # URDF joint friction and damping ignored; the drives' inertia
             j.damping = np.zeros_like(np.asarray(j.damping)) if np.ndim(j.damping) else 0.0
             j.frictionloss = 0.0
+            j.armature = opt.armature
         # coupled joints: q_mimic = multiplier * q_source + offset
         for eq in list(spec.equalities):
             spec.delete(eq)
         for mimic, (src, mult, off) in hand.coupled.items():
             coef = np.zeros(mujoco.mjNEQDATA)
             coef[:2] = off, mult
-            spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=mimic, name2=src, data=coef)
+            eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=mimic, name2=src, data=coef)
+            eq.solref = [2.0 * opt.timestep, 1.0]  # as stiff as the time step allows: a rigid coupling
         for g in spec.geoms:
             g.contype, g.conaffinity, g.condim = 1, 1, 3
-        # self-collision off up to two joints apart, and the description's pairs
+        # self-collision off between a body and its ancestors up to two
+        # moving joints up the tree (fixed joints, e.g. to a fingertip body,
+        # do not count), and for the description's pairs
         names = {b.name for b in spec.bodies}
-        parent = {}
-        for b in spec.bodies:
-            if b.name != "world":
-                p = b.parent
-                parent[b.name] = p.name if p is not None else "world"
+        moving = set(hand.joint_names) | set(hand.coupled)
+        up = {child: (parent, joint in moving) for joint, (parent, child) in hand._links.items()}
         pairs = set()
-        for b in parent:
-            p = parent.get(b)
-            if p and p != "world":
-                pairs.add(frozenset((b, p)))
-                gp = parent.get(p)
-                if gp and gp != "world":
-                    pairs.add(frozenset((b, gp)))
+        for body in names:
+            link, hops = body, 0
+            while link in up and hops <= 2:
+                parent, counts = up[link]
+                hops += int(counts)
+                if hops <= 2 and parent in names:
+                    pairs.add(frozenset((body, parent)))
+                link = parent
         for pair in (hand._desc.get("self_collision", {}) or {}).get("ignore", []):
             if all(l in names for l in pair):
                 pairs.add(frozenset(pair))
@@ -370,7 +395,8 @@ class Scene:
         try:
             self.model = spec.compile()
         except Exception as exc:
-            raise SimulationError(f"MuJoCo cannot compile the scene of {hand.name} and {obj.name}: {exc}") from exc
+            raise SimulationError(f"MuJoCo cannot compile the scene of {hand.name} ({hand.urdf_path}) and {obj.name} "
+                                  f"({getattr(obj, 'path', None) or 'no file'}): {exc}") from exc
         self.spec = spec
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -389,14 +415,14 @@ class Scene:
         T = grasp.transform_hand_to_object
         self.model.body_pos[self.root_id] = np.asarray(T.translation, float)
         self.model.body_quat[self.root_id] = _quat(np.asarray(T.rotation, float))
-        mu = float(grasp.contacts.mu if mu is None else mu)
+        mu = float(grasp.contacts.mu) if mu is None else as_number(mu, "simulate: mu", positive=True)
         self.model.geom_friction[:, 0] = mu
         self.mu = mu
 
-    def targets(self, values: dict[str, float]) -> np.ndarray:
+    def targets(self, values: dict[str, float], what: str = "joint values") -> np.ndarray:
         missing = [j for j in self.joint_names if j not in values]
         if missing:
-            raise SimulationError(f"joint values lack joints {missing}")
+            raise SimulationError(f"the grasp's {what} lack joints {missing} of {self.hand.name}")
         return np.array([float(values[j]) for j in self.joint_names])
 
     def set_posture(self, values: dict[str, float]) -> None:
@@ -491,7 +517,9 @@ class _Runner:
         scene.set_posture(grasp.joint_values)
         self.start_penetration = scene.penetration()
         scene.set_posture(grasp.pregrasp)
-        c_pre, c_gr, c_sq = (scene.targets(x) for x in (grasp.pregrasp, grasp.joint_values, grasp.squeeze))
+        c_pre, c_gr, c_sq = (scene.targets(x, w) for x, w in ((grasp.pregrasp, "pregrasp"),
+                                                                (grasp.joint_values, "joint_values"),
+                                                                (grasp.squeeze, "squeeze")))
         self.p0, self.q0 = scene.object_pose()
         n = max(1, int(round(opt.stage_time / opt.timestep)))
         self._record(0.0)
@@ -583,6 +611,10 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
             (for :func:`replay_html`).
     """
     _check_grasp(grasp)
+    if int(ows_samples) < 0:
+        raise InputError(f"simulate: ows_samples={ows_samples} must be >= 0")
+    if scene is not None and (mass is not None or options is not None):
+        raise InputError("simulate_grasp: mass and options belong to the scene; give them to Scene(), not with scene=")
     if scene is None:
         obj, hand = _resolve(grasp, obj, hand, {})
         scene = Scene(hand, obj, mass=mass, options=options)
@@ -594,10 +626,16 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
                   closing_displacement=float(np.linalg.norm(run.p1 - run.p0)),
                   closing_rotation=_rotation_deg(run.q0, run.q1), contacts=run.contacts,
                   fingers_in_contact=run.bodies, mass=scene.mass, force=force)
+    if run.unstable:  # MuJoCo reset the state while closing: nothing after it means anything
+        res = SimulationResult(False, 0, [], reason="the simulation was unstable while the hand closed", **common)
+        res.max_force_multiple = 0.0 if bisect else None
+        res.sim_time = time.perf_counter() - t0
+        return res
     if run.start_penetration > opt.max_penetration:
         res = SimulationResult(False, 0, [], reason=f"the grasp posture penetrates the object by "
                                f"{1000 * run.start_penetration:.1f} mm (> {1000 * opt.max_penetration:.0f} mm)",
                                **common)
+        res.max_force_multiple = 0.0 if bisect else None
         res.sim_time = time.perf_counter() - t0
         return res
     dirs = run.six(force)
@@ -615,6 +653,11 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
                                          known_fail=None if res.held else opt.force_multiple)
     if ows_samples:
         W = ows_disturbances(scene.obj, int(ows_samples), mu=scene.mu, seed=seed) * force
+        # object-frame pushes, applied in the world with the object as it sits after the squeeze
+        R1 = np.zeros(9)
+        _mujoco().mju_quat2Mat(R1, run.q1)
+        R1 = R1.reshape(3, 3)
+        W = np.hstack([W[:, :3] @ R1.T, W[:, 3:] @ R1.T])
         res.ows_share = float(np.mean([run.push(w).held for w in W]))
     return res
 
@@ -690,7 +733,7 @@ def simulate(grasps: Sequence | Any, obj=None, hand=None, *, mass: float | None 
     return out
 
 
-def replay_html(result: SimulationResult, grasp, obj, hand, path, fps: int = 25) -> str:
+def replay_html(result: SimulationResult, grasp, obj, hand, path) -> str:
     """Write a self-contained meshcat page of a recorded simulation
     (``simulate(..., record=True)``): the object (light blue) moving, the
     hand (orange) closing and squeezing, the hand-object contact forces as
@@ -717,7 +760,8 @@ def replay_html(result: SimulationResult, grasp, obj, hand, path, fps: int = 25)
         bar = g.Cylinder(height=1.0, radius=0.006 * size)
         for i in range(slots):
             viewer.vis["simforces"][str(i)].set_object(bar, g.MeshLambertMaterial(color=viz.COLORS["force"]))
-            viewer.vis["simforces"][str(i)].set_transform(_bar(np.zeros(3), np.zeros(3)))
+            viewer.vis["simforces"][str(i)].set_transform(_bar(np.zeros(3), np.zeros(3))[0])
+        fps = int(round(1.0 / (RECORD_EVERY * SimulationOptions().timestep)))  # one key frame per record
         anim = Animation(default_framerate=fps)
         idx = {j: hand.joint_index(j) for j in hand.joint_names}
         for t, qd, p, R, forces in frames:
@@ -732,12 +776,16 @@ def replay_html(result: SimulationResult, grasp, obj, hand, path, fps: int = 25)
                 for name, P in zip(drawing.names, drawing.placements(q)):
                     hnode[name].set_transform(P)
                 for i in range(slots):
+                    # meshcat animates position, orientation and scale, not a
+                    # matrix: the bar's length is its y scale
                     if i < len(forces):
                         pos, f = forces[i]
                         v = 0.4 * size * f / fmax  # a bar ending at the contact, pointing as it pushes
-                        frame["simforces"][str(i)].set_transform(_bar(pos - v, v))
+                        M, scale = _bar(pos - v, v)
                     else:
-                        frame["simforces"][str(i)].set_transform(_bar(np.zeros(3), np.zeros(3)))
+                        M, scale = _bar(np.zeros(3), np.zeros(3))
+                    frame["simforces"][str(i)].set_transform(M)
+                    frame["simforces"][str(i)].set_property("scale", "vector3", scale)
         for part in ("contacts", "cones", "forces"):
             viewer.vis["grasps"]["0"][part].set_property("visible", False)
         viewer.vis.set_animation(anim, play=False, repetitions=1)
@@ -746,20 +794,20 @@ def replay_html(result: SimulationResult, grasp, obj, hand, path, fps: int = 25)
         viewer.close()
 
 
-def _bar(start: np.ndarray, vector: np.ndarray) -> np.ndarray:
-    """Transform of meshcat's unit cylinder (along y, centred) onto the bar
-    from ``start`` along ``vector`` (a vanishing bar for a zero vector)."""
+def _bar(start: np.ndarray, vector: np.ndarray) -> tuple[np.ndarray, list[float]]:
+    """Rigid transform and scale of meshcat's unit cylinder (along y,
+    centred) onto the bar from ``start`` along ``vector`` (a vanishing bar
+    for a zero vector)."""
     L = float(np.linalg.norm(vector))
     M = np.eye(4)
     if L < 1e-9:
-        M[:3, :3] *= 1e-6
         M[:3, 3] = start
-        return M
+        return M, [1e-6, 1e-6, 1e-6]
     y = np.asarray(vector, float) / L
     a = np.array([1.0, 0, 0]) if abs(y[0]) < 0.9 else np.array([0, 0, 1.0])
     x = np.cross(y, a)
     x /= np.linalg.norm(x)
     z = np.cross(x, y)
-    M[:3, :3] = np.column_stack([x, y * L, z])
+    M[:3, :3] = np.column_stack([x, y, z])
     M[:3, 3] = np.asarray(start, float) + 0.5 * np.asarray(vector, float)
-    return M
+    return M, [1.0, L, 1.0]

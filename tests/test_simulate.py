@@ -93,14 +93,22 @@ def test_scene_matches_the_hand_and_object(hand, cylinder, scene, grasps):
     assert np.all(m.geom_friction[:, 0] == g.contacts.mu)
 
 
-def test_a_free_object_follows_newton(hand, cylinder, scene, grasps):
+def test_a_free_object_follows_newton(hand, cylinder, grasps):
     """Fingers far away: the push accelerates the free body at F/m, no
-    rotation (the force acts at the centre of mass); a torque turns it at
-    tau/I about a principal axis."""
+    rotation (the force acts at the centre of mass, here 2 cm off the mesh
+    origin); a torque turns it at tau/I about a principal axis."""
+    import trimesh
+
+    mesh = trimesh.creation.cylinder(radius=0.03, height=0.12, sections=64)
+    mesh.apply_translation([0.02, -0.01, 0.0])
+    shifted = GraspObject.from_mesh(mesh, name="shifted", density=400.0)
+    assert np.linalg.norm(shifted.center_of_mass) > 0.02
+    scene = sim.Scene(hand, shifted)
     g = copy.deepcopy(grasps[0])
     T = g.transform_hand_to_object
     g.transform_hand_to_object = pin.SE3(T.rotation, T.translation + 0.5 * np.array([0.0, 0.0, 1.0]))
     run = sim._Runner(scene, g, None, False)
+    cylinder = shifted
     assert run.contacts == 0 and np.linalg.norm(run.p1 - run.p0) < 1e-12
     opt = scene.options
     a = 1.5  # m/s^2
@@ -143,11 +151,24 @@ def test_planned_grasps_hold_and_an_open_hand_does_not(hand, cylinder, scene, gr
     assert weak.max_force_multiple < strong.max_force_multiple
 
 
-def test_deterministic(scene, grasps):
+def test_deterministic(hand, scene, grasps):
     a = sim.simulate_grasp(grasps[1], scene=scene).to_dict()
     b = sim.simulate_grasp(grasps[1], scene=scene).to_dict()
     a.pop("sim_time"), b.pop("sim_time")
     assert a == b
+    # every push starts from the same state: the order of the pushes does not matter
+    run = sim._Runner(scene, grasps[0], None, False)
+    w = np.array([0.0, 0.0, 3.0, 0.0, 0.0, 0.0])
+    first = run.push(w)
+    run.push(-w)
+    again = run.push(w)
+    assert (first.held, first.displacement, first.rotation) == (again.held, again.displacement, again.rotation)
+    # the coupled joints followed their joint through the closing and squeeze
+    m, d = scene.model, scene.data
+    mujoco.mj_setState(m, d, run.state, run.kind)
+    for mimic, (src, mult, off) in hand.coupled.items():
+        q_m, q_s = d.qpos[m.jnt_qposadr[m.joint(mimic).id]], d.qpos[m.jnt_qposadr[m.joint(src).id]]
+        assert abs(q_m - (mult * q_s + off)) < 2e-3
 
 
 def test_a_penetrating_start_fails(hand, scene, grasps):
@@ -182,8 +203,19 @@ def test_convex_parts_cached(tmp_path, monkeypatch):
     first = sim.convex_parts(mug)
     files = list((tmp_path / "coacd").glob("*.npz"))
     assert len(files) == 1 and len(first) > 1
+    import coacd
+
+    def boom(*a, **k):
+        raise AssertionError("CoACD ran again: the cache was not read")
+
+    monkeypatch.setattr(coacd, "run_coacd", boom)
     again = sim.convex_parts(mug)
     assert len(again) == len(first) and all(np.array_equal(a[0], b[0]) for a, b in zip(first, again))
+    # a damaged cache file is decomposed again, not an error
+    files[0].write_bytes(b"not an npz")
+    monkeypatch.undo()
+    monkeypatch.setenv("HANDPLANNER_CACHE", str(tmp_path))
+    assert len(sim.convex_parts(mug)) == len(first)
     # every piece is convex and inside the mesh's bounds (up to CoACD's slack)
     for v, f in first:
         piece = trimesh.Trimesh(v, f)
@@ -200,6 +232,16 @@ def test_bad_input_is_a_clear_error(grasps, cylinder, hand):
         sim.simulate(["not a grasp"], cylinder, hand)
     with pytest.raises(sim.InputError, match="mass"):
         sim.Scene(hand, cylinder, mass=-1.0)
+    with pytest.raises(sim.InputError, match="simulate: mu"):
+        sim.simulate(grasps[:1], cylinder, hand, mu=-0.5)
+    with pytest.raises(sim.InputError, match="ows_samples"):
+        sim.simulate(grasps[:1], cylinder, hand, ows_samples=-3)
+
+
+def test_db_simulate_on_a_missing_file_is_a_clear_error(tmp_path, capsys):
+    missing = tmp_path / "typo.sqlite"
+    assert main(["db", "simulate", str(missing)]) == 2
+    assert "no such database" in capsys.readouterr().err and not missing.exists()
 
 
 def test_cli_simulate_and_replay(tmp_path, grasps, cylinder, capsys):
@@ -243,7 +285,7 @@ def test_database_stores_the_simulation(tmp_path, capsys):
     con = sqlite3.connect(db)
     rows = con.execute("SELECT rank, held, simulation FROM grasps ORDER BY rank").fetchall()
     con.close()
-    assert rows[0][1] in (0, 1) and json.loads(rows[0][2])["held"] == bool(rows[0][1])
+    assert rows[0][1] == 1 and json.loads(rows[0][2])["held"] is True  # rank 1 holds (measured)
     assert rows[1][1] is None and rows[1][2] is None  # --top 1
     with GraspDatabase(db) as d:
         held = d.rows(held=True)
@@ -252,3 +294,21 @@ def test_database_stores_the_simulation(tmp_path, capsys):
     assert main(["db", "simulate", db]) == 0
     assert "simulated 1 grasps (1 already simulated)" in capsys.readouterr().out
     assert main(["db", "query", db, "--held"]) == 0
+
+
+def test_replay_bar_spans_the_force():
+    """meshcat animates position, orientation and scale: the bar's rigid
+    transform and y scale map the unit cylinder's ends (0, -+1/2, 0) onto
+    the start and the end of the force."""
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        start, v = rng.normal(size=3), rng.normal(size=3)
+        M, scale = sim._bar(start, v)
+        R = M[:3, :3]
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        for end, target in ((-0.5, start), (0.5, start + v)):
+            p = R @ (np.array(scale) * np.array([0.0, end, 0.0])) + M[:3, 3]
+            np.testing.assert_allclose(p, target, atol=1e-12)
+    M, scale = sim._bar(np.ones(3), np.zeros(3))
+    assert max(scale) <= 1e-6  # an unused bar vanishes
