@@ -234,6 +234,10 @@ def convex_parts(mesh, threshold: float = 0.05, seed: int = 0) -> list[tuple[np.
     f = np.asarray(mesh.faces, np.int64)
     if getattr(mesh, "is_convex", False):
         return [(v, f)]
+    # pinocchio before coacd: the first to load wins the symbols they share,
+    # and with coacd's, Pinocchio's URDF parser reads "0.05" as "not a float"
+    import pinocchio  # noqa: F401
+
     try:
         import coacd
     except ImportError:

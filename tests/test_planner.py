@@ -211,8 +211,12 @@ FULL_BUDGET = 1500
 #: Hand II has 30) and, with the Allegro's 10 N and its distal boxes wider
 #: than its fingertips, the bowl, the champagne glass and the torus. Known
 #: limitations of the search, not of the checks: they run when it succeeds.
+#: Since fingertip contacts must be robust and opposed by the thumb (issue
+#: 14) also the champagne glass with the DLR Hand II (its grasps sat on the
+#: rims of its foot and cup), and the bar and the mug with the Allegro.
 NO_EXECUTABLE_GRASP = {("dlr_hand_ii", "bottle"), ("allegro_right", "bottle"), ("allegro_right", "bowl"),
-                       ("allegro_right", "champagne_glass"), ("allegro_right", "torus")}
+                       ("allegro_right", "champagne_glass"), ("allegro_right", "torus"),
+                       ("dlr_hand_ii", "champagne_glass"), ("allegro_right", "bar"), ("allegro_right", "mug")}
 
 
 def _found(grasps, hand_name: str, name: str) -> None:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 import sqlite3
 
 import numpy as np
@@ -221,6 +222,27 @@ def test_convex_parts_cached(tmp_path, monkeypatch):
         piece = trimesh.Trimesh(v, f)
         assert piece.is_convex
         assert np.all(v >= mug.bounds[0] - 0.003) and np.all(v <= mug.bounds[1] + 0.003)
+
+
+def test_hands_load_after_a_decomposition(tmp_path):
+    """CoACD, imported by a decomposition, must not break Pinocchio's URDF
+    parser (they share symbols; the first loaded wins): a fresh process that
+    decomposes first, then loads both hands."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("coacd")
+    code = ("import trimesh\n"
+            "from handplanner import simulate\n"
+            "a = trimesh.creation.box((0.06, 0.02, 0.02))\n"
+            "b = trimesh.creation.box((0.02, 0.06, 0.02))\n"
+            "mesh = a.union(b)\n"
+            "assert not mesh.is_convex and len(simulate.convex_parts(mesh)) > 1\n"
+            "from handplanner import Hand\n"
+            "print(Hand.load('dlr_hand_ii').nq, Hand.load('allegro_right').nq)\n")
+    env = dict(os.environ, HANDPLANNER_CACHE=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
 
 
 def test_bad_input_is_a_clear_error(grasps, cylinder, hand):
