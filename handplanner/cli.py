@@ -235,7 +235,6 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     print(_sim_table_header())
     for (rank, g), r in zip(picked, results):
         print(_sim_row(rank, g, r))
-        g.simulation = r.to_dict()
     if args.out:
         doc = json.load(open(args.grasps, encoding="utf-8"))
         for (rank, g), r in zip(picked, results):

@@ -88,6 +88,17 @@ def contact_normals(query: np.ndarray, closest: np.ndarray, signed_distance: np.
     return out
 
 
+def tangent_basis(axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit tangents (e1, e2), each (n, 3), of unit ``axes`` (n, 3):
+    e1 = axis x a / |axis x a| with a the x axis (the y axis when the axis
+    is within 26 deg of x), e2 = axis x e1, so (e1, e2, axis) is a
+    right-handed orthonormal frame."""
+    a = np.where(np.abs(axes[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    e1 = np.cross(axes, a)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return e1, np.cross(axes, e1)
+
+
 def contact_spread(obj, centres: np.ndarray, normals: np.ndarray, shift: float, directions: int = 4) -> np.ndarray:
     """How fragile fingertip contacts are: the largest angle [rad] between
     each contact normal and the normal the same sphere would have after a
@@ -107,10 +118,7 @@ def contact_spread(obj, centres: np.ndarray, normals: np.ndarray, shift: float, 
     n = np.asarray(normals, float).reshape(-1, 3)
     if len(c) == 0:
         return np.zeros(0)
-    a = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    e1 = np.cross(n, a)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(n, e1)
+    e1, e2 = tangent_basis(n)
     ang = 2.0 * np.pi * np.arange(directions) / directions
     t = np.cos(ang)[None, :, None] * e1[:, None, :] + np.sin(ang)[None, :, None] * e2[:, None, :]
     q = (c[:, None, :] + shift * t).reshape(-1, 3)

@@ -520,7 +520,8 @@ class GraspDatabase:
         (:func:`simulate_database`); ``held=False``: simulated ones that did not."""
         rid = self._run_id(run)
         where, args = ["g.run_id = ?"], [rid]
-        has_sim = "simulation" in _columns(self._con, "grasps")
+        cols = _columns(self._con, "grasps")
+        has_sim = "simulation" in cols
         if held is not None:
             if not has_sim:
                 raise DatabaseError(f"{self.path}: no grasp has been simulated (run 'handplanner db simulate')")
@@ -534,7 +535,7 @@ class GraspDatabase:
             args.append(float(min_quality))
         sql = ("SELECT g.rank, o.name, o.path, o.scale, o.sha256, r.parameters, g.pose, g.joint_values, g.contacts, "
                "g.qualities, g.force_closure, g.preshape, g.stats, " +
-               ("g.execution" if "execution" in _columns(self._con, "grasps") else "NULL") + ", " +
+               ("g.execution" if "execution" in cols else "NULL") + ", " +
                ("g.simulation" if has_sim else "NULL") + " FROM grasps g JOIN objects o ON o.id = g.object_id "
                "JOIN runs r ON r.id = g.run_id WHERE " + " AND ".join(where) +
                " ORDER BY g.qm_bf DESC, o.name, o.path, g.rank")

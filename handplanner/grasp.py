@@ -35,8 +35,9 @@ class Grasp:
             force optimisation (:mod:`handplanner.forces`), preloaded to the
             hand's ``squeeze_force`` (its largest contact force).
         joint_torques: the joint torques that produce them, tau = sum_i
-            J_i^T f_i, by joint name [N m] (carried by the actuator, or by
-            the joint stop of a joint at its limit that tau pushes into).
+            J_i^T f_i, by joint name [N m], given by the actuators (a joint
+            at a limit that tau pushes into has its squeeze target beyond
+            the limit).
         forces: the force optimisation's figures: ``max_force`` (largest
             contact force over the disturbances it resists [N]),
             ``squeeze_force`` (the squeeze's largest contact force [N]),

@@ -66,9 +66,10 @@ FORCE_MARGIN = 1.5
 #: loaded, by at least MIN_NORMAL_FORCE and MIN_NORMAL_SHARE of the hand's
 #: squeeze_force. A lightly loaded contact is the first to let go: the
 #: fingers deliver force through their compliance, and a millimetre of
-#: contact error costs about a newton at a fingertip (measured in MuJoCo: a
-#: grasp whose squeeze loaded two of four fingers with 0.3 N while the other
-#: two pushed 15 N squirted the object out while closing).
+#: contact error costs about a newton at a fingertip (seen in an early MuJoCo
+#: replay, before its coupled joints were made rigid: a grasp whose squeeze
+#: loaded two of four fingers with 0.3 N while the other two pushed 15 N
+#: squirted the object out while closing; not measured on its own since).
 MIN_NORMAL_FORCE = 1.0
 MIN_NORMAL_SHARE = 0.2
 #: A fingertip contact is fragile when a pose error of FRAGILE_SHIFT [m]
@@ -160,20 +161,10 @@ class _Problem:
         self.stiffness = np.array([hand.joint_stiffness[j] for j in hand.joint_names])
         self.tau_max = np.array([hand.torque_limits[j] for j in hand.joint_names])
         self.f_min = max(MIN_NORMAL_FORCE, MIN_NORMAL_SHARE * hand.squeeze_force)
-        # the thumb's joints, and the links it carries (its link contacts' labels)
-        thumb = next((f for f in hand.fingers if f.name == hand.thumb), None)
-        self.thumb_joints = thumb.joints if thumb else ()
-        links: set[str] = set()
-        if thumb:
-            children: dict[str, list[str]] = {}
-            for parent, child in hand._links.values():
-                children.setdefault(parent, []).append(child)
-            stack = [hand._links[thumb.joints[0]][1]]
-            while stack:
-                link = stack.pop()
-                links.add(link)
-                stack.extend(children.get(link, []))
-        self.thumb_links = links
+        # the thumb's joints, and the links with geometry it carries (its link contacts' labels)
+        k = next((k for k, f in enumerate(hand.fingers) if f.name == hand.thumb), None)
+        self.thumb_joints = hand.fingers[k].joints if k is not None else ()
+        self.thumb_links = {hand.geometry_links[i] for i in np.flatnonzero(self.geom_finger == k)} if k is not None else set()
         self.q_index = np.array([hand.joint_index(j) for j in hand.joint_names])
 
     # posture vector: [d (3), roll, x offset (3), depth, aperture, abduction offsets (n_fingers)]
@@ -410,8 +401,9 @@ class _Problem:
         # through a deflection of the fingers, f ~ K d / L^2; errors of a
         # millimetre in contact position (the object settling, soft contacts)
         # cost a fixed force, so a squeeze near the minimum loses most of it
-        # (measured in MuJoCo: 2 of 30 top-5 grasps held at the minimum, 22 at
-        # a 15 N preload). Scaling keeps balance and cone membership exactly.
+        # (measured in MuJoCo on 25 top grasps: 1 held with the forces scaled
+        # to 4 N, 24 at a 15 N preload). Scaling keeps balance and cone
+        # membership exactly.
         forces = np.asarray(res.forces, float)
         tau = np.asarray(res.torques, float)
         largest = float(np.max(np.linalg.norm(forces, axis=1)))

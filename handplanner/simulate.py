@@ -401,16 +401,13 @@ class Scene:
         except Exception as exc:
             raise SimulationError(f"MuJoCo cannot compile the scene of {hand.name} ({hand.urdf_path}) and {obj.name} "
                                   f"({getattr(obj, 'path', None) or 'no file'}): {exc}") from exc
-        self.spec = spec
         self.data = mujoco.MjData(self.model)
         m = self.model
         self.root_id = m.body(hand.root_frame).id
         self.object_id = m.body("object").id
-        self.object_geoms = np.flatnonzero(m.geom_bodyid == self.object_id)
         self.hand_qadr = {jn: int(m.jnt_qposadr[m.joint(jn).id]) for jn in self.joint_names}
         self.mimic_qadr = {mj: int(m.jnt_qposadr[m.joint(mj).id]) for mj in hand.coupled}
         self.object_qadr = int(m.jnt_qposadr[m.joint("object_free").id])
-        self._geom_free = np.ones(m.ngeom, bool)
 
     # -- grasp set-up
     def set_grasp(self, grasp, mu: float | None = None) -> None:
@@ -436,8 +433,8 @@ class Scene:
         mujoco.mj_resetData(m, d)
         for jn, v in values.items():
             d.qpos[self.hand_qadr[jn]] = v
-        for mj, (src, mult, off) in self.hand.coupled.items():
-            d.qpos[self.mimic_qadr[mj]] = mult * float(values[src]) + off
+        for mj, v in self.hand.mimic_values(self.hand.configuration(values)).items():
+            d.qpos[self.mimic_qadr[mj]] = v
         d.qpos[self.object_qadr:self.object_qadr + 7] = [0, 0, 0, 1, 0, 0, 0]
         d.ctrl[:] = self.targets(values)
         mujoco.mj_forward(m, d)
@@ -697,11 +694,10 @@ def ows_disturbances(obj, n: int, mu: float = 0.5, seed: int = 0) -> np.ndarray:
     cos_t = 1.0 - rng.random(n) * (1.0 - math.cos(half))
     sin_t = np.sqrt(1.0 - cos_t**2)
     phi = rng.random(n) * 2 * math.pi
+    from .closing import tangent_basis
+
     axis = -np.asarray(normals, float)
-    a = np.where(np.abs(axis[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
-    e1 = np.cross(axis, a)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(axis, e1)
+    e1, e2 = tangent_basis(axis)
     f = cos_t[:, None] * axis + sin_t[:, None] * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
     tau = np.cross(np.asarray(pts, float) - np.asarray(obj.center_of_mass, float), f)
     return np.hstack([f, tau])
@@ -767,11 +763,9 @@ def replay_html(result: SimulationResult, grasp, obj, hand, path) -> str:
             viewer.vis["simforces"][str(i)].set_transform(_bar(np.zeros(3), np.zeros(3))[0])
         fps = int(round(1.0 / (RECORD_EVERY * SimulationOptions().timestep)))  # one key frame per record
         anim = Animation(default_framerate=fps)
-        idx = {j: hand.joint_index(j) for j in hand.joint_names}
         for t, qd, p, R, forces in frames:
-            q = hand.neutral()
-            for j, v in qd.items():
-                q[idx[j]] = min(max(v, hand.lower[j]), hand.upper[j])
+            # the simulator's soft limits let a joint overshoot a little: drawn at its limit
+            q = hand.configuration({j: min(max(v, hand.lower[j]), hand.upper[j]) for j, v in qd.items()})
             with anim.at_frame(viewer.vis, int(round(t * fps))) as frame:
                 M = np.eye(4)
                 M[:3, :3], M[:3, 3] = R, p
