@@ -48,6 +48,8 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     )
     if args.simulate:
         print(f"(re-ranked in MuJoCo: {grasps.simulation_time:.1f} s; 'held' = held in all 6 push directions)")
+    if args.verbose:
+        _print_search(grasps)
     if not grasps:
         print(grasps.message)
     else:
@@ -75,6 +77,20 @@ def _cmd_plan(args: argparse.Namespace) -> None:
             print("--show: no grasps to show")
             return
         _view(grasps, obj, hand, args)
+
+
+def _print_search(result) -> None:
+    """The search's diagnostics (plan --verbose): cost, starts, rejections."""
+    n = max(result.evaluated, 1)
+    first = f"candidate {result.first_valid}" if result.first_valid is not None else "none"
+    print(f"search: {result.evaluated} candidates, {result.valid} valid ({100 * result.valid / n:.1f} %), "
+          f"{1e3 * result.elapsed / n:.1f} ms per candidate; first valid: {first}")
+    for kind, (count, valid) in result.starts.items():
+        rate = f"{100 * valid / count:.1f} % valid" if count else "-"
+        print(f"  {kind} starts: {count} ({rate}); the rest are hill-climb steps")
+    print("  rejected:")
+    for reason, count in result.reasons.items():
+        print(f"    {count:7d}  {100 * count / n:5.1f} %  {reason}")
 
 
 def _view(grasps, obj, hand, args: argparse.Namespace) -> None:
@@ -370,6 +386,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--open", action="store_true", help="with --show: also open the page in a web browser")
     p.add_argument("--simulate", action="store_true",
                    help="re-rank the best grasps in MuJoCo: holding ones first (needs the sim extra)")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="also print the search's diagnostics: cost per candidate, starts, rejection reasons")
     p.set_defaults(func=_cmd_plan)
 
     p = sub.add_parser("simulate", help="replay grasps (the JSON of plan --out) in MuJoCo: DexGraspBench's "

@@ -139,6 +139,41 @@ def _link_contact(distance, obj, q: np.ndarray, transform_hand_to_object: pin.SE
     return c, contact_normals(on_link[None], c[None], np.array([gap]), pseudo)[0], gap
 
 
+def link_spheres(geometry_object, spacing: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres that cover a collision geometry (in its own frame): centres
+    (m, 3) [m] and radii (m,) [m], for fast approximate clearances (signed
+    distance of the centres minus the radii). A sphere is itself; a capsule
+    or cylinder is spheres of its radius along its axis, at most ``spacing``
+    apart (a cylinder's rim is covered to within r - sqrt(r^2 - (s/2)^2));
+    a box is a grid of spheres over its middle plane (its smallest half side
+    r, grid step r / 2, radius 1.06 r: at most 6 % of r beyond its faces); a
+    mesh is its vertices with radius 0."""
+    import coal
+
+    g = geometry_object.geometry
+    if isinstance(g, coal.Sphere):
+        return np.zeros((1, 3)), np.array([g.radius])
+    if isinstance(g, (coal.Cylinder, coal.Capsule)):
+        n = max(2, int(math.ceil(2 * g.halfLength / spacing)) + 1)
+        z = np.linspace(-g.halfLength, g.halfLength, n)
+        return np.stack([np.zeros(n), np.zeros(n), z], axis=1), np.full(n, g.radius)
+    if isinstance(g, coal.Box):
+        # spheres centred on the middle plane of the smallest half side r, a
+        # grid at most d = r / 2 apart: radius sqrt(r^2 + d^2 / 2) covers the slab
+        h = np.asarray(g.halfSide, float)
+        k = int(np.argmin(h))
+        r = float(h[k])
+        d = 0.5 * r
+        axes = [i for i in range(3) if i != k]
+        grids = [np.linspace(-(h[i] - r), h[i] - r, int(math.ceil(2 * (h[i] - r) / d)) + 1) for i in axes]
+        u, v = np.meshgrid(*grids, indexing="ij")
+        c = np.zeros((u.size, 3))
+        c[:, axes[0]], c[:, axes[1]] = u.ravel(), v.ravel()
+        return c, np.full(len(c), math.sqrt(r * r + 0.5 * d * d))
+    pts = geometry_surface_points(geometry_object, pin.SE3.Identity())
+    return pts, np.zeros(len(pts))
+
+
 def finger_geometries(hand: Hand) -> tuple[np.ndarray, np.ndarray]:
     """For each collision geometry: its finger's index (-1 for the palm),
     whether it is that finger's fingertip sphere, and whether it moves with

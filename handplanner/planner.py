@@ -31,13 +31,16 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from .closing import close_fingers, closing_range, contact_spread, finger_geometries, hand_pose
+from .closing import (close_fingers, closing_range, contact_spread, finger_geometries, hand_pose, link_spheres,
+                      _rotation_between)
 from .contacts import Contacts
 from .errors import InputError
 from .forces import disturbance_wrenches, optimise_forces
 from .grasp import Grasp
 from .hand import Hand, Preshape
 from .ows import ObjectWrenchSpace, fibonacci_sphere
+from .proposals import antipodal_chords
+from .reach import reach
 from .quality import epsilon_l1, inscribed_ball, qm_bf
 
 #: Two grasps are distinct when their palms are this far apart [m] ...
@@ -83,6 +86,39 @@ MAX_CONTACT_SPREAD = math.radians(15.0)
 #: The pregrasp opens each finger this far back along its closing motion
 #: [rad of joint travel], or to the preshape when that is not clear.
 PREGRASP_OPENING = 0.3
+#: Contact-first proposals (:meth:`_Problem.propose`): surface points drawn
+#: for the antipodal chords, the largest angle between a chord and its ends'
+#: normals [rad] (at most 3/4 of the friction cone's), roll angles tried,
+#: chords tried per proposal, predicted force-closure contact sets compared
+#: per proposal, the largest fingertip error of the inverse
+#: kinematics [m], and how far short of the contacts the fingers start
+#: [rad of joint travel].
+PROPOSAL_SAMPLES = 2048
+PROPOSAL_CONE = math.radians(20.0)
+PROPOSAL_ROLLS = 8
+PROPOSAL_TRIES = 12
+PROPOSAL_CHOICES = 3
+PROPOSAL_TOLERANCE = 2e-3
+PROPOSAL_OPENING = 0.3
+PROPOSAL_AIM = math.radians(50.0)
+#: How far along the chord (either way, m) a finger beside the partner
+#: looks for its own contact.
+PROPOSAL_REACH = 0.03
+#: ... on a surface facing the chord's direction to within acos of this
+#: (75 deg: the side of a ball or a cylinder; the predicted contacts' force
+#: closure decides whether it serves).
+PROPOSAL_NEIGHBOUR_COSINE = 0.25
+#: The nominal configuration's links may overlap the object by this many
+#: fingertip radii at the best roll angle (the inverse kinematics then
+#: moves them; the links' clearance is checked after it).
+PROPOSAL_OVERLAP = 1.0
+#: Kinds of search start: contact-first proposals and random postures,
+#: chosen by Thompson sampling on their success so far (the proposals'
+#: prior: PROPOSAL_PRIOR successful trials), and the first step of a hill
+#: climb from a proposal.
+ARMS = ("proposal", "random")
+PROPOSAL_PRIOR = 4.0
+PROPOSAL_STEP = 0.3
 #: Measures plan() can search and rank by.
 MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1")
 #: plan(simulate=True) replays this many times n distinct grasps.
@@ -117,9 +153,14 @@ class PlanResult(list):
             of every compiled kernel (numba compiles them on their first use
             in a process, one to two minutes on a fresh installation; then
             milliseconds).
-        rejections: how many candidates were rejected for each reason
+        reasons: how many candidates were rejected for each reason
             ("phalanx or palm contact", "not force closure", "forces not
-            realisable", ...), most common first.
+            realisable", ...), most common first (with ``valid``, they sum
+            to ``evaluated``).
+        first_valid: the candidate (1-based count) that gave the first
+            valid grasp, or None.
+        starts: per kind of search start ("proposal": contact-first,
+            "random": a random posture), [starts, valid grasps among them].
         message: why the list is empty, when it is.
         simulation_time: with ``simulate``: seconds spent replaying
             grasps in MuJoCo (after the search's clock), else 0.
@@ -132,7 +173,9 @@ class PlanResult(list):
         self.elapsed = 0.0
         self.warmup = 0.0
         self.time_to_first: float | None = None
-        self.rejections: dict[str, int] = {}
+        self.reasons: dict[str, int] = {}
+        self.first_valid: int | None = None
+        self.starts: dict[str, list[int]] = {a: [0, 0] for a in ARMS}
         self.message = ""
         self.simulation_time = 0.0
 
@@ -147,7 +190,7 @@ class _Problem:
         self.measure = measure
         self.ows = ObjectWrenchSpace.from_mesh(obj, mu=0.5, mass=obj.mass)
         self.distance = hand.object_distance(obj)
-        self.geom_finger, self.geom_tip, _ = finger_geometries(hand)
+        self.geom_finger, self.geom_tip, self.geom_tip_side = finger_geometries(hand)
         self.preshapes = {n: hand.preshape(n) for n in preshapes}
         self.abduction = [
             next((j for j in f.joints if "abduction" in j), None) for f in hand.fingers
@@ -167,7 +210,8 @@ class _Problem:
         self.thumb_links = {hand.geometry_links[i] for i in np.flatnonzero(self.geom_finger == k)} if k is not None else set()
         self.q_index = np.array([hand.joint_index(j) for j in hand.joint_names])
 
-    # posture vector: [d (3), roll, x offset (3), depth, aperture, abduction offsets (n_fingers)]
+    # posture vector: [d (3), roll, x offset (3), depth, aperture, abduction offsets (n_fingers),
+    #                  start offsets (one per joint, hand.joint_names)]
     def random_posture(self, rng: np.random.Generator, directions: np.ndarray, name: str) -> np.ndarray:
         d = directions[rng.integers(len(directions))] + 0.15 * rng.normal(size=3)
         d /= np.linalg.norm(d)
@@ -176,7 +220,7 @@ class _Problem:
         depth = rng.uniform(*DEPTH_RANGE) * float(np.max(self.extents))
         aperture = self.centres[name][2] + 0.15 * rng.normal()
         abd = rng.normal(size=len(self.hand.fingers)) * 0.15
-        return np.concatenate([d, [roll], offset, [depth, aperture], abd])
+        return np.concatenate([d, [roll], offset, [depth, aperture], abd, np.zeros(len(self.hand.joint_names))])
 
     def warm_up(self) -> None:
         """Run every compiled kernel of a search once, so that numba compiles
@@ -196,6 +240,254 @@ class _Problem:
         inscribed_ball(c, self.ows.reference, torque_scale=self.obj.longest_axis)
         epsilon_l1(c, self.ows.reference)
 
+    def prepare_proposals(self, seed: int) -> None:
+        """The object's antipodal chords (:func:`handplanner.proposals.antipodal_chords`)
+        and, per preshape, the tables that turn a chord into a hand pose:
+        the thumb's and every finger's tip along the closing motion, and
+        sample points on every link that must stay off the object (all but
+        the fingertips and the links carrying them) at each step."""
+        hand = self.hand
+        self.thumb_index = next((k for k, f in enumerate(hand.fingers) if f.name == hand.thumb), None)
+        self.chords = None
+        if self.thumb_index is None:
+            return
+        r = max(f.tip_radius for f in hand.fingers)
+        self.tables = {}
+        widest = 0.0
+        gm = hand.collision_model
+        gdata = self._gdata = pin.GeometryData(gm)
+        body = self._body = [i for i in range(len(gm.geometryObjects)) if not self.geom_tip[i]
+                             and not self.geom_tip_side[i]]
+        self._spheres = {i: link_spheres(gm.geometryObjects[i]) for i in body}
+        self._radii = np.concatenate([self._spheres[i][1] for i in body])
+        for name, ps in self.preshapes.items():
+            if name not in PRECISION:  # a power grasp wraps its links around the object: no tip targets
+                continue
+            moving = [k for k, f in enumerate(hand.fingers) if any(ps.closing[j] for j in f.joints)]
+            partners = [k for k in moving if k != self.thumb_index]
+            if self.thumb_index not in moving or not partners:
+                continue
+            ts = np.linspace(0.0, closing_range(hand, ps), 41)
+            tips = np.array([hand.fingertip_positions(ps.q_at(float(t))) for t in ts])
+            points = []
+            for t in ts:
+                pin.updateGeometryPlacements(hand.model, hand.data, gm, gdata, ps.q_at(float(t)))
+                points.append(np.vstack([(self._spheres[i][0] @ gdata.oMg[i].rotation.T + gdata.oMg[i].translation)
+                                         for i in body]))
+            self.tables[name] = (ts, tips, np.array(points), partners)
+            widest = max(widest, float(np.max(np.linalg.norm(tips[0, partners] - tips[0, self.thumb_index], axis=1))))
+        if not self.tables:
+            return
+        cone = min(PROPOSAL_CONE, 0.75 * math.atan(self.mu))
+        self.chords = antipodal_chords(self.obj, PROPOSAL_SAMPLES, width_range=(0.005, widest - 2 * r),
+                                       cone=cone, tip_radius=r, shift=FRAGILE_SHIFT,
+                                       max_spread=MAX_CONTACT_SPREAD, seed=seed)
+
+    def propose(self, rng: np.random.Generator, name: str) -> np.ndarray | None:
+        """A posture from a contact-first proposal, or None (no chords, or
+        no proposal reached in PROPOSAL_TRIES chords).
+
+        1. Contacts: a random chord (thumb contact p_1, opposite contact
+           p_2), a partner finger (random among the preshape's closing
+           fingers) for p_2, and the closing step t* at which thumb and
+           partner tip centres are as far apart as c_1 = p_1 + r n_1 and
+           c_2 = p_2 + r n_2 (the spheres touching there; the closest
+           approach when the chord is narrower). The hand is turned so
+           that the thumb-to-partner segment at t* lies along the chord,
+           and rolled about it to the angle (of PROPOSAL_ROLLS) whose links
+           keep the most clearance from the object (link spheres,
+           :func:`handplanner.closing.link_spheres`; an overlap of up to
+           PROPOSAL_OVERLAP tip radii is left to step 3). The partner's
+           neighbours predict their contacts where their tips project onto
+           the surface along the chord (within PROPOSAL_REACH).
+        2. Choice: of the first PROPOSAL_CHOICES predicted contact sets
+           that are force closure, the one of best QM_BF; sets of two
+           predicted contacts (no neighbour found) come after those (two
+           point contacts cannot resist a torque about the line through
+           them; the closing may find a third).
+        3. Reach: :func:`handplanner.reach.reach` moves the hand pose and
+           the thumb's and partner's joints until their tips are at c_1 and
+           c_2, their last links aimed into the surface (PROPOSAL_AIM); the
+           neighbours curl as the partner does. The configuration must be
+           free of self-collision, its links (but the fingertips) clear of
+           the object, and the contacts it predicts (thumb, partner, and
+           every other tip within PROPOSAL_REACH of the surface) force
+           closure. The fingers start up to PROPOSAL_OPENING of joint
+           travel short of it and close onto the object as any candidate
+           does (contacts are where the closing finds them).           the closing finds them)."""
+        chords = self.chords
+        if chords is None or name not in self.tables or len(chords) == 0:
+            return None
+        hand = self.hand
+        ts, tips, points, partners = self.tables[name]
+        th = self.thumb_index
+        fingers = hand.fingers
+        choices = []
+        for _ in range(PROPOSAL_TRIES):
+            c = self._contact_set(rng, name, chords, ts, tips, points, partners)
+            if c is None:
+                continue
+            if len(c["points"]) < 3:  # no neighbour contact predicted: the closing may still find one
+                choices.append((0.0, len(choices), c))
+                continue
+            quality = qm_bf(Contacts(c["points"], c["normals"], self.mu), self.ows, tol=1e-2)
+            if quality.force_closure and quality.lower >= MIN_QUALITY:
+                choices.append((quality.lower, len(choices), c))
+                if sum(v[0] > 0 for v in choices) >= PROPOSAL_CHOICES:
+                    break
+        for _, _, c in sorted(choices, key=lambda v: (-v[0], v[1])):
+            k, q0, T0 = c["partner"], c["q0"], c["pose"]
+            targets = {fingers[th].name: c["c1"], fingers[k].name: c["c2"]}
+            # the abductions stay: moving them splays fingers into their neighbours
+            free = list(fingers[th].joints) + [j for j in fingers[k].joints if j not in self.abduction]
+            aims = {fingers[th].name: self._aim(q0, T0, fingers[th].name, c["normals"][0]),
+                    fingers[k].name: self._aim(q0, T0, fingers[k].name, c["normals"][1])}
+            sol = reach(hand, targets, q0, T0, free, aims=aims)
+            if sol.residual > PROPOSAL_TOLERANCE:
+                continue
+            q = sol.q
+            # the neighbours curl as the partner does
+            kj = [j for j in fingers[k].joints if j not in self.abduction]
+            for m in partners:
+                if m == k:
+                    continue
+                mj = [j for j in fingers[m].joints if j not in self.abduction]
+                for a_j, b_j in zip(kj, mj):
+                    ia, ib = hand.joint_index(a_j), hand.joint_index(b_j)
+                    q[ib] = min(max(q0[ib] + q[ia] - q0[ia], hand.lower_q[ib]), hand.upper_q[ib])
+            # the contacts this configuration predicts: thumb and partner at
+            # their targets, every other closing fingertip within
+            # PROPOSAL_REACH of the surface at its closest point; they must be
+            # force closure
+            tips = hand.fingertip_positions(q, sol.transform_hand_to_object)
+            others = [m for m in partners if m != k]
+            cl, cn, sd = self.obj.closest_points(tips[others]) if others else (np.zeros((0, 3)),) * 3
+            near = [j for j in range(len(others)) if sd[j] - fingers[others[j]].tip_radius < PROPOSAL_REACH]
+            pts = np.vstack([c["points"][:2], cl[near]])
+            nrm = np.vstack([c["normals"][:2], cn[near]])
+            if len(pts) < 3 and len(partners) > 1:
+                continue
+            predicted = qm_bf(Contacts(pts, nrm, self.mu), self.ows, tol=1e-2)
+            if not predicted.force_closure or predicted.lower < MIN_QUALITY:
+                continue
+            if hand.self_collision(q):
+                continue
+            if self._clearance(q, sol.transform_hand_to_object) <= PRECISION_CLEARANCE:
+                continue  # a link (not a fingertip) on the object already
+            x = self._posture_of(name, sol.transform_hand_to_object, q)
+            if hand.self_collision(self.preshape_for(name, x).q()):
+                continue
+            return x
+        return None
+
+    def _contact_set(self, rng, name, chords, ts, tips, points, partners) -> dict | None:
+        """Step 1 of :meth:`propose` for one random chord: the predicted
+        contacts (thumb, partner, neighbours), the partner, the nominal
+        configuration at t* and the rolled hand pose; None when the hand
+        does not fit (no roll angle clear of the object, no neighbour
+        contact)."""
+        hand = self.hand
+        th = self.thumb_index
+        i = int(rng.integers(len(chords)))
+        k = partners[int(rng.integers(len(partners)))]
+        r = hand.fingers[th].tip_radius
+        c1 = chords.start[i] + r * chords.start_normals[i]
+        c2 = chords.end[i] + hand.fingers[k].tip_radius * chords.end_normals[i]
+        w = float(np.linalg.norm(c2 - c1))
+        dist = np.linalg.norm(tips[:, k] - tips[:, th], axis=1)
+        m = int(np.argmin(dist))  # the fingers meet (or pass) there
+        s = m if w <= dist[m] else int(np.flatnonzero(dist[:m + 1] >= w)[-1])
+        o_h = tips[s, k] - tips[s, th]
+        if np.linalg.norm(o_h) < 1e-9 or w < 1e-9:
+            return None
+        a = (c2 - c1) / w
+        R0 = _rotation_between(o_h / np.linalg.norm(o_h), a)
+        mid_h = 0.5 * (tips[s, k] + tips[s, th])
+        phi0 = rng.uniform(0.0, 2.0 * math.pi)
+        rotations = [pin.exp3(phi * a) @ R0 for phi in phi0 + 2.0 * math.pi * np.arange(PROPOSAL_ROLLS) / PROPOSAL_ROLLS]
+        shifts = [0.5 * (c1 + c2) - R @ mid_h for R in rotations]
+        sd = self.obj.signed_distance(np.vstack([points[s] @ R.T + p for R, p in zip(rotations, shifts)]))
+        clearance = np.min(sd.reshape(PROPOSAL_ROLLS, -1) - self._radii, axis=1)
+        best = int(np.argmax(clearance))
+        if clearance[best] <= -PROPOSAL_OVERLAP * r:  # (the inverse kinematics moves the links: checked after it)
+            return None
+        pose = pin.SE3(rotations[best], shifts[best])
+        pts, nrm = [chords.start[i], chords.end[i]], [chords.start_normals[i], chords.end_normals[i]]
+        for m in partners:
+            if m == k:
+                continue
+            nominal = pose.act(tips[s, m]) + (c2 - pose.act(tips[s, k]))
+            hit, dist_m, h, nh = self.obj.ray_cast((nominal + PROPOSAL_REACH * a)[None], -a)
+            if hit[0] and dist_m[0] < 2 * PROPOSAL_REACH and float(nh[0] @ a) > PROPOSAL_NEIGHBOUR_COSINE:
+                pts.append(h[0])
+                nrm.append(nh[0])
+        return {"points": np.array(pts), "normals": np.array(nrm), "partner": k, "c1": c1, "c2": c2,
+                "q0": self.preshapes[name].q_at(float(ts[s])), "pose": pose}
+
+    def _aim(self, q: np.ndarray, T: pin.SE3, finger: str, normal: np.ndarray) -> np.ndarray:
+        """Where finger's last link should point (object frame) to touch a
+        surface of outward ``normal`` in front of its sphere's equator: its
+        current direction turned to PROPOSAL_AIM from -normal (a link
+        parallel to the surface grazes it with its side)."""
+        hand = self.hand
+        f = next(f for f in hand.fingers if f.name == finger)
+        fid = hand.model.getFrameId(f.tip_frame)
+        tip = hand.fingertip_frames(q, T)[[g.name for g in hand.fingers].index(finger)].translation
+        joint = T.act(hand.data.oMi[hand.model.frames[fid].parentJoint].translation)
+        u = (tip - joint) / np.linalg.norm(tip - joint)
+        inward = -np.asarray(normal, float)
+        t = u - (u @ inward) * inward
+        if np.linalg.norm(t) < 1e-6:
+            return u
+        t /= np.linalg.norm(t)
+        return math.cos(PROPOSAL_AIM) * inward + math.sin(PROPOSAL_AIM) * t
+
+    def _clearance(self, q: np.ndarray, T: pin.SE3) -> float:
+        """Least signed distance [m] of the links that must stay off the
+        object (all but the fingertips and their links) at q, pose T."""
+        hand = self.hand
+        gm = hand.collision_model
+        pin.updateGeometryPlacements(hand.model, hand.data, gm, self._gdata, q)
+        pts = np.vstack([self._spheres[i][0] @ M.rotation.T + M.translation
+                         for i, M in ((i, T * self._gdata.oMg[i]) for i in self._body)])
+        return float(np.min(self.obj.signed_distance(pts) - self._radii))
+
+    def _posture_of(self, name: str, T: pin.SE3, q: np.ndarray) -> np.ndarray:
+        """The posture vector of hand pose T whose fingers start
+        PROPOSAL_OPENING short of configuration q along the closing motion."""
+        hand, ps = self.hand, self.preshapes[name]
+        d = T.rotation @ (self.hand.approach / np.linalg.norm(self.hand.approach))
+        R0 = hand_pose(d, 0.0, np.zeros(3), self.hand.approach).rotation
+        w = pin.log3(T.rotation @ R0.T)  # a rotation about d
+        roll = float(w @ d)
+        aperture = 0.0
+        # pose(): T.p = com + offset - depth d - R centre(aperture)
+        offset = T.translation + T.rotation @ self.centre(name, aperture) - self.com
+        closing = np.array([ps.closing[j] for j in hand.joint_names], float)
+        qj = q[self.q_index]
+        lo, hi = hand.lower_q[self.q_index], hand.upper_q[self.q_index]
+        # each finger opens by the same travel on all its closing joints (the
+        # most its joint limits allow, up to PROPOSAL_OPENING), so that closing
+        # brings it back to q exactly: a joint clipped at its limit would
+        # arrive early and carry the finger past its contact
+        room = np.where(closing > 0, qj - lo, np.where(closing < 0, hi - qj, np.inf))
+        opening = np.full(len(qj), PROPOSAL_OPENING)
+        for f in hand.fingers:
+            idx = [hand.joint_names.index(j) for j in f.joints if j in hand.joint_names]
+            opening[idx] = min(PROPOSAL_OPENING, float(np.min(room[idx])))
+        start = np.clip(qj - opening * closing, lo, hi)
+        dq = np.zeros(hand.nq)
+        dq[self.q_index] = start - ps.q()[self.q_index]
+        dq[np.abs(dq) < 1e-12] = 0.0
+        if not np.any(dq):
+            dq[self.q_index[0]] = 1e-12  # marks the posture as a proposal's
+        nf = len(hand.fingers)
+        return np.concatenate([d, [roll], offset, [0.0, aperture], np.zeros(nf), dq[self.q_index]])
+
+    def is_proposal(self, x: np.ndarray) -> bool:
+        """Whether posture x came from :meth:`propose` (it carries start offsets)."""
+        return bool(np.any(x[9 + len(self.hand.fingers):]))
+
     def perturb(self, x: np.ndarray, rng: np.random.Generator, step: float) -> np.ndarray:
         y = x.copy()
         y[:3] += step * 0.3 * rng.normal(size=3)
@@ -204,7 +496,8 @@ class _Problem:
         y[4:7] += step * 0.1 * self.extents * rng.normal(size=3)
         y[7] += step * 0.1 * float(np.min(self.extents)) * rng.normal()
         y[8] += step * 0.08 * rng.normal()
-        y[9:] += step * 0.15 * rng.normal(size=len(y) - 9)
+        nf = len(self.hand.fingers)
+        y[9:9 + nf] += step * 0.15 * rng.normal(size=nf)
         return y
 
     def preshape_for(self, name: str, x: np.ndarray) -> Preshape:
@@ -213,9 +506,17 @@ class _Problem:
         would only give self-collisions)."""
         ps = self.preshapes[name]
         hand = self.hand
+        nf = len(hand.fingers)
+        base = dict(ps.start)
+        dq = x[9 + nf:]
+        if np.any(dq):  # a proposal's own start (joint offsets from the preshape's)
+            q = ps.q()
+            q[self.q_index] += dq
+            q = np.clip(q, hand.lower_q, hand.upper_q)
+            base = {j: float(q[i]) for j, i in zip(hand.joint_names, self.q_index)}
         scale = 1.0
         for _ in range(5):
-            start = dict(ps.start)
+            start = dict(base)
             for k, j in enumerate(self.abduction):
                 if j is not None:
                     v = float(start.get(j, 0.0)) + scale * float(x[9 + k])
@@ -224,7 +525,7 @@ class _Problem:
             if not hand.self_collision(shaped.q()):
                 return shaped
             scale *= 0.5
-        return ps
+        return Preshape(name=ps.name, start=base, closing=ps.closing, hand=hand)
 
     def _centre_table(self, name: str) -> tuple[np.ndarray, np.ndarray, float]:
         """Mean of the moving fingertips (hand frame) along the closing motion,
@@ -596,6 +897,7 @@ def plan(
     problem.warm_up()
     result.warmup = time.perf_counter() - t0
     t0 = time.perf_counter()  # the time budget is for the search
+    problem.prepare_proposals(seed=int(rng.integers(2**31)))
     directions = np.vstack([fibonacci_sphere(64), problem.axes.T, -problem.axes.T])
 
     pool: list[Candidate] = []
@@ -611,11 +913,12 @@ def plan(
         evaluated += 1
         if not c.valid:
             key = c.reason.split(":")[0]
-            result.rejections[key] = result.rejections.get(key, 0) + 1
+            result.reasons[key] = result.reasons.get(key, 0) + 1
         else:
             result.valid += 1
             if result.time_to_first is None:
                 result.time_to_first = time.perf_counter() - t0
+                result.first_valid = evaluated
             c.grasp.stats = {"evaluation": evaluated, "time": time.perf_counter() - t0}
             found.append(c.grasp)
 
@@ -633,6 +936,10 @@ def plan(
     if strategy == "anneal":
         _anneal(problem, names, rng, directions, record, out_of_time, progress, lambda: len(select()), t0)
     starts_per_round = 24
+    # [reward, trials] of each kind of start (reward 1 for a valid grasp, 1/2
+    # for force closure that failed a later check); the proposals' prior is
+    # PROPOSAL_PRIOR trials' worth of successes
+    arms = {"proposal": [PROPOSAL_PRIOR, PROPOSAL_PRIOR], "random": [0.0, 0.0]}
     while strategy == "multistart" and not out_of_time():
         # global phase: random starts
         batch = []
@@ -640,15 +947,29 @@ def plan(
             if out_of_time():
                 break
             name = names[rng.integers(len(names))]
-            c = problem.evaluate(name, problem.random_posture(rng, directions, name))
+            # which kind of start: Thompson sampling over their rewards so far
+            draws = [rng.beta(1.0 + arms[a][0], 1.0 + arms[a][1] - arms[a][0]) for a in ARMS]
+            arm = ARMS[int(np.argmax(draws))]
+            x = problem.propose(rng, name) if arm == "proposal" else None
+            if x is None:
+                if arm == "proposal":
+                    arms["proposal"][1] += 1  # no proposal reached: a failure of the arm
+                arm = "random"
+                x = problem.random_posture(rng, directions, name)
+            c = problem.evaluate(name, x)
             record(c)
+            arms[arm][0] += 1.0 if c.valid else (0.5 if c.score >= -2.0 else 0.0)
+            arms[arm][1] += 1
+            result.starts[arm][0] += 1
+            result.starts[arm][1] += int(c.valid)
             batch.append(c)
         pool.extend(batch)
         pool.sort(key=lambda c: -c.score)
         pool = pool[:12]
         # local phase: hill climb from the best starts with shrinking steps
         for c in list(pool[:4]):
-            step = 1.0
+            # a proposal's posture is refined from a smaller step: it is near its contacts already
+            step = PROPOSAL_STEP if problem.is_proposal(c.x) else 1.0
             current = c
             while step > 0.05 and not out_of_time():
                 trial = problem.evaluate(current.preshape, problem.perturb(current.x, rng, step))
@@ -687,9 +1008,9 @@ def plan(
         for g in select():
             result.append(problem.finalise(g, exact_hull))
         result.sort(key=lambda g: -g.qualities[measure])
-    result.rejections = dict(sorted(result.rejections.items(), key=lambda kv: -kv[1]))
+    result.reasons = dict(sorted(result.reasons.items(), key=lambda kv: -kv[1]))
     if not result:
-        why = ", ".join(f"{k} {v}" for k, v in list(result.rejections.items())[:4])
+        why = ", ".join(f"{k} {v}" for k, v in list(result.reasons.items())[:4])
         result.message = (
             f"no valid grasp in {evaluated} candidates ({result.elapsed:.1f} s; rejected: {why}): try a longer "
             f"time budget, other preshapes ({', '.join(hand.preshapes)}) or another hand"

@@ -467,9 +467,9 @@ def test_contact_normals_at_a_box_face_edge_and_vertex():
 
 def test_every_candidate_is_valid_or_has_a_rejection_reason(hands):
     grasps = plan("bar", hands["dlr_hand_ii"], n=2, time_budget=60, seed=0, max_evaluations=60)
-    assert grasps.valid + sum(grasps.rejections.values()) == grasps.evaluated == 60
-    counts = list(grasps.rejections.values())
-    assert counts == sorted(counts, reverse=True) and all(":" not in k for k in grasps.rejections)
+    assert grasps.valid + sum(grasps.reasons.values()) == grasps.evaluated == 60
+    counts = list(grasps.reasons.values())
+    assert counts == sorted(counts, reverse=True) and all(":" not in k for k in grasps.reasons)
 
 
 def test_contact_spread_is_the_normal_turn_under_a_pose_error():

@@ -1,0 +1,185 @@
+"""Reaching contact targets: inverse kinematics of fingertips and hand pose.
+
+Given target positions c_f (object frame) for some fingertip sphere centres,
+find the hand pose ``transform_hand_to_object`` T and joint values q with
+
+    T * tip_f(q) = c_f  for every targeted finger f,
+
+by damped least squares (Levenberg-Marquardt) over a pose twist and the free
+joints. A point c = T * tip_f(q) moves, under a left twist (v, w) of T (object
+frame) and a joint step dq, by
+
+    dc = v + w x c + R J_f(q) dq,
+
+with J_f the fingertip's positional Jacobian in the hand frame
+(:meth:`handplanner.Hand.fingertip_jacobians`, mimic joints folded in). Each
+step solves (J^T W J + lambda^2 D) dx = J^T W e for the stacked residuals e,
+with D weighting pose and joint steps to make them comparable (a rotation of
+1 rad moves a point ~0.1 m: the hand's size); joints are clipped to their
+limits after every step. Orientation goals (``aims``) are a second task in
+the targets' null space, dx += N_1 (J_2 N_1)^+ (e_2 - J_2 dx_1) with
+N_1 = I - J_1^+ J_1: they never pull a tip off its target. Deterministic; no
+randomness.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import InputError
+
+
+@dataclass
+class Reach:
+    """The result of :func:`reach`.
+
+    Attributes:
+        q: joint configuration (Pinocchio order), within the limits.
+        transform_hand_to_object: the hand pose.
+        residual: largest target error [m] at the end.
+        iterations: steps taken.
+    """
+
+    q: np.ndarray
+    transform_hand_to_object: pin.SE3
+    residual: float
+    iterations: int
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+#: Damping of the aims' task [m]: heavier than the targets', so that a
+#: direction the targets leave nearly free is not taken in one leap.
+AIM_DAMPING = 0.02
+#: Iterations given to the aims at least (once the targets are met).
+MIN_AIM_ITERATIONS = 15
+#: Largest step per iteration, in metres of tip motion (rotations scaled by
+#: the hand's length).
+MAX_STEP = 0.03
+
+
+def _stack(points: np.ndarray, J_q: np.ndarray, move_pose: bool) -> np.ndarray:
+    """Rows d c / d (v, w, q) of points c moved by a left twist (v, w) of
+    the hand pose and by the joints (their Jacobians J_q, (k, 3, n))."""
+    blocks = []
+    for c, Jq in zip(points, J_q):
+        pose = np.hstack([np.eye(3), -_skew(c)]) if move_pose else np.zeros((3, 0))
+        blocks.append(np.hstack([pose, Jq]))
+    return np.vstack(blocks)
+
+
+def _damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
+    """J^T (J J^T + lambda^2 I)^-1."""
+    return J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(J.shape[0]), np.eye(J.shape[0]))
+
+
+def reach(
+    hand,
+    targets: dict[str, np.ndarray],
+    q0: np.ndarray,
+    transform_hand_to_object: pin.SE3,
+    free_joints: list[str],
+    *,
+    aims: dict[str, np.ndarray] | None = None,
+    aim_weight: float = 0.5,
+    aim_length: float = 0.02,
+    move_pose: bool = True,
+    iterations: int = 30,
+    tolerance: float = 2e-4,
+    damping: float = 1e-3,
+    length: float = 0.1,
+) -> Reach:
+    """Move the hand pose and ``free_joints`` so that the fingertip sphere
+    centres of ``targets`` (finger name -> (3,) point in the object frame [m])
+    reach them.
+
+    Args:
+        hand: a :class:`handplanner.Hand`.
+        targets: finger name -> target position of its tip sphere centre.
+        q0: start configuration (Pinocchio order: the independent joints,
+            mimic joints follow theirs); joints not in ``free_joints`` keep
+            their values.
+        transform_hand_to_object: start pose.
+        free_joints: independent joints the solver may move.
+        aims: finger name -> (3,) unit direction u* (object frame) that the
+            finger's last link should point along at its target (from the
+            link's joint toward the tip): a point ``aim_length`` behind the
+            tip centre on the link's axis is pulled toward c_f - aim_length
+            u*, a step ``aim_weight`` of the way in the targets' null
+            space per iteration (a soft orientation goal; the tip targets
+            come first).
+        move_pose: also move the hand pose (else joints only).
+        iterations: at most this many steps.
+        tolerance: stop when every target is within this [m].
+        damping: Levenberg-Marquardt damping lambda [m].
+        length: the hand's length scale [m]: rotations are weighted by it.
+    """
+    names = [f.name for f in hand.fingers]
+    unknown = [f for f in targets if f not in names]
+    if unknown:
+        raise InputError(f"reach: {unknown} are not fingers of hand {hand.name!r} ({', '.join(names)})")
+    model, data = hand.model, hand.data
+    fids = [model.getFrameId(hand.fingers[names.index(f)].tip_frame) for f in targets]
+    goal = np.array([np.asarray(targets[f], float) for f in targets])
+    aims = dict(aims or {})
+    behind, aim_goal = [], []  # (row in targets, offset in the tip frame), goal
+    for f, u in aims.items():
+        if f not in targets:
+            raise InputError(f"reach: aim for {f!r}, which has no target")
+        fr = model.frames[fids[list(targets).index(f)]]
+        p_f = np.asarray(fr.placement.translation, float)  # tip centre in its joint's frame
+        axis = fr.placement.rotation.T @ (p_f / np.linalg.norm(p_f))  # joint -> tip, in the tip frame
+        behind.append((list(targets).index(f), -aim_length * axis))
+        aim_goal.append(np.asarray(targets[f], float) - aim_length * np.asarray(u, float) / np.linalg.norm(u))
+    aim_goal = np.array(aim_goal).reshape(-1, 3)
+    qi = np.array([hand.joint_index(j) for j in free_joints], dtype=int)
+    lo, hi = hand.lower_q[qi], hand.upper_q[qi]
+    q = np.array(q0, float)
+    T = pin.SE3(transform_hand_to_object)
+    n_pose = 6 if move_pose else 0
+    scale = np.concatenate([np.ones(3), np.full(3, length), np.ones(len(qi))])[6 - n_pose:]
+    err = np.inf
+    it = 0
+    for it in range(1, iterations + 1):
+        # one kinematics pass: tip frames and their Jacobians (hand frame)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        R, p = T.rotation, T.translation
+        tips = np.array([R @ data.oMf[fid].translation + p for fid in fids])
+        e = goal - tips
+        err = float(np.max(np.linalg.norm(e, axis=1)))
+        if err <= tolerance and (not behind or it > MIN_AIM_ITERATIONS):
+            it -= 1
+            break
+        J6 = [pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:, qi] for fid in fids]
+        J_tip = np.array([R @ J[:3] for J in J6])
+        J1 = _stack(tips, J_tip, move_pose) / scale  # scaled unknowns: rotations in units of `length`
+        P1 = _damped_pinv(J1, damping)
+        dx = P1 @ e.reshape(-1)
+        if behind:  # the aims in the targets' null space
+            bp, Jb = [], []
+            for row, offset in behind:
+                M = data.oMf[fids[row]]
+                arm = M.rotation @ offset  # tip centre -> aim point, hand frame
+                bp.append(R @ (M.translation + arm) + p)
+                Jb.append(R @ (J6[row][:3] - _skew(arm) @ J6[row][3:]))
+            J2 = _stack(np.array(bp), np.array(Jb), move_pose) / scale
+            N1 = np.eye(len(dx)) - P1 @ J1
+            e2 = (aim_goal - np.array(bp)).reshape(-1) - J2 @ dx
+            dx = dx + aim_weight * N1 @ (_damped_pinv(J2 @ N1, AIM_DAMPING) @ e2)
+        size = float(np.linalg.norm(dx))
+        if size > MAX_STEP:  # a trust region: linearisation holds over a few cm
+            dx *= MAX_STEP / size
+        dx = dx / scale
+        if move_pose:
+            T = pin.SE3(pin.exp3(dx[3:6]), dx[:3]) * T
+        q[qi] = np.clip(q[qi] + dx[n_pose:], lo, hi)
+    else:  # out of iterations: the error after the last step
+        pin.framesForwardKinematics(model, data, q)
+        err = float(np.max(np.linalg.norm(goal - np.array([T.act(data.oMf[fid].translation) for fid in fids]), axis=1)))
+    return Reach(q=q, transform_hand_to_object=T, residual=err, iterations=it)
