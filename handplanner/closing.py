@@ -140,14 +140,16 @@ def _link_contact(distance, obj, q: np.ndarray, transform_hand_to_object: pin.SE
 
 
 def link_spheres(geometry_object, spacing: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
-    """Spheres that cover a collision geometry (in its own frame): centres
-    (m, 3) [m] and radii (m,) [m], for fast approximate clearances (signed
-    distance of the centres minus the radii). A sphere is itself; a capsule
-    or cylinder is spheres of its radius along its axis, at most ``spacing``
-    apart (a cylinder's rim is covered to within r - sqrt(r^2 - (s/2)^2));
-    a box is a grid of spheres over its middle plane (its smallest half side
-    r, grid step r / 2, radius 1.06 r: at most 6 % of r beyond its faces); a
-    mesh is its vertices with radius 0."""
+    """Spheres for fast approximate clearances of a collision geometry (in
+    its own frame): centres (m, 3) [m] and radii (m,) [m]; the clearance of
+    the geometry from an object is about min(signed distance of the centres
+    - radii). A sphere is itself; a capsule or cylinder is spheres of its
+    radius along its axis at most s = ``spacing`` apart (its side is
+    outside them by at most r - sqrt(r^2 - s^2 / 4), 0.9 mm for r = 13.5
+    mm and s = 1 cm); a box is a grid of points on its faces
+    at most ``spacing`` apart, radius 0 (a sample: a surface point is within
+    ``spacing`` / sqrt(2) of one); a mesh is its vertices, radius 0.
+    """
     import coal
 
     g = geometry_object.geometry
@@ -157,19 +159,20 @@ def link_spheres(geometry_object, spacing: float = 0.01) -> tuple[np.ndarray, np
         n = max(2, int(math.ceil(2 * g.halfLength / spacing)) + 1)
         z = np.linspace(-g.halfLength, g.halfLength, n)
         return np.stack([np.zeros(n), np.zeros(n), z], axis=1), np.full(n, g.radius)
-    if isinstance(g, coal.Box):
-        # spheres centred on the middle plane of the smallest half side r, a
-        # grid at most d = r / 2 apart: radius sqrt(r^2 + d^2 / 2) covers the slab
+    if isinstance(g, coal.Box):  # a grid on each face, radius 0
         h = np.asarray(g.halfSide, float)
-        k = int(np.argmin(h))
-        r = float(h[k])
-        d = 0.5 * r
-        axes = [i for i in range(3) if i != k]
-        grids = [np.linspace(-(h[i] - r), h[i] - r, int(math.ceil(2 * (h[i] - r) / d)) + 1) for i in axes]
-        u, v = np.meshgrid(*grids, indexing="ij")
-        c = np.zeros((u.size, 3))
-        c[:, axes[0]], c[:, axes[1]] = u.ravel(), v.ravel()
-        return c, np.full(len(c), math.sqrt(r * r + 0.5 * d * d))
+        pts = []
+        for k in range(3):
+            i, j = [a for a in range(3) if a != k]
+            u = np.linspace(-h[i], h[i], int(math.ceil(2 * h[i] / spacing)) + 1)
+            v = np.linspace(-h[j], h[j], int(math.ceil(2 * h[j] / spacing)) + 1)
+            uu, vv = np.meshgrid(u, v, indexing="ij")
+            for sign in (-1.0, 1.0):
+                face = np.zeros((uu.size, 3))
+                face[:, i], face[:, j], face[:, k] = uu.ravel(), vv.ravel(), sign * h[k]
+                pts.append(face)
+        pts = np.vstack(pts)
+        return pts, np.zeros(len(pts))
     pts = geometry_surface_points(geometry_object, pin.SE3.Identity())
     return pts, np.zeros(len(pts))
 

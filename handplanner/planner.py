@@ -83,6 +83,10 @@ MIN_NORMAL_SHARE = 0.2
 #: contact the search would exploit and a hand would lose.
 FRAGILE_SHIFT = 4e-3
 MAX_CONTACT_SPREAD = math.radians(15.0)
+#: The squeeze (the grasp's internal force) stays within this share of the
+#: friction coefficient at every contact (tan of the force's angle from the
+#: normal <= SQUEEZE_FRICTION * mu): the margin that execution errors use up.
+SQUEEZE_FRICTION = 0.5
 #: The pregrasp opens each finger this far back along its closing motion
 #: [rad of joint travel], or to the preshape when that is not clear.
 PREGRASP_OPENING = 0.3
@@ -209,6 +213,7 @@ class _Problem:
         self.thumb_joints = hand.fingers[k].joints if k is not None else ()
         self.thumb_links = {hand.geometry_links[i] for i in np.flatnonzero(self.geom_finger == k)} if k is not None else set()
         self.q_index = np.array([hand.joint_index(j) for j in hand.joint_names])
+        self.chords = None  # contact-first proposals: prepare_proposals()
 
     # posture vector: [d (3), roll, x offset (3), depth, aperture, abduction offsets (n_fingers),
     #                  start offsets (one per joint, hand.joint_names)]
@@ -672,7 +677,9 @@ class _Problem:
         of the 6 axis directions, every contact loaded with at least
         ``f_min`` (MIN_NORMAL_FORCE, MIN_NORMAL_SHARE), within the hand's
         ``max_finger_force`` and joint torque limits, least maximum contact
-        force. The squeeze forces: the balanced mean of the 6 solutions,
+        force. The squeeze forces: a balanced internal force (G f = 0, the
+        same force optimisation with no disturbance) within SQUEEZE_FRICTION
+        of the friction coefficient, every contact loaded with ``f_min``,
         scaled up to the hand's ``squeeze_force`` (the preload, within the
         torque and joint limits). The joint torques tau = sum_i J_i^T f_i
         (contact-point Jacobians, mimics folded in); the squeeze targets
@@ -705,8 +712,21 @@ class _Problem:
         # (measured in MuJoCo on 25 top grasps: 1 held with the forces scaled
         # to 4 N, 24 at a 15 N preload). Scaling keeps balance and cone
         # membership exactly.
-        forces = np.asarray(res.forces, float)
-        tau = np.asarray(res.torques, float)
+        # the squeeze: a balanced internal force (G f = 0) deep inside the
+        # friction cones, the least maximal force with every contact loaded
+        # and SQUEEZE_FRICTION of the friction coefficient at most. A squeeze
+        # that leans on the edge of its cones slips under the millimetre
+        # errors of execution and turns the object while the fingers close
+        # (MuJoCo, DexGraspBench's test: 30-50 deg on the first generated
+        # objects when the squeeze was the mean of the disturbance solutions,
+        # whose forces used 20-26 deg of the 27 deg cones)
+        sq = optimise_forces(c.positions, c.normals, SQUEEZE_FRICTION * np.asarray(c.mu, float), self.com,
+                             np.zeros((1, 6)), f_min=self.f_min, f_max=hand.max_finger_force, jacobians=J,
+                             tau_max=self.tau_max, joint_names=hand.joint_names)
+        if not sq.feasible:
+            return f"squeeze needs more than {SQUEEZE_FRICTION:.0%} of the friction: {sq.reason}", 0.5
+        forces = np.asarray(sq.forces, float)
+        tau = np.asarray(sq.torques, float)
         largest = float(np.max(np.linalg.norm(forces, axis=1)))
         scale = max(1.0, hand.squeeze_force / largest) if largest > 0 else 1.0
         limited = np.isfinite(self.tau_max) & (np.abs(tau) > 1e-12)
@@ -812,6 +832,7 @@ def plan(
     exact_hull: bool = False,
     strategy: str = "multistart",
     simulate: bool = False,
+    proposals: bool = True,
 ) -> PlanResult:
     """Plan up to ``n`` distinct valid grasps, ranked by QM_BF.
 
@@ -838,6 +859,10 @@ def plan(
         max_evaluations: iteration budget (candidate closings).
         exact_hull: also compute QM_BF on the exact OWS hull for the returned
             grasps ("qm_bf_hull", about 0.1 s each, after the search).
+        proposals: draw search starts from contact-first proposals
+            (:meth:`_Problem.propose`: antipodal contacts reached by
+            inverse kinematics) as well as random postures (default); False
+            gives the random-posture search alone (for comparison).
         strategy: "multistart" (default: random starts + hill climbs) or
             "anneal" (one simulated-annealing chain, GraspIt!-style), kept for
             the comparison in benchmarks/bench_planner.py.
@@ -897,7 +922,8 @@ def plan(
     problem.warm_up()
     result.warmup = time.perf_counter() - t0
     t0 = time.perf_counter()  # the time budget is for the search
-    problem.prepare_proposals(seed=int(rng.integers(2**31)))
+    if proposals:
+        problem.prepare_proposals(seed=int(rng.integers(2**31)))
     directions = np.vstack([fibonacci_sphere(64), problem.axes.T, -problem.axes.T])
 
     pool: list[Candidate] = []
@@ -948,8 +974,10 @@ def plan(
                 break
             name = names[rng.integers(len(names))]
             # which kind of start: Thompson sampling over their rewards so far
-            draws = [rng.beta(1.0 + arms[a][0], 1.0 + arms[a][1] - arms[a][0]) for a in ARMS]
-            arm = ARMS[int(np.argmax(draws))]
+            arm = "random"
+            if proposals:
+                draws = [rng.beta(1.0 + arms[a][0], 1.0 + arms[a][1] - arms[a][0]) for a in ARMS]
+                arm = ARMS[int(np.argmax(draws))]
             x = problem.propose(rng, name) if arm == "proposal" else None
             if x is None:
                 if arm == "proposal":

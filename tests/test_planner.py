@@ -14,7 +14,8 @@ from handplanner import Hand, GraspObject, InputError
 from handplanner.closing import close_fingers, finger_geometries, hand_pose
 from handplanner.grasp import Grasp
 from handplanner.objects import library_objects
-from handplanner.planner import MAX_CONTACT_SPREAD, MIN_NORMAL_FORCE, MIN_NORMAL_SHARE, MIN_QUALITY, PRECISION, plan
+from handplanner.planner import (MAX_CONTACT_SPREAD, MIN_NORMAL_FORCE, MIN_NORMAL_SHARE, MIN_QUALITY, PRECISION,
+                                 SQUEEZE_FRICTION, plan)
 
 HANDS = ("dlr_hand_ii", "allegro_right")
 
@@ -138,15 +139,16 @@ def recheck_execution(grasp: Grasp, hand: Hand, obj: GraspObject):
     c, T, mesh = grasp.contacts, grasp.transform_hand_to_object, obj.mesh
     f = np.asarray(grasp.contact_forces)
     assert f.shape == (len(c), 3)
-    # the squeeze forces are balanced, inside their friction cones, every
-    # contact loaded, none above the hand's force limit
+    # the squeeze forces are balanced, inside SQUEEZE_FRICTION of their
+    # friction cones, every contact loaded, none above the hand's force limit
     r = c.positions - obj.center_of_mass
     assert np.abs(f.sum(axis=0)).max() <= 1e-4 * max(1.0, np.abs(f).max())
     assert np.abs(np.cross(r, f).sum(axis=0)).max() <= 1e-4 * max(1.0, np.abs(f).max())
     fn = -np.einsum("ij,ij->i", f, c.normals)
     ft = np.linalg.norm(f + fn[:, None] * c.normals, axis=1)
     assert grasp.forces["min_normal_force"] == pytest.approx(max(MIN_NORMAL_FORCE, MIN_NORMAL_SHARE * hand.squeeze_force))
-    assert np.all(fn >= grasp.forces["min_normal_force"] - 1e-4) and np.all(ft <= c.mu * fn + 1e-4)
+    assert np.all(fn >= grasp.forces["min_normal_force"] - 1e-4)
+    assert np.all(ft <= SQUEEZE_FRICTION * c.mu * fn + 1e-4)
     assert np.linalg.norm(f, axis=1).max() <= hand.max_finger_force + 1e-4
     assert grasp.forces["max_force"] <= hand.max_finger_force + 1e-6
     # joint torques tau = sum_i J_i^T f_i, J_i by central differences of each

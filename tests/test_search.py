@@ -1,0 +1,184 @@
+"""The contact-first search (issue 15): antipodal chords, fingertip inverse
+kinematics, link spheres, and the planner on generated meshes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import trimesh
+
+from handplanner import GraspObject, Hand, InputError
+from handplanner.closing import geometry_surface_points, link_spheres
+from handplanner.generated import irregular
+from handplanner.planner import plan
+from handplanner.proposals import antipodal_chords
+from handplanner.reach import reach
+
+from test_planner import recheck, recheck_execution
+
+
+@pytest.fixture(scope="module")
+def dlr():
+    return Hand.load("dlr_hand_ii")
+
+
+def test_chords_of_a_box_are_its_widths_within_the_cone():
+    dims = np.array([0.04, 0.06, 0.08])
+    obj = GraspObject.from_mesh(trimesh.creation.box(extents=dims), name="box")
+    cone = math.radians(15.0)
+    ch = antipodal_chords(obj, 800, width_range=(0.0, 0.2), cone=cone, shift=0.004, tip_radius=0.01, seed=3)
+    assert len(ch) > 100 and len(ch) % 2 == 0
+    a = ch.axes
+    # antipodal: the chord within the cone of both ends' normals (inward at the start, outward at the end)
+    assert np.all(np.einsum("ij,ij->i", a, -ch.start_normals) >= math.cos(cone) - 1e-9)
+    assert np.all(np.einsum("ij,ij->i", a, ch.end_normals) >= math.cos(cone) - 1e-9)
+    # both ends on the surface, and on opposite faces: the width is the box's
+    # width across them divided by the cosine of the chord's tilt
+    assert np.abs(obj.signed_distance(np.vstack([ch.start, ch.end]))).max() < 1e-6
+    axis = np.argmax(np.abs(ch.start_normals), axis=1)
+    expected = dims[axis] / np.abs(a[np.arange(len(a)), axis])
+    assert np.allclose(ch.width, expected, atol=1e-6)
+    # the untilted rays give the widths exactly; every chord appears in both directions
+    assert np.isclose(ch.width, dims[axis], atol=1e-6).sum() >= len(ch) // 4
+    n = len(ch) // 2
+    assert np.allclose(ch.start[:n], ch.end[n:]) and np.allclose(ch.start_normals[:n], ch.end_normals[n:])
+    # the width range filters, and no chord ends within 4 mm of an edge (the spread test)
+    narrow = antipodal_chords(obj, 800, width_range=(0.0, 0.05), cone=cone, seed=3)
+    assert len(narrow) and narrow.width.max() <= 0.05
+    # (a 10 mm sphere shifted 4 mm along one of 4 tangents 90 deg apart, so
+    # at least 4 cos 45 = 2.83 mm toward an edge, turns its normal by more
+    # than 15 deg once it overhangs by 10 tan 15 = 2.68 mm)
+    lo = dims[None, :] / 2 - np.abs(np.vstack([ch.start, ch.end]))  # distance to each face plane
+    in_face = np.sort(lo, axis=1)[:, 1]  # to the nearest edge, across the touched face
+    assert in_face.min() >= 0.004 * math.cos(math.pi / 4) - 0.010 * math.tan(math.radians(15)) - 1e-6
+    edge = GraspObject.from_mesh(trimesh.creation.box(extents=dims), name="box")
+    loose = antipodal_chords(edge, 800, width_range=(0.0, 0.2), cone=cone, shift=0.004, tip_radius=0.01,
+                             max_spread=math.pi, seed=3)
+    lo = dims[None, :] / 2 - np.abs(np.vstack([loose.start, loose.end]))
+    assert np.sort(lo, axis=1)[:, 1].min() < 0.00015  # without the test, chords end at the edges
+
+
+def test_chords_of_a_ball_pass_near_its_centre():
+    R = 0.03
+    obj = GraspObject.from_mesh(trimesh.creation.icosphere(subdivisions=4, radius=R), name="ball")
+    cone = math.radians(20.0)
+    ch = antipodal_chords(obj, 500, cone=cone, tilts=3, seed=0)
+    # a chord tilted by alpha from the normal has length 2 R cos(alpha) (facets: 1 %)
+    assert np.all(ch.width <= 2 * R * 1.001) and np.all(ch.width >= 2 * R * math.cos(cone) * 0.99)
+    assert np.all(ch.cosine >= math.cos(cone) - 1e-9)
+
+
+def test_chords_refuse_bad_arguments():
+    obj = GraspObject.load("cube")
+    for kw, word in ((dict(width_range=(0.1, 0.05)), "width_range"), (dict(cone=2.0), "cone"),
+                     (dict(n_samples=0), "n_samples")):
+        with pytest.raises(InputError, match=word):
+            antipodal_chords(obj, **kw) if "n_samples" not in kw else antipodal_chords(obj, kw["n_samples"])
+
+
+def test_reach_puts_two_fingertips_on_reachable_targets(dlr):
+    rng = np.random.default_rng(1)
+    ps = dlr.preshape("precision4")
+    for trial in range(5):
+        # targets from a known configuration and pose: reachable by construction
+        q_true = ps.q_at(float(rng.uniform(0.2, 0.8)))
+        T_true = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3) * 0.05)
+        tips = dlr.fingertip_positions(q_true, T_true)
+        targets = {"thumb": tips[0], "middle": tips[2]}
+        # start 2 cm and ~10 deg away, in the preshape's start configuration
+        T0 = pin.SE3(pin.exp3(rng.normal(size=3) * 0.1), rng.normal(size=3) * 0.01) * T_true
+        free = [j for f in dlr.fingers if f.name in targets for j in f.joints]
+        sol = reach(dlr, targets, ps.q_at(0.5), T0, free)
+        got = dlr.fingertip_positions(sol.q, sol.transform_hand_to_object)  # an independent FK
+        assert sol.residual <= 2e-4
+        assert np.linalg.norm(got[0] - tips[0]) <= 2e-4 and np.linalg.norm(got[2] - tips[2]) <= 2e-4
+        assert np.all(sol.q >= dlr.lower_q - 1e-12) and np.all(sol.q <= dlr.upper_q + 1e-12)
+        # joints it was not given stay
+        fixed = [dlr.joint_index(j) for j in dlr.joint_names if j not in free]
+        assert np.allclose(sol.q[fixed], ps.q_at(0.5)[fixed])
+
+
+def test_reach_aims_the_last_link_without_leaving_the_target(dlr):
+    ps = dlr.preshape("precision4")
+    q0 = ps.q_at(0.5)
+    T0 = pin.SE3.Identity()
+    tips = dlr.fingertip_positions(q0)
+    target = {"thumb": tips[0] + np.array([0.0, 0.0, 0.01]), "index": tips[1]}
+    free = [j for f in dlr.fingers if f.name in target for j in f.joints]
+
+    def direction(q, T):
+        fid = dlr.model.getFrameId(dlr.fingers[0].tip_frame)
+        tip = dlr.fingertip_positions(q, T)[0]
+        joint = T.act(dlr.data.oMi[dlr.model.frames[fid].parentJoint].translation)
+        return (tip - joint) / np.linalg.norm(tip - joint)
+
+    plain = reach(dlr, target, q0, T0, free)
+    u0 = direction(plain.q, plain.transform_hand_to_object)
+    side = np.cross(u0, [0.0, 0.0, 1.0])
+    aim = pin.exp3(math.radians(30.0) * side / np.linalg.norm(side)) @ u0  # 30 deg off
+    aimed = reach(dlr, target, q0, T0, free, aims={"thumb": aim})
+    assert aimed.residual <= 2e-4  # the targets come first
+    u1 = direction(aimed.q, aimed.transform_hand_to_object)
+    before, after = (math.degrees(math.acos(min(1.0, float(u @ aim)))) for u in (u0, u1))
+    assert after < 0.5 * before, (before, after)
+    with pytest.raises(InputError, match="no target"):
+        reach(dlr, target, q0, T0, free, aims={"ring": aim})
+    with pytest.raises(InputError, match="not fingers"):
+        reach(dlr, {"pinky": tips[0]}, q0, T0, free)
+
+
+def test_link_spheres_cover_every_link(dlr):
+    import coal
+
+    for go in dlr.collision_model.geometryObjects:
+        centres, radii = link_spheres(go, spacing=0.01)
+        pts = geometry_surface_points(go, pin.SE3.Identity(), 400)
+        d = np.linalg.norm(pts[:, None, :] - centres[None], axis=2) - radii[None]
+        if isinstance(go.geometry, coal.Box):
+            # a sample of the faces: every surface point within spacing / sqrt(2) of one
+            assert np.all(np.abs(np.abs(centres) - go.geometry.halfSide).min(axis=1) < 1e-12)
+            assert d.min(axis=1).max() <= 0.01 / math.sqrt(2) + 1e-9, go.name
+        else:
+            # spheres of the link's own radius, s apart: a surface point (a
+            # cylinder's side) is outside them by at most r - sqrt(r^2 - s^2 / 4)
+            r = go.geometry.radius
+            assert np.allclose(radii, r)
+            s = np.max(np.diff(centres[:, 2])) if len(centres) > 1 else 0.0
+            assert s <= 0.01 + 1e-12
+            assert d.min(axis=1).max() <= r - math.sqrt(r * r - s * s / 4) + 1e-9, go.name
+
+
+@pytest.mark.parametrize("seed", [5001, 5002, 5003])
+def test_generated_objects_get_valid_grasps_within_60_candidates(dlr, seed):
+    """Objects of seeds the search was not developed on (the benchmark's are
+    0-49 and 1000-1049): a valid grasp within 60 candidates, passing the
+    independent checks."""
+    obj = irregular(seed)
+    res = plan(obj, dlr, n=3, time_budget=1e9, seed=0, max_evaluations=60)
+    assert res, res.message
+    assert res.first_valid is not None and res.first_valid <= 60
+    assert res.first_valid <= min(g.stats["evaluation"] for g in res)
+    assert res.valid + sum(res.reasons.values()) == res.evaluated == 60
+    assert res.starts["proposal"][0] > 0 and res.starts["proposal"][1] + res.starts["random"][1] <= res.valid
+    for g in res:
+        recheck(g, dlr, obj)
+        recheck_execution(g, dlr, obj)
+
+
+def test_proposals_find_what_random_postures_miss(dlr):
+    """Within 40 candidates, on 4 generated objects: the contact-first search
+    finds valid grasps on more objects, and more of them, than the
+    random-posture search alone (plan(proposals=False))."""
+    found = {True: [0, 0], False: [0, 0]}
+    for seed in (5004, 5005, 5006, 5007):
+        obj = irregular(seed)
+        for proposals in (True, False):
+            res = plan(obj, dlr, n=1, time_budget=1e9, seed=0, max_evaluations=40, proposals=proposals)
+            found[proposals][0] += int(res.valid > 0)
+            found[proposals][1] += res.valid
+            if not proposals:
+                assert res.starts["proposal"] == [0, 0]
+    assert found[True][0] > found[False][0] and found[True][1] > 3 * found[False][1]
