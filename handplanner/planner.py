@@ -401,7 +401,10 @@ class _Problem:
         w = float(np.linalg.norm(c2 - c1))
         dist = np.linalg.norm(tips[:, k] - tips[:, th], axis=1)
         m = int(np.argmin(dist))  # the fingers meet (or pass) there
-        s = m if w <= dist[m] else int(np.flatnonzero(dist[:m + 1] >= w)[-1])
+        wide = np.flatnonzero(dist[:m + 1] >= w)
+        if len(wide) == 0:  # wider than this partner opens
+            return None
+        s = m if w <= dist[m] else int(wide[-1])
         o_h = tips[s, k] - tips[s, th]
         if np.linalg.norm(o_h) < 1e-9 or w < 1e-9:
             return None
