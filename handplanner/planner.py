@@ -153,7 +153,7 @@ class PlanResult(list):
         elapsed: search time [s] (the time budget's clock).
         time_to_first: time to the first valid grasp [s], or None.
         warmup: time spent before the clock started [s]: preparing the
-            search (the object's OWS, the distance structures) and one run
+            search (the object's OWS, the distance structures, the antipodal chords) and one run
             of every compiled kernel (numba compiles them on their first use
             in a process, one to two minutes on a fresh installation; then
             milliseconds).
@@ -249,8 +249,9 @@ class _Problem:
         """The object's antipodal chords (:func:`handplanner.proposals.antipodal_chords`)
         and, per preshape, the tables that turn a chord into a hand pose:
         the thumb's and every finger's tip along the closing motion, and
-        sample points on every link that must stay off the object (all but
-        the fingertips and the links carrying them) at each step."""
+        the spheres (:func:`handplanner.closing.link_spheres`) of every
+        link that must stay off the object (all but the fingertips and the
+        links carrying them) at each step."""
         hand = self.hand
         self.thumb_index = next((k for k, f in enumerate(hand.fingers) if f.name == hand.thumb), None)
         self.chords = None
@@ -923,10 +924,10 @@ def plan(
         return result
     problem = _Problem(obj, hand, mu, preshapes, measure)
     problem.warm_up()
+    if proposals:  # the object's chords (and the kernels they compile): preparation, like the OWS
+        problem.prepare_proposals(seed=int(rng.integers(2**31)))
     result.warmup = time.perf_counter() - t0
     t0 = time.perf_counter()  # the time budget is for the search
-    if proposals:
-        problem.prepare_proposals(seed=int(rng.integers(2**31)))
     directions = np.vstack([fibonacci_sphere(64), problem.axes.T, -problem.axes.T])
 
     pool: list[Candidate] = []

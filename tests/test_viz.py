@@ -84,7 +84,7 @@ def grasps(mug):
     # an evaluation budget, not a time budget: the same grasps on every machine
     # (the mug: the champagne glass's grasps within 400 candidates sat on its
     # rims, fragile contacts the planner now refuses)
-    gs = plan(mug, "dlr_hand_ii", n=2, time_budget=120.0, seed=0, max_evaluations=400)
+    gs = plan(mug, "dlr_hand_ii", n=2, time_budget=120.0, seed=0, max_evaluations=150)
     assert gs, gs.message
     return gs
 
