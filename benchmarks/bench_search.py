@@ -78,7 +78,7 @@ def run_time(hand, obj, seconds: float, top: int) -> dict:
     return out
 
 
-def tables(rows: list[dict], args_like: dict) -> None:
+def tables(rows: list[dict]) -> None:
     sets = list(dict.fromkeys(r["set"] for r in rows))
     cand = [r for r in rows if "candidates" in r]
     if cand:
@@ -169,7 +169,7 @@ def main() -> None:
         for f in args.from_json:
             with open(f) as fh:
                 rows += json.load(fh)
-        tables(rows, {})
+        tables(rows)
         return
     hand = Hand.load(args.hand)
     rows = []
@@ -188,7 +188,7 @@ def main() -> None:
         if args.json:
             with open(args.json, "w") as fh:
                 json.dump(rows, fh, indent=1, default=str)
-    tables(rows, {})
+    tables(rows)
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ from .grasp import Grasp
 from .hand import Hand, Preshape
 from .ows import ObjectWrenchSpace, fibonacci_sphere
 from .proposals import antipodal_chords
-from .reach import reach
+from .reach import last_link_direction, reach
 from .quality import epsilon_l1, inscribed_ball, qm_bf
 
 #: Two grasps are distinct when their palms are this far apart [m] ...
@@ -209,7 +209,7 @@ class _Problem:
         self.tau_max = np.array([hand.torque_limits[j] for j in hand.joint_names])
         self.f_min = max(MIN_NORMAL_FORCE, MIN_NORMAL_SHARE * hand.squeeze_force)
         # the thumb's joints, and the links with geometry it carries (its link contacts' labels)
-        k = next((k for k, f in enumerate(hand.fingers) if f.name == hand.thumb), None)
+        k = self.thumb_index = next((k for k, f in enumerate(hand.fingers) if f.name == hand.thumb), None)
         self.thumb_joints = hand.fingers[k].joints if k is not None else ()
         self.thumb_links = {hand.geometry_links[i] for i in np.flatnonzero(self.geom_finger == k)} if k is not None else set()
         self.q_index = np.array([hand.joint_index(j) for j in hand.joint_names])
@@ -253,7 +253,6 @@ class _Problem:
         link that must stay off the object (all but the fingertips and the
         links carrying them) at each step."""
         hand = self.hand
-        self.thumb_index = next((k for k, f in enumerate(hand.fingers) if f.name == hand.thumb), None)
         self.chords = None
         if self.thumb_index is None:
             return
@@ -320,7 +319,7 @@ class _Problem:
            every other tip within PROPOSAL_REACH of the surface) force
            closure. The fingers start up to PROPOSAL_OPENING of joint
            travel short of it and close onto the object as any candidate
-           does (contacts are where the closing finds them).           the closing finds them)."""
+           does (contacts are where the closing finds them)."""
         chords = self.chords
         if chords is None or name not in self.tables or len(chords) == 0:
             return None
@@ -361,13 +360,17 @@ class _Problem:
                 for a_j, b_j in zip(kj, mj):
                     ia, ib = hand.joint_index(a_j), hand.joint_index(b_j)
                     q[ib] = min(max(q0[ib] + q[ia] - q0[ia], hand.lower_q[ib]), hand.upper_q[ib])
+            if hand.self_collision(q):
+                continue
+            if self._clearance(q, sol.transform_hand_to_object) <= PRECISION_CLEARANCE:
+                continue  # a link (not a fingertip) on the object already
             # the contacts this configuration predicts: thumb and partner at
             # their targets, every other closing fingertip within
             # PROPOSAL_REACH of the surface at its closest point; they must be
             # force closure
-            tips = hand.fingertip_positions(q, sol.transform_hand_to_object)
+            reached = hand.fingertip_positions(q, sol.transform_hand_to_object)
             others = [m for m in partners if m != k]
-            cl, cn, sd = self.obj.closest_points(tips[others]) if others else (np.zeros((0, 3)),) * 3
+            cl, cn, sd = self.obj.closest_points(reached[others]) if others else (np.zeros((0, 3)),) * 3
             near = [j for j in range(len(others)) if sd[j] - fingers[others[j]].tip_radius < PROPOSAL_REACH]
             pts = np.vstack([c["points"][:2], cl[near]])
             nrm = np.vstack([c["normals"][:2], cn[near]])
@@ -376,10 +379,6 @@ class _Problem:
             predicted = qm_bf(Contacts(pts, nrm, self.mu), self.ows, tol=1e-2)
             if not predicted.force_closure or predicted.lower < MIN_QUALITY:
                 continue
-            if hand.self_collision(q):
-                continue
-            if self._clearance(q, sol.transform_hand_to_object) <= PRECISION_CLEARANCE:
-                continue  # a link (not a fingertip) on the object already
             x = self._posture_of(name, sol.transform_hand_to_object, q)
             if hand.self_collision(self.preshape_for(name, x).q()):
                 continue
@@ -438,12 +437,7 @@ class _Problem:
         surface of outward ``normal`` in front of its sphere's equator: its
         current direction turned to PROPOSAL_AIM from -normal (a link
         parallel to the surface grazes it with its side)."""
-        hand = self.hand
-        f = next(f for f in hand.fingers if f.name == finger)
-        fid = hand.model.getFrameId(f.tip_frame)
-        tip = hand.fingertip_frames(q, T)[[g.name for g in hand.fingers].index(finger)].translation
-        joint = T.act(hand.data.oMi[hand.model.frames[fid].parentJoint].translation)
-        u = (tip - joint) / np.linalg.norm(tip - joint)
+        u = last_link_direction(self.hand, q, T, finger)
         inward = -np.asarray(normal, float)
         t = u - (u @ inward) * inward
         if np.linalg.norm(t) < 1e-6:
@@ -485,13 +479,11 @@ class _Problem:
             idx = [hand.joint_names.index(j) for j in f.joints if j in hand.joint_names]
             opening[idx] = min(PROPOSAL_OPENING, float(np.min(room[idx])))
         start = np.clip(qj - opening * closing, lo, hi)
-        dq = np.zeros(hand.nq)
-        dq[self.q_index] = start - ps.q()[self.q_index]
+        dq = start - ps.q()[self.q_index]  # hand.joint_names order
         dq[np.abs(dq) < 1e-12] = 0.0
         if not np.any(dq):
-            dq[self.q_index[0]] = 1e-12  # marks the posture as a proposal's
-        nf = len(hand.fingers)
-        return np.concatenate([d, [roll], offset, [0.0, aperture], np.zeros(nf), dq[self.q_index]])
+            dq[0] = 1e-12  # marks the posture as a proposal's
+        return np.concatenate([d, [roll], offset, [0.0, aperture], np.zeros(len(hand.fingers)), dq])
 
     def is_proposal(self, x: np.ndarray) -> bool:
         """Whether posture x came from :meth:`propose` (it carries start offsets)."""

@@ -63,6 +63,29 @@ MIN_AIM_ITERATIONS = 15
 MAX_STEP = 0.03
 
 
+def _last_link_axis(hand, finger: str) -> tuple[int, np.ndarray]:
+    """The tip frame of ``finger`` and its last link's axis (from the link's
+    joint toward the tip centre), in the tip frame."""
+    names = [f.name for f in hand.fingers]
+    if finger not in names:
+        raise InputError(f"reach: {finger!r} is not a finger of hand {hand.name!r} ({', '.join(names)})")
+    fid = hand.model.getFrameId(hand.fingers[names.index(finger)].tip_frame)
+    fr = hand.model.frames[fid]
+    p_f = np.asarray(fr.placement.translation, float)  # tip centre in its joint's frame
+    return fid, fr.placement.rotation.T @ (p_f / np.linalg.norm(p_f))
+
+
+def last_link_direction(hand, q: np.ndarray, transform_hand_to_object: pin.SE3, finger: str) -> np.ndarray:
+    """Unit direction (object frame) of ``finger``'s last link at q, from the
+    link's joint toward the tip centre: what ``aims`` of :func:`reach` steer."""
+    fid, _ = _last_link_axis(hand, finger)
+    model, data = hand.model, hand.data
+    pin.forwardKinematics(model, data, np.asarray(q, float))
+    tip = (transform_hand_to_object * pin.updateFramePlacement(model, data, fid)).translation
+    joint = transform_hand_to_object.act(data.oMi[model.frames[fid].parentJoint].translation)
+    return (tip - joint) / np.linalg.norm(tip - joint)
+
+
 def _stack(points: np.ndarray, J_q: np.ndarray, move_pose: bool) -> np.ndarray:
     """Rows d c / d (v, w, q) of points c moved by a left twist (v, w) of
     the hand pose and by the joints (their Jacobians J_q, (k, 3, n))."""
@@ -131,9 +154,7 @@ def reach(
     for f, u in aims.items():
         if f not in targets:
             raise InputError(f"reach: aim for {f!r}, which has no target")
-        fr = model.frames[fids[list(targets).index(f)]]
-        p_f = np.asarray(fr.placement.translation, float)  # tip centre in its joint's frame
-        axis = fr.placement.rotation.T @ (p_f / np.linalg.norm(p_f))  # joint -> tip, in the tip frame
+        _, axis = _last_link_axis(hand, f)  # joint -> tip, in the tip frame
         behind.append((list(targets).index(f), -aim_length * axis))
         aim_goal.append(np.asarray(targets[f], float) - aim_length * np.asarray(u, float) / np.linalg.norm(u))
     aim_goal = np.array(aim_goal).reshape(-1, 3)
