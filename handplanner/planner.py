@@ -104,6 +104,8 @@ PROPOSAL_TRIES = 12
 PROPOSAL_CHOICES = 3
 PROPOSAL_TOLERANCE = 2e-3
 PROPOSAL_OPENING = 0.3
+#: Shares of PROPOSAL_OPENING tried, largest first, until the start is clear.
+PROPOSAL_OPENING_SHARES = (1.0, 0.5, 0.25)
 PROPOSAL_AIM = math.radians(50.0)
 #: How far along the chord (either way, m) a finger beside the partner
 #: looks for its own contact.
@@ -112,10 +114,16 @@ PROPOSAL_REACH = 0.03
 #: (75 deg: the side of a ball or a cylinder; the predicted contacts' force
 #: closure decides whether it serves).
 PROPOSAL_NEIGHBOUR_COSINE = 0.25
+#: The other fingers' predicted contacts: their tips swept along the closing
+#: for PREDICT_TRAVEL rad of joint travel in PREDICT_STEPS steps.
+PREDICT_TRAVEL = 0.6
+PREDICT_STEPS = 6
 #: The nominal configuration's links may overlap the object by this many
 #: fingertip radii at the best roll angle (the inverse kinematics then
 #: moves them; the links' clearance is checked after it).
 PROPOSAL_OVERLAP = 1.0
+#: Sphere-object gaps below this [m] are computed exactly (see _Problem._sphere_gaps).
+SPHERE_GAP_EXACT = 0.02
 #: Kinds of search start: contact-first proposals and random postures,
 #: chosen by Thompson sampling on their success so far (the proposals'
 #: prior: PROPOSAL_PRIOR successful trials), and the first step of a hill
@@ -202,6 +210,9 @@ class _Problem:
         self.axes = np.asarray(obj.principal_axes, float)
         self.extents = np.asarray(obj.extents, float)
         self.com = np.asarray(obj.center_of_mass, float)
+        vertices = np.asarray(obj.mesh.vertices, float)
+        self._bound_centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+        self._bound_radius = float(np.max(np.linalg.norm(vertices - self._bound_centre, axis=1)))
         self.centres = {n: self._centre_table(n) for n in self.preshapes}
         self.disturbances = disturbance_wrenches(float(obj.mass), FORCE_MARGIN)
         self.disturbance = float(np.linalg.norm(self.disturbances[0, :3]))  # N, each of the 6
@@ -311,15 +322,19 @@ class _Problem:
            point contacts cannot resist a torque about the line through
            them; the closing may find a third).
         3. Reach: :func:`handplanner.reach.reach` moves the hand pose and
-           the thumb's and partner's joints until their tips are at c_1 and
-           c_2, their last links aimed into the surface (PROPOSAL_AIM); the
-           neighbours curl as the partner does. The configuration must be
-           free of self-collision, its links (but the fingertips) clear of
-           the object, and the contacts it predicts (thumb, partner, and
-           every other tip within PROPOSAL_REACH of the surface) force
-           closure. The fingers start up to PROPOSAL_OPENING of joint
-           travel short of it and close onto the object as any candidate
-           does (contacts are where the closing finds them)."""
+           the fingers' joints until the thumb's and partner's tips are at
+           c_1 and c_2 and the neighbours' at their predicted contacts, the
+           last links aimed into the surface (PROPOSAL_AIM); when that
+           fails, thumb and partner alone, the neighbours curling as the
+           partner does. The configuration must be free of self-collision,
+           its links (but the fingertips) clear of the object, and the
+           contacts it predicts force closure: thumb and partner, and every
+           other finger where its tip sphere, swept along the closing, first
+           touches (:meth:`_closing_contacts`). The fingers start up to
+           PROPOSAL_OPENING of joint travel short of it (less when the
+           opened start would touch the object) and close onto the object
+           as any candidate does (contacts are where the closing finds
+           them)."""
         chords = self.chords
         if chords is None or name not in self.tables or len(chords) == 0:
             return None
@@ -347,14 +362,27 @@ class _Problem:
             free = list(fingers[th].joints) + [j for j in fingers[k].joints if j not in self.abduction]
             aims = {fingers[th].name: self._aim(q0, T0, fingers[th].name, c["normals"][0]),
                     fingers[k].name: self._aim(q0, T0, fingers[k].name, c["normals"][1])}
-            sol = reach(hand, targets, q0, T0, free, aims=aims)
+            sol, placed = None, []
+            if c["neighbours"]:
+                # the neighbours' predicted contacts are targets too
+                more, more_free, more_aims = dict(targets), list(free), dict(aims)
+                for m, p_m, n_m in zip(c["neighbours"], c["points"][2:], c["normals"][2:]):
+                    more[fingers[m].name] = p_m + fingers[m].tip_radius * n_m
+                    more_free += [j for j in fingers[m].joints if j not in self.abduction]
+                    more_aims[fingers[m].name] = self._aim(q0, T0, fingers[m].name, n_m)
+                sol = reach(hand, more, q0, T0, more_free, aims=more_aims)
+                placed = list(c["neighbours"])
+                if sol.residual > PROPOSAL_TOLERANCE:
+                    sol, placed = None, []
+            if sol is None:
+                sol = reach(hand, targets, q0, T0, free, aims=aims)
             if sol.residual > PROPOSAL_TOLERANCE:
                 continue
             q = sol.q
-            # the neighbours curl as the partner does
+            # the neighbours not placed curl as the partner does
             kj = [j for j in fingers[k].joints if j not in self.abduction]
             for m in partners:
-                if m == k:
+                if m == k or m in placed:
                     continue
                 mj = [j for j in fingers[m].joints if j not in self.abduction]
                 for a_j, b_j in zip(kj, mj):
@@ -365,24 +393,26 @@ class _Problem:
             if self._clearance(q, sol.transform_hand_to_object) <= PRECISION_CLEARANCE:
                 continue  # a link (not a fingertip) on the object already
             # the contacts this configuration predicts: thumb and partner at
-            # their targets, every other closing fingertip within
-            # PROPOSAL_REACH of the surface at its closest point; they must be
-            # force closure
-            reached = hand.fingertip_positions(q, sol.transform_hand_to_object)
-            others = [m for m in partners if m != k]
-            cl, cn, sd = self.obj.closest_points(reached[others]) if others else (np.zeros((0, 3)),) * 3
-            near = [j for j in range(len(others)) if sd[j] - fingers[others[j]].tip_radius < PROPOSAL_REACH]
-            pts = np.vstack([c["points"][:2], cl[near]])
-            nrm = np.vstack([c["normals"][:2], cn[near]])
+            # their targets, and every other closing finger where its tip
+            # sphere, swept along the closing, first touches (_closing_contacts);
+            # they must be force closure
+            pts, nrm = self._closing_contacts(name, q, sol.transform_hand_to_object, [m for m in partners if m != k])
+            pts = np.vstack([c["points"][:2], pts])
+            nrm = np.vstack([c["normals"][:2], nrm])
             if len(pts) < 3 and len(partners) > 1:
                 continue
             predicted = qm_bf(Contacts(pts, nrm, self.mu), self.ows, tol=1e-2)
             if not predicted.force_closure or predicted.lower < MIN_QUALITY:
                 continue
-            x = self._posture_of(name, sol.transform_hand_to_object, q)
-            if hand.self_collision(self.preshape_for(name, x).q()):
-                continue
-            return x
+            # the start: the fingers open by PROPOSAL_OPENING, less where
+            # opening brings a link onto the object (a thumb inside a bowl
+            # un-curls into its wall) or into another finger
+            T = sol.transform_hand_to_object
+            for share in PROPOSAL_OPENING_SHARES:
+                x = self._posture_of(name, T, q, share * PROPOSAL_OPENING)
+                start = self.preshape_for(name, x).q()
+                if not hand.self_collision(start) and np.min(self.distance.compute(start, T, max_distance=0.005)) > 0.0:
+                    return x
         return None
 
     def _contact_set(self, rng, name, chords, ts, tips, points, partners) -> dict | None:
@@ -414,13 +444,15 @@ class _Problem:
         phi0 = rng.uniform(0.0, 2.0 * math.pi)
         rotations = [pin.exp3(phi * a) @ R0 for phi in phi0 + 2.0 * math.pi * np.arange(PROPOSAL_ROLLS) / PROPOSAL_ROLLS]
         shifts = [0.5 * (c1 + c2) - R @ mid_h for R in rotations]
-        sd = self.obj.signed_distance(np.vstack([points[s] @ R.T + p for R, p in zip(rotations, shifts)]))
-        clearance = np.min(sd.reshape(PROPOSAL_ROLLS, -1) - self._radii, axis=1)
+        gaps = self._sphere_gaps(np.vstack([points[s] @ R.T + p for R, p in zip(rotations, shifts)]),
+                                 np.tile(self._radii, PROPOSAL_ROLLS))
+        clearance = np.min(gaps.reshape(PROPOSAL_ROLLS, -1), axis=1)
         best = int(np.argmax(clearance))
         if clearance[best] <= -PROPOSAL_OVERLAP * r:  # (the inverse kinematics moves the links: checked after it)
             return None
         pose = pin.SE3(rotations[best], shifts[best])
         pts, nrm = [chords.start[i], chords.end[i]], [chords.start_normals[i], chords.end_normals[i]]
+        neighbours = []
         for m in partners:
             if m == k:
                 continue
@@ -429,8 +461,42 @@ class _Problem:
             if hit[0] and dist_m[0] < 2 * PROPOSAL_REACH and float(nh[0] @ a) > PROPOSAL_NEIGHBOUR_COSINE:
                 pts.append(h[0])
                 nrm.append(nh[0])
-        return {"points": np.array(pts), "normals": np.array(nrm), "partner": k, "c1": c1, "c2": c2,
-                "q0": self.preshapes[name].q_at(float(ts[s])), "pose": pose}
+                neighbours.append(m)
+        return {"points": np.array(pts), "normals": np.array(nrm), "partner": k, "neighbours": neighbours,
+                "c1": c1, "c2": c2, "q0": self.preshapes[name].q_at(float(ts[s])), "pose": pose}
+
+    def _closing_contacts(self, name: str, q: np.ndarray, T: pin.SE3, fingers: list[int]
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted contacts (points, outward normals; object frame) of
+        ``fingers`` closing from q at pose T: each tip sphere is swept along
+        the preshape's closing motion, PREDICT_STEPS steps up to
+        PREDICT_TRAVEL [rad] of joint travel, and its contact is the
+        surface point closest to it at the first step where it touches
+        (signed distance of the centre <= the tip radius). A finger that does
+        not touch within that travel predicts no contact. (Only the tips
+        are swept: the closing itself, with every link, decides.)"""
+        if not fingers:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        hand, ps = self.hand, self.preshapes[name]
+        direction = np.zeros(len(q))
+        for m in fingers:
+            for j in hand.fingers[m].joints:
+                if ps.closing.get(j, 0):
+                    direction[hand.joint_index(j)] = ps.closing[j]
+        steps = np.linspace(0.0, PREDICT_TRAVEL, PREDICT_STEPS + 1)
+        centres = np.array([hand.fingertip_positions(np.clip(q + t * direction, hand.lower_q, hand.upper_q), T)[fingers]
+                            for t in steps])  # (steps, fingers, 3)
+        h, nh, sd = self.obj.closest_points(centres.reshape(-1, 3))
+        radius = np.array([hand.fingers[m].tip_radius for m in fingers])
+        touch = (sd.reshape(len(steps), len(fingers)) <= radius)
+        pts, nrm = [], []
+        for f in range(len(fingers)):
+            hits = np.flatnonzero(touch[:, f])
+            if len(hits):
+                i = hits[0] * len(fingers) + f
+                pts.append(h[i])
+                nrm.append(nh[i])
+        return np.array(pts).reshape(-1, 3), np.array(nrm).reshape(-1, 3)
 
     def _aim(self, q: np.ndarray, T: pin.SE3, finger: str, normal: np.ndarray) -> np.ndarray:
         """Where finger's last link should point (object frame) to touch a
@@ -453,11 +519,26 @@ class _Problem:
         pin.updateGeometryPlacements(hand.model, hand.data, gm, self._gdata, q)
         pts = np.vstack([self._spheres[i][0] @ M.rotation.T + M.translation
                          for i, M in ((i, T * self._gdata.oMg[i]) for i in self._body)])
-        return float(np.min(self.obj.signed_distance(pts) - self._radii))
+        return float(np.min(self._sphere_gaps(pts, self._radii)))
 
-    def _posture_of(self, name: str, T: pin.SE3, q: np.ndarray) -> np.ndarray:
-        """The posture vector of hand pose T whose fingers start
-        PROPOSAL_OPENING short of configuration q along the closing motion."""
+    def _sphere_gaps(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """Gaps [m] between spheres and the object (signed distance of the
+        centre minus the radius; negative: overlap), exact where below
+        SPHERE_GAP_EXACT; elsewhere a lower bound of the gap, |c - o| - R - r
+        with the object's bounding sphere (o, R), itself at least
+        SPHERE_GAP_EXACT (no threshold below that changes). Most of a hand's
+        link spheres are far from a small object: the bound spares their
+        mesh queries."""
+        centres = np.asarray(centres, float)
+        gaps = np.linalg.norm(centres - self._bound_centre, axis=1) - self._bound_radius - radii
+        near = np.flatnonzero(gaps < SPHERE_GAP_EXACT)
+        if len(near):
+            gaps[near] = self.obj.signed_distance(centres[near]) - radii[near]
+        return gaps
+
+    def _posture_of(self, name: str, T: pin.SE3, q: np.ndarray, opening: float = PROPOSAL_OPENING) -> np.ndarray:
+        """The posture vector of hand pose T whose fingers start ``opening``
+        [rad] of joint travel short of configuration q along the closing motion."""
         hand, ps = self.hand, self.preshapes[name]
         d = T.rotation @ (self.hand.approach / np.linalg.norm(self.hand.approach))
         R0 = hand_pose(d, 0.0, np.zeros(3), self.hand.approach).rotation
@@ -470,15 +551,15 @@ class _Problem:
         qj = q[self.q_index]
         lo, hi = hand.lower_q[self.q_index], hand.upper_q[self.q_index]
         # each finger opens by the same travel on all its closing joints (the
-        # most its joint limits allow, up to PROPOSAL_OPENING), so that closing
+        # most its joint limits allow, up to `opening`), so that closing
         # brings it back to q exactly: a joint clipped at its limit would
         # arrive early and carry the finger past its contact
         room = np.where(closing > 0, qj - lo, np.where(closing < 0, hi - qj, np.inf))
-        opening = np.full(len(qj), PROPOSAL_OPENING)
+        travel = np.full(len(qj), float(opening))
         for f in hand.fingers:
             idx = [hand.joint_names.index(j) for j in f.joints if j in hand.joint_names]
-            opening[idx] = min(PROPOSAL_OPENING, float(np.min(room[idx])))
-        start = np.clip(qj - opening * closing, lo, hi)
+            travel[idx] = min(float(opening), float(np.min(room[idx])))
+        start = np.clip(qj - travel * closing, lo, hi)
         dq = start - ps.q()[self.q_index]  # hand.joint_names order
         dq[np.abs(dq) < 1e-12] = 0.0
         if not np.any(dq):
@@ -803,6 +884,12 @@ def _anneal(problem, names, rng, directions, record, out_of_time, progress, dist
                       "elapsed": time.perf_counter() - t0})
 
 
+def _reward(c: Candidate) -> float:
+    """A candidate's worth to the search's bandits: 1 valid, 1/2 force
+    closure that failed a later check (fragile, squeeze, forces), else 0."""
+    return 1.0 if c.valid else (0.5 if c.score >= -2.0 else 0.0)
+
+
 def _distinct(g: Grasp, others: list[Grasp]) -> bool:
     for o in others:
         dt = np.linalg.norm(g.transform_hand_to_object.translation - o.transform_hand_to_object.translation)
@@ -844,7 +931,7 @@ def plan(
             ball, raw units) or "epsilon_l1" (GraspIt!'s); every grasp
             carries all of them.
         mu: contact friction; default the object's (its metadata) else the hand's.
-        preshapes: names to search; default every precision preshape of the hand.
+        preshapes: names to search; default DEFAULT_PRESHAPES ("precision4").
         progress: called after every batch with a dict (evaluated, valid, best, elapsed).
         simulate: re-rank in physics: the best ``SIMULATE_POOL * n``
             distinct grasps are replayed in MuJoCo
@@ -955,6 +1042,7 @@ def plan(
         return chosen
 
     names = list(preshapes)
+
     if strategy == "anneal":
         _anneal(problem, names, rng, directions, record, out_of_time, progress, lambda: len(select()), t0)
     starts_per_round = 24
@@ -982,7 +1070,7 @@ def plan(
                 x = problem.random_posture(rng, directions, name)
             c = problem.evaluate(name, x)
             record(c)
-            arms[arm][0] += 1.0 if c.valid else (0.5 if c.score >= -2.0 else 0.0)
+            arms[arm][0] += _reward(c)
             arms[arm][1] += 1
             result.starts[arm][0] += 1
             result.starts[arm][1] += int(c.valid)
@@ -990,8 +1078,11 @@ def plan(
         pool.extend(batch)
         pool.sort(key=lambda c: -c.score)
         pool = pool[:12]
-        # local phase: hill climb from the best starts with shrinking steps
-        for c in list(pool[:4]):
+        # local phase: hill climb from the best starts with shrinking steps;
+        # each start is climbed once (a climbed one climbed again stays in
+        # its basin: more valid grasps, none of them distinct)
+        climb, pool = pool[:4], pool[4:]
+        for c in climb:
             # a proposal's posture is refined from a smaller step: it is near its contacts already
             step = PROPOSAL_STEP if problem.is_proposal(c.x) else 1.0
             current = c
@@ -1002,9 +1093,6 @@ def plan(
                     current = trial
                 else:
                     step *= 0.7
-            pool.append(current)
-        pool.sort(key=lambda c: -c.score)
-        pool = pool[:12]
         if progress is not None:
             progress(
                 {

@@ -19,7 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import InputError
+from .errors import HandplannerError, InputError
 
 #: Axis labels of the six wrench coordinates.
 LABELS = ("$f_x$ [N]", "$f_y$ [N]", "$f_z$ [N]", "$\\tau_x$ [N m]", "$\\tau_y$ [N m]", "$\\tau_z$ [N m]")
@@ -118,65 +118,94 @@ def ows_projections(ows, out=None, planes: Sequence = DEFAULT_PLANES, title: str
 
 
 # ------------------------------------------------------------------ GWS slice
-def slice_radii(contacts, reference, directions_2d: np.ndarray, plane=(0, 1), model: str = "minkowski",
-                tol: float = 1e-10, whitening: np.ndarray | None = None) -> np.ndarray:
+def slice_radii(contacts, reference, directions_2d: np.ndarray, plane=(0, 1), model: str = "minkowski"
+                ) -> np.ndarray:
     """Radial function of the GWS slice in the plane spanned by e_i, e_j.
 
     For an in-plane unit direction d (6D), the slice's boundary is at
-    r(d) = max{t : t d in GWS} = min{h(u) : u . d = 1} (the GWS is convex and
-    contains the origin; h is its support function), a convex problem on the
-    hyperplane u . d = 1, solved by BFGS with the exact gradient (the support
-    point), in coordinates whitened by ``whitening`` (e.g. the OWS's
-    ``inverse_map``; default: torques scaled by the contacts' spread) and
-    warm-started from the neighbouring directions in two sweeps around the
-    circle. Every candidate u gives an upper bound h(u) >= r(d); the least
-    one is returned (0 where the origin is on the boundary).
+    r(d) = max{t : t d in GWS}, a second-order cone program solved exactly
+    (Clarabel, to ~1e-9): with G_i f_i = (f_i, (c_i - r) x f_i),
+
+        max t  s.t.  sum_i G_i f_i = t d,  |f_{i,t}| <= mu f_{i,n},
+                     |f_i| <= 1 ("minkowski", eq. 3)  or
+                     |f_i| <= s_i, sum_i s_i <= 1 ("l1").
+
+    (0 where the origin is on the boundary). Exact where the former
+    BFGS descent on min{h(u) : u . d = 1} (the support function is not
+    smooth) stopped up to 1 % outside the GWS.
     """
-    from scipy.optimize import minimize
+    import clarabel
+    import scipy.sparse as sp
 
-    from .wrench import support
+    from .closing import tangent_basis
+    from .wrench import MODELS
 
+    if model not in MODELS:
+        raise InputError(f"slice_radii: model must be one of {MODELS}, got {model!r}")
     i, j = _plane(plane)
     D = np.asarray(directions_2d, dtype=float).reshape(-1, 2)
     ref = np.asarray(reference, dtype=float)
-    if whitening is None:
-        spread = float(np.max(np.linalg.norm(contacts.positions - ref, axis=1))) or 1.0
-        whitening = np.diag([1.0, 1.0, 1.0, 1.0 / spread, 1.0 / spread, 1.0 / spread])
-    W = np.asarray(whitening, dtype=float)
-    m = len(D)
-    best = np.full(m, np.inf)
-    best_u = [None] * m
-    dirs = []
-    for d2 in D:
+    c = np.asarray(contacts.positions, float) - ref
+    a = -np.asarray(contacts.normals, float)
+    e1, e2 = tangent_basis(a)
+    mu = float(contacts.mu)
+    n = len(c)
+    l1 = model == "l1"
+    # unknowns x = [f_1 .. f_n (3 each), s_1 .. s_n (l1 only), t]
+    nx = 3 * n + (n if l1 else 0) + 1
+    it = nx - 1
+    rows, b, cones = [], [], []
+    G = np.zeros((6, nx))
+    for k in range(n):
+        G[:3, 3 * k:3 * k + 3] = np.eye(3)
+        cx = np.array([[0.0, -c[k, 2], c[k, 1]], [c[k, 2], 0.0, -c[k, 0]], [-c[k, 1], c[k, 0], 0.0]])
+        G[3:, 3 * k:3 * k + 3] = cx
+    eq_rows = G  # G f - t d = 0: the t column is filled per direction
+    for k in range(n):
+        # friction cone: (mu a.f, e1.f, e2.f) in SOC  <=>  s = -A x with A = -[mu a; e1; e2]
+        A = np.zeros((3, nx))
+        A[0, 3 * k:3 * k + 3] = -mu * a[k]
+        A[1, 3 * k:3 * k + 3] = -e1[k]
+        A[2, 3 * k:3 * k + 3] = -e2[k]
+        rows.append(A)
+        b.append(np.zeros(3))
+        cones.append(clarabel.SecondOrderConeT(3))
+        # magnitude: (1, f) or (s_k, f) in SOC
+        A = np.zeros((4, nx))
+        A[1:, 3 * k:3 * k + 3] = -np.eye(3)
+        bk = np.zeros(4)
+        if l1:
+            A[0, 3 * n + k] = -1.0
+        else:
+            bk[0] = 1.0
+        rows.append(A)
+        b.append(bk)
+        cones.append(clarabel.SecondOrderConeT(4))
+    extra, extra_b = [], []
+    if l1:  # sum s <= 1
+        A = np.zeros((1, nx))
+        A[0, 3 * n:4 * n] = 1.0
+        extra, extra_b = [A], [np.ones(1)]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    out = np.zeros(len(D))
+    for m, d2 in enumerate(D):
         d = np.zeros(6)
         d[i], d[j] = d2
-        d = W @ (d / np.linalg.norm(d))
-        dirs.append((d / np.linalg.norm(d), np.linalg.norm(d)))
-
-    def solve(k: int, start: np.ndarray | None) -> None:
-        d, scale = dirs[k]
-        P = np.eye(6) - np.outer(d, d)
-
-        def f(y):
-            u = d + P @ y
-            val, pt = support(contacts, u, ref, model=model, linear_map=W)
-            return float(val), P @ pt
-
-        y0 = np.zeros(6) if start is None else P @ start
-        res = minimize(f, y0, jac=True, method="BFGS", options={"gtol": tol, "maxiter": 400})
-        u = d + P @ res.x
-        if res.fun < best[k]:
-            best[k] = float(res.fun)
-            best_u[k] = u
-    for k in range(m):
-        solve(k, None)
-    for order in (range(m), range(m - 1, -1, -1)):
-        prev = None
-        for k in order:
-            if prev is not None and best_u[prev] is not None:
-                solve(k, best_u[prev])
-            prev = k
-    return np.array([max(b, 0.0) / dirs[k][1] for k, b in enumerate(best)])
+        d /= np.linalg.norm(d)
+        E = eq_rows.copy()
+        E[:, it] = -d
+        A = np.vstack([E] + extra + rows)
+        bb = np.concatenate([np.zeros(6)] + extra_b + b)
+        cone_list = [clarabel.ZeroConeT(6)] + ([clarabel.NonnegativeConeT(1)] if l1 else []) + cones
+        q = np.zeros(nx)
+        q[it] = -1.0
+        solver = clarabel.DefaultSolver(sp.csc_matrix((nx, nx)), q, sp.csc_matrix(A), bb, cone_list, settings)
+        sol = solver.solve()
+        if str(sol.status) not in ("Solved", "AlmostSolved"):
+            raise HandplannerError(f"slice_radii: the cone program for direction {d2} ended {sol.status}")
+        out[m] = max(float(sol.x[it]), 0.0)
+    return out
 
 
 def _ellipsoid_slice_radii(ows, k: float, plane, directions_2d) -> np.ndarray:
@@ -219,7 +248,7 @@ def gws_slice(contacts, ows, plane=(0, 1), out=None, n: int = 120, k: float | No
     ref = np.asarray(ows.reference, dtype=float)
     t = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
     D = np.stack([np.cos(t), np.sin(t)], axis=1)
-    r_gws = slice_radii(contacts, ref, D, plane=(i, j), model=model, whitening=ows.inverse_map)
+    r_gws = slice_radii(contacts, ref, D, plane=(i, j), model=model)
     r_tws = _ellipsoid_slice_radii(ows, max(k, 0.0), (i, j), D) if k > 0 else np.zeros(n)
     # projection: vertices of the support-line polygon, the support points' projections
     U = np.zeros((n, 6))

@@ -11,7 +11,8 @@ around each contact is smooth on the scale of a pose error.
 is placed: surface points p_1 (area-weighted, outward normal n_1), rays from
 p_1 into the object along -n_1 tilted within the friction cone, the ray's
 exit p_2 with normal n_2 (the local thickness, so on a non-convex object the
-chord spans one part: a knob, a handle, a body), kept when
+chord spans one part: a knob, a handle, a body; and past a thin wall the
+next exit, across the cavity: a bowl's or a glass's far side), kept when
 
 - the chord is antipodal: angle(a, -n_1) <= ``cone`` and angle(a, n_2) <=
   ``cone`` for the axis a = (p_2 - p_1) / |p_2 - p_1|;
@@ -77,6 +78,7 @@ def antipodal_chords(
     shift: float = 0.004,
     max_spread: float = math.radians(15.0),
     tilts: int = 2,
+    layers: int = 2,
     seed: int | np.random.Generator = 0,
 ) -> Chords:
     """Antipodal, hand-sized, smooth chords of ``obj`` (see the module).
@@ -94,6 +96,9 @@ def antipodal_chords(
             normal change [rad].
         tilts: rays per surface point: the first along -n_1, the others
             tilted by a random angle within ``cone``.
+        layers: exits per ray: 1 takes the first (the local thickness);
+            2 also the exit after the ray re-enters (across a cavity: a
+            bowl's or a glass's far wall, the gap between two knobs).
         seed: seed or numpy Generator (the same seed gives the same chords).
 
     Returns:
@@ -121,13 +126,41 @@ def antipodal_chords(
     d = (np.cos(tilt)[:, None] * -N
          + np.sin(tilt)[:, None] * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2))
     eps = 1e-5
-    hit, t, q, m = obj.ray_cast(P - eps * N, d)
-    # the exit: the first surface the ray crosses from inside, facing along it
-    ok = hit & (np.einsum("ij,ij->i", m, d) > 0.0)
-    width = np.where(ok, t, np.inf)
-    ok &= (width >= lo) & (width <= hi)
+    # the exits: where the ray leaves the object (a surface crossed from
+    # inside, facing along the ray); past a thin wall (a bowl's, a glass's)
+    # the ray re-enters and leaves again, and each exit up to ``layers`` is a
+    # chord (the wall itself, then the whole vessel across)
+    start_idx, qs, ms = [], [], []
+    origin = P - eps * N
+    travelled = np.zeros(len(P))
+    alive = np.ones(len(P), dtype=bool)
+    for _ in range(int(layers)):
+        rows = np.flatnonzero(alive)
+        if not len(rows):
+            break
+        hit, t, q, m = obj.ray_cast(origin[rows], d[rows])
+        exit_ = hit & (np.einsum("ij,ij->i", np.nan_to_num(m), d[rows]) > 0.0)
+        alive[rows[~exit_]] = False
+        rows, t, q, m = rows[exit_], t[exit_], q[exit_], m[exit_]
+        travelled[rows] += t
+        start_idx.append(rows)
+        qs.append(q)
+        ms.append(m)
+        # on to the next entry: the next surface along the ray, seen from outside
+        hit, t2, q2, m2 = obj.ray_cast(q + eps * d[rows], d[rows])
+        entry = hit & (np.einsum("ij,ij->i", np.nan_to_num(m2), d[rows]) < 0.0) & (travelled[rows] + t2 <= hi)
+        alive[rows[~entry]] = False
+        rows, t2, q2 = rows[entry], t2[entry], q2[entry]
+        travelled[rows] += eps + t2 + eps
+        origin[rows] = q2 + eps * d[rows]
+    src = np.concatenate(start_idx) if start_idx else np.zeros(0, dtype=int)
+    P, N, d = P[src], N[src], d[src]
+    q = np.vstack(qs) if qs else np.zeros((0, 3))
+    m = np.vstack(ms) if ms else np.zeros((0, 3))
+    width = np.linalg.norm(q - P, axis=1)
+    ok = (width >= lo) & (width <= hi)
     c1 = np.einsum("ij,ij->i", d, -N)
-    c2 = np.where(ok, np.einsum("ij,ij->i", np.nan_to_num(m), d), -1.0)
+    c2 = np.einsum("ij,ij->i", m, d)
     ok &= (c1 >= math.cos(cone) - 1e-12) & (c2 >= math.cos(cone))
     idx = np.flatnonzero(ok)
     if len(idx):

@@ -180,9 +180,7 @@ def reach(
         J6 = [pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:, qi] for fid in fids]
         J_tip = np.array([R @ J[:3] for J in J6])
         J1 = _stack(tips, J_tip, move_pose) / scale  # scaled unknowns: rotations in units of `length`
-        P1 = _damped_pinv(J1, damping)
-        dx = P1 @ e.reshape(-1)
-        if behind:  # the aims in the targets' null space
+        if behind:
             bp, Jb = [], []
             for row, offset in behind:
                 M = data.oMf[fids[row]]
@@ -190,9 +188,27 @@ def reach(
                 bp.append(R @ (M.translation + arm) + p)
                 Jb.append(R @ (J6[row][:3] - _skew(arm) @ J6[row][3:]))
             J2 = _stack(np.array(bp), np.array(Jb), move_pose) / scale
-            N1 = np.eye(len(dx)) - P1 @ J1
-            e2 = (aim_goal - np.array(bp)).reshape(-1) - J2 @ dx
-            dx = dx + aim_weight * N1 @ (_damped_pinv(J2 @ N1, AIM_DAMPING) @ e2)
+            e2_0 = (aim_goal - np.array(bp)).reshape(-1)
+        # a joint at its limit that the step would push further is held
+        # (its column dropped) and the step solved again: else the aims,
+        # blind to the limits, push it there every step, the clipping undoes
+        # the targets' share of the step and the tips never arrive
+        held = np.zeros(len(qi), dtype=bool)
+        for _ in range(3):
+            cols = np.concatenate([np.ones(n_pose, bool), ~held])
+            A1 = J1 * cols
+            P1 = _damped_pinv(A1, damping)
+            dx = P1 @ e.reshape(-1)
+            if behind:  # the aims in the targets' null space
+                A2 = J2 * cols
+                N1 = (np.eye(len(dx)) - P1 @ A1) * cols
+                e2 = e2_0 - A2 @ dx
+                dx = dx + aim_weight * N1 @ (_damped_pinv(A2 @ N1, AIM_DAMPING) @ e2)
+            step = dx[n_pose:] / scale[n_pose:]
+            push = ~held & (((q[qi] <= lo + 1e-9) & (step < 0)) | ((q[qi] >= hi - 1e-9) & (step > 0)))
+            if not push.any():
+                break
+            held |= push
         size = float(np.linalg.norm(dx))
         if size > MAX_STEP:  # a trust region: linearisation holds over a few cm
             dx *= MAX_STEP / size

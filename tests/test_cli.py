@@ -32,3 +32,19 @@ def test_help_explains_every_subcommand(capsys):
     out = capsys.readouterr().out
     for name in ("fig4", "ows", "objects", "hands"):
         assert name in out
+
+
+def test_plan_verbose_accounts_for_every_candidate(capsys):
+    """plan --verbose: the candidates are the valid ones plus every rejection
+    counted by reason, and the starts are split by kind."""
+    import re
+
+    assert main(["plan", "cube", "-n", "1", "--time", "2", "--verbose"]) == 0
+    out = capsys.readouterr().out
+    m = re.search(r"search: (\d+) candidates, (\d+) valid", out)
+    assert m, out
+    evaluated, valid = int(m.group(1)), int(m.group(2))
+    rejected = [int(v) for v in re.findall(r"^\s+(\d+)\s+[\d.]+ %\s+\S", out, flags=re.M)]
+    assert evaluated > 0 and valid + sum(rejected) == evaluated
+    starts = {k: int(v) for k, v in re.findall(r"(proposal|random) starts: (\d+)", out)}
+    assert set(starts) == {"proposal", "random"} and 0 < sum(starts.values()) <= evaluated

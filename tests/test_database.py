@@ -22,8 +22,8 @@ from handplanner.objects import objects_dir
 from handplanner.planner import plan
 
 OBJECTS = [str(objects_dir() / f"{n}.stl") for n in ("cylinder", "sphere", "bar")]
-BUDGET = dict(grasps=2, time_budget=120.0, seed=0, evaluations=200)
-CLI_BUDGET = ["--grasps", "2", "--time", "120", "--seed", "0", "--evaluations", "200"]
+BUDGET = dict(grasps=2, time_budget=120.0, seed=0, evaluations=80)
+CLI_BUDGET = ["--grasps", "2", "--time", "120", "--seed", "0", "--evaluations", "80"]
 
 
 def _broken(tmp_path):
@@ -66,7 +66,7 @@ def test_build_stores_what_plan_returns(reference):
     hand = Hand.load("dlr_hand_ii")
     for path in OBJECTS:
         sha = hashlib.sha256(open(path, "rb").read()).hexdigest()
-        expected = plan(path, hand, n=2, time_budget=120.0, seed=object_seed(0, sha), max_evaluations=200)
+        expected = plan(path, hand, n=2, time_budget=120.0, seed=object_seed(0, sha), max_evaluations=BUDGET["evaluations"])
         rows = con.execute(
             "SELECT g.rank, g.qm_bf, g.pose, g.joint_values, g.qualities, g.execution FROM grasps g JOIN objects o "
             "ON o.id = g.object_id WHERE o.path = ? AND o.sha256 = ? ORDER BY g.rank", (path, sha)).fetchall()
@@ -90,7 +90,7 @@ def test_build_stores_what_plan_returns(reference):
     # run parameters and the hand description hash
     (params, seed), = con.execute("SELECT parameters, seed FROM runs").fetchall()
     params = json.loads(params)
-    assert seed == 0 and params["grasps"] == 2 and params["evaluations"] == 200
+    assert seed == 0 and params["grasps"] == 2 and params["evaluations"] == BUDGET["evaluations"]
     assert params["hand"] == {"name": "dlr_hand_ii", "description": str(hand.description_path),
                               "sha256": params["hand"]["sha256"]}
     (hsha,), = con.execute("SELECT description_sha256 FROM hands").fetchall()

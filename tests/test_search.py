@@ -71,6 +71,35 @@ def test_chords_of_a_ball_pass_near_its_centre():
     assert np.all(ch.cosine >= math.cos(cone) - 1e-9)
 
 
+def test_chords_cross_a_thin_wall_to_the_far_side():
+    """A tube (outer radius R, wall w): the first exit of a radial ray is the
+    wall's inner face (width w); past the cavity the ray leaves the far wall,
+    a chord of width 2 R across the whole tube, which ``layers=1`` never
+    gives."""
+    R, w, h = 0.03, 0.003, 0.1
+    outer = trimesh.creation.cylinder(radius=R, height=h, sections=96)
+    inner = trimesh.creation.cylinder(radius=R - w, height=h + 0.01, sections=96)
+    obj = GraspObject.from_mesh(outer.difference(inner), name="tube")
+    cone = math.radians(10.0)
+    kw = dict(width_range=(0.001, 0.1), cone=cone, tilts=1, seed=2)
+    one = antipodal_chords(obj, 1500, layers=1, **kw)
+    two = antipodal_chords(obj, 1500, layers=2, **kw)
+    across = lambda ch: np.abs(ch.width - 2 * R) < 0.002
+    assert len(one) and not across(one).any()
+    assert np.allclose(one.width[np.abs(one.start_normals[:, 2]) < 0.5], w, atol=3e-4)  # the wall, radially
+    assert across(two).sum() >= 50
+    # the across chords join outer faces on opposite sides: antipodal, through the axis
+    a = two.axes[across(two)]
+    assert np.all(np.einsum("ij,ij->i", a, -two.start_normals[across(two)]) >= math.cos(cone) - 1e-9)
+    assert np.all(np.einsum("ij,ij->i", a, two.end_normals[across(two)]) >= math.cos(cone) - 1e-9)
+    mid = 0.5 * (two.start + two.end)[across(two)]
+    assert np.abs(np.linalg.norm(two.start[across(two)][:, :2], axis=1) - R).max() < 1e-3
+    assert np.linalg.norm(mid[:, :2], axis=1).max() < 0.003
+    # the wall chords are still there, and every chord's ends are on the surface
+    assert np.isclose(two.width, w, atol=3e-4).sum() >= np.isclose(one.width, w, atol=3e-4).sum() // 2
+    assert np.abs(obj.signed_distance(np.vstack([two.start, two.end]))).max() < 1e-6
+
+
 def test_chords_refuse_bad_arguments():
     obj = GraspObject.load("cube")
     for kw, word in ((dict(width_range=(0.1, 0.05)), "width_range"), (dict(cone=2.0), "cone"),
@@ -130,6 +159,34 @@ def test_reach_aims_the_last_link_without_leaving_the_target(dlr):
         reach(dlr, {"pinky": tips[0]}, q0, T0, free)
 
 
+def test_reach_meets_its_targets_with_aims_at_joint_limits(dlr):
+    """Targets from configurations with joints at their limits, and aims
+    that pull the last links further into those limits: the aims are a
+    second task, so the tips still reach their targets (the limits hold the
+    joints that would pass them)."""
+    rng = np.random.default_rng(4)
+    ps = dlr.preshape("precision4")
+    names = ("thumb", "index")
+    free = [j for f in dlr.fingers if f.name in names for j in f.joints]
+    idx = [dlr.joint_index(j) for j in free]
+    worst = 0.0
+    for trial in range(6):
+        q_true = ps.q_at(0.4)
+        span = dlr.upper_q[idx] - dlr.lower_q[idx]
+        # half the free joints beyond their limits, clipped onto them
+        q_true[idx] = np.clip(dlr.lower_q[idx] + rng.uniform(-0.5, 1.5, len(idx)) * span, dlr.lower_q[idx],
+                              dlr.upper_q[idx])
+        T = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3) * 0.05)
+        tips = dlr.fingertip_positions(q_true, T)
+        targets = {"thumb": tips[0], "index": tips[1]}
+        aims = {f: rng.normal(size=3) for f in names}  # anywhere: often into a limit
+        sol = reach(dlr, targets, ps.q_at(0.4), T, free, aims=aims, iterations=60)
+        got = dlr.fingertip_positions(sol.q, sol.transform_hand_to_object)
+        worst = max(worst, float(np.max(np.linalg.norm(got[:2] - tips[:2], axis=1))))
+        assert np.all(sol.q >= dlr.lower_q - 1e-12) and np.all(sol.q <= dlr.upper_q + 1e-12)
+    assert worst <= 1e-3, worst
+
+
 def test_link_spheres_cover_every_link(dlr):
     import coal
 
@@ -182,3 +239,98 @@ def test_proposals_find_what_random_postures_miss(dlr):
             if not proposals:
                 assert res.starts["proposal"] == [0, 0]
     assert found[True][0] > found[False][0] and found[True][1] > 3 * found[False][1]
+
+
+def test_sphere_gaps_are_exact_near_the_object_and_a_bound_far_from_it(dlr):
+    """_Problem._sphere_gaps: the signed distance minus the radius where that
+    is below SPHERE_GAP_EXACT, a lower bound of it (and itself above the
+    threshold) elsewhere."""
+    from handplanner.planner import SPHERE_GAP_EXACT, _Problem
+
+    obj = GraspObject.load("mug")
+    problem = _Problem(obj, dlr, 0.5, ["precision4"])
+    rng = np.random.default_rng(0)
+    centres = problem.com + rng.normal(size=(3000, 3)) * 0.06
+    radii = rng.uniform(0.0, 0.01, len(centres))
+    exact = obj.signed_distance(centres) - radii
+    gaps = problem._sphere_gaps(centres, radii)
+    near = exact < SPHERE_GAP_EXACT
+    assert near.sum() > 500 and (~near).sum() > 500
+    assert np.allclose(gaps[near], exact[near], atol=1e-12)
+    assert np.all(gaps <= exact + 1e-12)
+    assert np.all(gaps[~near] >= SPHERE_GAP_EXACT - 1e-12)  # no threshold below it changes
+
+
+def test_proposals_start_clear_of_the_object(dlr):
+    """Every proposal's start (its fingers opened along the closing) is free
+    of the object and of self-collision, on a thin-walled bowl too (where a
+    thumb inside un-curls into the wall at the full opening)."""
+    from handplanner.planner import _Problem
+
+    for name in ("bowl", "mug"):
+        obj = GraspObject.load(name)
+        problem = _Problem(obj, dlr, float(obj.mu), ["precision4"])
+        problem.warm_up()
+        problem.prepare_proposals(0)
+        rng = np.random.default_rng(1)
+        made = 0
+        for _ in range(12):
+            x = problem.propose(rng, "precision4")
+            if x is None:
+                continue
+            made += 1
+            q = problem.preshape_for("precision4", x).q()
+            T = problem.pose("precision4", x)
+            assert not dlr.self_collision(q)
+            assert np.min(problem.distance.compute(q, T, max_distance=0.005)) > 0.0
+            assert problem.evaluate("precision4", x).reason != "preshape collides"
+        assert made >= 3, name
+
+
+
+def test_closing_contacts_sweep_the_tips_along_the_closing(dlr):
+    """_Problem._closing_contacts on a wall placed across the index tip's
+    path: the tip sphere touches it between closing steps 0.2 and 0.3 rad,
+    so the prediction is the wall point nearest the tip at step 0.3 (the
+    first of PREDICT_STEPS steps that touches); a wall beyond the swept
+    travel predicts nothing."""
+    from handplanner.planner import PREDICT_STEPS, PREDICT_TRAVEL, _Problem
+
+    assert np.isclose(PREDICT_TRAVEL / PREDICT_STEPS, 0.1)
+    ps = dlr.preshape("precision4")
+    q = ps.q()
+    k = [f.name for f in dlr.fingers].index("index")
+    direction = np.zeros(len(q))
+    for j in dlr.fingers[k].joints:
+        if ps.closing.get(j, 0):
+            direction[dlr.joint_index(j)] = ps.closing[j]
+    tip = lambda t: dlr.fingertip_positions(np.clip(q + t * direction, dlr.lower_q, dlr.upper_q))[k]  # noqa: E731
+    r = dlr.fingers[k].tip_radius
+    for t_wall, expect in ((0.25, 0.3), (PREDICT_TRAVEL + 0.15, None)):
+        v = tip(t_wall + 0.01) - tip(t_wall - 0.01)
+        v /= np.linalg.norm(v)
+        # a 20 cm slab whose face, normal -v, is tangent to the tip sphere at t_wall
+        face = tip(t_wall) + r * v
+        slab = trimesh.creation.box(extents=(0.2, 0.2, 0.05))
+        R = _rotation_to(np.array([0.0, 0.0, -1.0]), -v)  # the slab's -z face turned to face the tip
+        slab.apply_transform(np.block([[R, (face + 0.025 * v)[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
+        obj = GraspObject.from_mesh(slab, name="wall")
+        problem = _Problem(obj, dlr, 0.5, ["precision4"])
+        pts, nrm = problem._closing_contacts("precision4", q, pin.SE3.Identity(), [k])
+        if expect is None:
+            assert len(pts) == 0
+            continue
+        c = tip(expect)
+        nearest = c - ((c - face) @ v) * v  # the wall point nearest the tip centre
+        assert len(pts) == 1
+        assert np.linalg.norm(pts[0] - nearest) < 1e-6 and np.allclose(nrm[0], -v, atol=1e-6)
+
+
+def _rotation_to(a, b):
+    """A rotation taking unit vector a onto unit vector b."""
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(a @ b)
+    if s < 1e-12:
+        return np.eye(3) if c > 0 else pin.exp3(np.pi * np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9
+                                               else np.pi * np.array([0.0, 1.0, 0.0]))
+    return pin.exp3(axis / s * math.atan2(s, c))

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handplanner import GraspObject, plan
+from handplanner import Contacts, GraspObject, InputError, plan
 from handplanner.cli import main
 from handplanner.ows import ObjectWrenchSpace
 
@@ -236,6 +236,25 @@ def test_ows_projections_png(glass, tmp_path):
     out = tmp_path / "proj.png"
     plots.ows_projections(ObjectWrenchSpace.from_mesh(glass, mu=0.5), out=out)
     _png_ok(out)
+
+
+def test_slice_radii_of_an_antipodal_pair_are_analytic():
+    """Two contacts at (+-R, 0, 0) pushing inward along x (friction mu,
+    |f| <= 1): along +x one finger pushes with its whole unit force, r = 1;
+    along +y both lean by atan(mu) (equal tangential forces, no torque),
+    r = 2 mu / sqrt(1 + mu^2); the L1 model halves the latter."""
+    from handplanner.plots import slice_radii
+
+    R, mu = 0.03, 0.4
+    c = Contacts([[R, 0, 0], [-R, 0, 0]], [[1, 0, 0], [-1, 0, 0]], mu)
+    D = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+    lean = mu / np.sqrt(1 + mu * mu)
+    assert np.allclose(slice_radii(c, np.zeros(3), D, plane=(0, 1)), [1.0, 2 * lean, 1.0], atol=1e-6)
+    assert np.allclose(slice_radii(c, np.zeros(3), D, plane=(0, 1), model="l1"), [1.0, lean, 1.0], atol=1e-6)
+    # torque about the x axis (the line through both contacts): none at all
+    assert slice_radii(c, np.zeros(3), np.array([[1.0, 0.0]]), plane=(3, 4))[0] < 1e-6
+    with pytest.raises(InputError, match="model"):
+        slice_radii(c, np.zeros(3), D, model="hull")
 
 
 def test_gws_slice_holds_the_scaled_tws(mug, grasps, tmp_path):
