@@ -200,8 +200,14 @@ def test_convex_parts_cached(tmp_path, monkeypatch):
     parts = sim.convex_parts(box)
     assert len(parts) == 1 and len(parts[0][0]) == len(box.vertices)  # convex: as it is
     pytest.importorskip("coacd")
-    mug = GraspObject.load("mug").mesh
-    first = sim.convex_parts(mug)
+    # a non-convex L of two boxes (decomposed in well under a second, unlike a mug)
+    a = trimesh.creation.box((0.06, 0.02, 0.02))
+    b = trimesh.creation.box((0.02, 0.06, 0.02))
+    a.apply_translation((0.02, 0.0, 0.0))
+    b.apply_translation((0.0, 0.02, 0.0))
+    ell = a.union(b)
+    assert not ell.is_convex
+    first = sim.convex_parts(ell)
     files = list((tmp_path / "coacd").glob("*.npz"))
     assert len(files) == 1 and len(first) > 1
     import coacd
@@ -210,18 +216,18 @@ def test_convex_parts_cached(tmp_path, monkeypatch):
         raise AssertionError("CoACD ran again: the cache was not read")
 
     monkeypatch.setattr(coacd, "run_coacd", boom)
-    again = sim.convex_parts(mug)
+    again = sim.convex_parts(ell)
     assert len(again) == len(first) and all(np.array_equal(a[0], b[0]) for a, b in zip(first, again))
     # a damaged cache file is decomposed again, not an error
     files[0].write_bytes(b"not an npz")
     monkeypatch.undo()
     monkeypatch.setenv("HANDPLANNER_CACHE", str(tmp_path))
-    assert len(sim.convex_parts(mug)) == len(first)
+    assert len(sim.convex_parts(ell)) == len(first)
     # every piece is convex and inside the mesh's bounds (up to CoACD's slack)
     for v, f in first:
         piece = trimesh.Trimesh(v, f)
         assert piece.is_convex
-        assert np.all(v >= mug.bounds[0] - 0.003) and np.all(v <= mug.bounds[1] + 0.003)
+        assert np.all(v >= ell.bounds[0] - 0.003) and np.all(v <= ell.bounds[1] + 0.003)
 
 
 def test_hands_load_after_a_decomposition(tmp_path):
