@@ -120,6 +120,10 @@ def recheck(grasp: Grasp, hand: Hand, obj: GraspObject):
     # (an inner approximation of the L1 GWS, so this is sufficient)
     wrenches = []
     r = obj.center_of_mass
+    # torques in units of the contacts' spread: a linear map of wrench space,
+    # which keeps the origin inside or outside, and keeps qhull well scaled
+    # (raw N m beside N gave a topology error on a long bar)
+    L = float(np.max(np.linalg.norm(c.positions - r, axis=1)))
     for p, n in zip(c.positions, c.normals):
         a = -n
         e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
@@ -128,7 +132,7 @@ def recheck(grasp: Grasp, hand: Hand, obj: GraspObject):
         al = np.arctan(c.mu)
         for th in np.linspace(0, 2 * np.pi, 32, endpoint=False):
             f = np.cos(al) * a + np.sin(al) * (np.cos(th) * e1 + np.sin(th) * e2)
-            wrenches.append(np.concatenate([f, np.cross(p - r, f)]))
+            wrenches.append(np.concatenate([f, np.cross(p - r, f) / L]))
     hull = ConvexHull(np.array(wrenches))
     assert np.min(-hull.equations[:, -1]) > 0
 
