@@ -11,7 +11,7 @@ import pytest
 import trimesh
 
 from handplanner import GraspObject, Hand, InputError
-from handplanner.closing import geometry_surface_points, link_spheres
+from handplanner.closing import _rotation_between, geometry_surface_points, link_spheres
 from handplanner.generated import irregular
 from handplanner.planner import plan
 from handplanner.proposals import antipodal_chords
@@ -312,7 +312,7 @@ def test_closing_contacts_sweep_the_tips_along_the_closing(dlr):
         # a 20 cm slab whose face, normal -v, is tangent to the tip sphere at t_wall
         face = tip(t_wall) + r * v
         slab = trimesh.creation.box(extents=(0.2, 0.2, 0.05))
-        R = _rotation_to(np.array([0.0, 0.0, -1.0]), -v)  # the slab's -z face turned to face the tip
+        R = _rotation_between(np.array([0.0, 0.0, -1.0]), -v)  # the slab's -z face turned to face the tip
         slab.apply_transform(np.block([[R, (face + 0.025 * v)[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
         obj = GraspObject.from_mesh(slab, name="wall")
         problem = _Problem(obj, dlr, 0.5, ["precision4"])
@@ -325,12 +325,3 @@ def test_closing_contacts_sweep_the_tips_along_the_closing(dlr):
         assert len(pts) == 1
         assert np.linalg.norm(pts[0] - nearest) < 1e-6 and np.allclose(nrm[0], -v, atol=1e-6)
 
-
-def _rotation_to(a, b):
-    """A rotation taking unit vector a onto unit vector b."""
-    axis = np.cross(a, b)
-    s, c = np.linalg.norm(axis), float(a @ b)
-    if s < 1e-12:
-        return np.eye(3) if c > 0 else pin.exp3(np.pi * np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9
-                                               else np.pi * np.array([0.0, 1.0, 0.0]))
-    return pin.exp3(axis / s * math.atan2(s, c))
