@@ -88,6 +88,9 @@ def _print_search(result) -> None:
     for kind, (count, valid) in result.starts.items():
         rate = f"{100 * valid / count:.1f} % valid" if count else "-"
         print(f"  {kind} starts: {count} ({rate}); the rest are hill-climb steps")
+    for name, (count, valid) in result.preshape_starts.items():
+        rate = f"{100 * valid / count:.1f} % valid" if count else "-"
+        print(f"  preshape {name}: {count} starts ({rate})")
     print("  rejected:")
     for reason, count in result.reasons.items():
         print(f"    {count:7d}  {100 * count / n:5.1f} %  {reason}")
@@ -377,7 +380,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time", type=float, default=10.0, help="search time budget in seconds (default 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--mu", type=float, default=None, help="contact friction (default: the object's, else the hand's)")
-    p.add_argument("--preshape", action="append", default=None, help="preshape to search (repeatable; default precision4)")
+    p.add_argument("--preshape", action="append", default=None,
+                   help="preshape to search (repeatable, in order of promise; default precision4)")
     p.add_argument("--scale", type=float, default=1.0, help="scale the mesh into metres (e.g. 0.001 for mm)")
     p.add_argument("--out", default=None, help="write the grasps as JSON (with the object's path and scale)")
     p.add_argument("--exact", action="store_true", help="also rank-check with QM_BF on the exact OWS hull (slower)")

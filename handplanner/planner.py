@@ -137,6 +137,9 @@ MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1")
 SIMULATE_POOL = 3
 #: Default search preshapes: a two-finger pinch of point contacts can never be
 #: force closure (it cannot resist torque about the line through its contacts).
+# the preshapes searched by default. Searching ("precision4", "open")
+# (the bandit shares the starts) gives more distinct grasps on small spiky
+# objects but fewer valid ones per candidate on the generated set (README)
 DEFAULT_PRESHAPES = ("precision4",)
 
 
@@ -173,6 +176,7 @@ class PlanResult(list):
             valid grasp, or None.
         starts: per kind of search start ("proposal": contact-first,
             "random": a random posture), [starts, valid grasps among them].
+        preshape_starts: the same per preshape searched.
         message: why the list is empty, when it is.
         simulation_time: with ``simulate``: seconds spent replaying
             grasps in MuJoCo (after the search's clock), else 0.
@@ -188,6 +192,7 @@ class PlanResult(list):
         self.reasons: dict[str, int] = {}
         self.first_valid: int | None = None
         self.starts: dict[str, list[int]] = {a: [0, 0] for a in ARMS}
+        self.preshape_starts: dict[str, list[int]] = {}
         self.message = ""
         self.simulation_time = 0.0
 
@@ -931,7 +936,11 @@ def plan(
             ball, raw units) or "epsilon_l1" (GraspIt!'s); every grasp
             carries all of them.
         mu: contact friction; default the object's (its metadata) else the hand's.
-        preshapes: names to search; default DEFAULT_PRESHAPES ("precision4").
+        preshapes: names to search, in order of promise; default
+            DEFAULT_PRESHAPES ("precision4") where the hand has it. The
+            starts are shared between preshapes and kinds of start by
+            Thompson sampling over their yield (the first preshape's
+            proposals carry the largest prior).
         progress: called after every batch with a dict (evaluated, valid, best, elapsed).
         simulate: re-rank in physics: the best ``SIMULATE_POOL * n``
             distinct grasps are replayed in MuJoCo
@@ -1046,34 +1055,41 @@ def plan(
     if strategy == "anneal":
         _anneal(problem, names, rng, directions, record, out_of_time, progress, lambda: len(select()), t0)
     starts_per_round = 24
-    # [reward, trials] of each kind of start (reward 1 for a valid grasp, 1/2
-    # for force closure that failed a later check); the proposals' prior is
-    # PROPOSAL_PRIOR trials' worth of successes
-    arms = {"proposal": [PROPOSAL_PRIOR, PROPOSAL_PRIOR], "random": [0.0, 0.0]}
+    # the search's bandit: [reward, trials] of each (preshape, kind of
+    # start); reward 1 for a valid grasp, 1/2 for force closure that failed
+    # a later check. Proposals carry a prior of PROPOSAL_PRIOR trials' worth
+    # of successes, halved for each later preshape (the order of promise);
+    # random starts none
+    arms = {}
+    for rank, name in enumerate(names):
+        prior = PROPOSAL_PRIOR / 2**rank if proposals else 0.0
+        arms[(name, "proposal")] = [prior, prior]
+        arms[(name, "random")] = [0.0, 0.0]
+        result.preshape_starts[name] = [0, 0]
+    keys = [k for k in arms if proposals or k[1] == "random"]
     while strategy == "multistart" and not out_of_time():
-        # global phase: random starts
+        # global phase: starts
         batch = []
         for _ in range(starts_per_round):
             if out_of_time():
                 break
-            name = names[rng.integers(len(names))]
-            # which kind of start: Thompson sampling over their rewards so far
-            arm = "random"
-            if proposals:
-                draws = [rng.beta(1.0 + arms[a][0], 1.0 + arms[a][1] - arms[a][0]) for a in ARMS]
-                arm = ARMS[int(np.argmax(draws))]
+            # which preshape and kind of start: Thompson sampling over their rewards so far
+            draws = [rng.beta(1.0 + arms[k][0], 1.0 + arms[k][1] - arms[k][0]) for k in keys]
+            name, arm = keys[int(np.argmax(draws))]
             x = problem.propose(rng, name) if arm == "proposal" else None
             if x is None:
                 if arm == "proposal":
-                    arms["proposal"][1] += 1  # no proposal reached: a failure of the arm
+                    arms[(name, arm)][1] += 1  # no proposal reached: a failure of the arm
                 arm = "random"
                 x = problem.random_posture(rng, directions, name)
             c = problem.evaluate(name, x)
             record(c)
-            arms[arm][0] += _reward(c)
-            arms[arm][1] += 1
+            arms[(name, arm)][0] += _reward(c)
+            arms[(name, arm)][1] += 1
             result.starts[arm][0] += 1
             result.starts[arm][1] += int(c.valid)
+            result.preshape_starts[name][0] += 1
+            result.preshape_starts[name][1] += int(c.valid)
             batch.append(c)
         pool.extend(batch)
         pool.sort(key=lambda c: -c.score)

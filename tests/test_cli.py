@@ -36,10 +36,11 @@ def test_help_explains_every_subcommand(capsys):
 
 def test_plan_verbose_accounts_for_every_candidate(capsys):
     """plan --verbose: the candidates are the valid ones plus every rejection
-    counted by reason, and the starts are split by kind."""
+    counted by reason, and the starts are split by kind and by preshape."""
     import re
 
-    assert main(["plan", "cube", "-n", "1", "--time", "2", "--verbose"]) == 0
+    assert main(["plan", "cube", "-n", "1", "--time", "2", "--verbose", "--preshape", "precision4",
+                 "--preshape", "open"]) == 0
     out = capsys.readouterr().out
     m = re.search(r"search: (\d+) candidates, (\d+) valid", out)
     assert m, out
@@ -48,3 +49,6 @@ def test_plan_verbose_accounts_for_every_candidate(capsys):
     assert evaluated > 0 and valid + sum(rejected) == evaluated
     starts = {k: int(v) for k, v in re.findall(r"(proposal|random) starts: (\d+)", out)}
     assert set(starts) == {"proposal", "random"} and 0 < sum(starts.values()) <= evaluated
+    # the same starts, split by preshape (the two asked for)
+    by_preshape = {k: int(v) for k, v in re.findall(r"preshape (\w+): (\d+) starts", out)}
+    assert set(by_preshape) == {"precision4", "open"} and sum(by_preshape.values()) == sum(starts.values())
