@@ -18,6 +18,7 @@ import math
 from typing import Sequence
 
 import numpy as np
+import pinocchio as pin
 
 from .errors import HandplannerError, InputError
 
@@ -158,7 +159,7 @@ def slice_radii(contacts, reference, directions_2d: np.ndarray, plane=(0, 1), mo
     G = np.zeros((6, nx))
     for k in range(n):
         G[:3, 3 * k:3 * k + 3] = np.eye(3)
-        cx = np.array([[0.0, -c[k, 2], c[k, 1]], [c[k, 2], 0.0, -c[k, 0]], [-c[k, 1], c[k, 0], 0.0]])
+        cx = pin.skew(c[k])
         G[3:, 3 * k:3 * k + 3] = cx
     eq_rows = G  # G f - t d = 0: the t column is filled per direction
     for k in range(n):

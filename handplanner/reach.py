@@ -49,10 +49,6 @@ class Reach:
     iterations: int
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
 #: Damping of the aims' task [m]: heavier than the targets', so that a
 #: direction the targets leave nearly free is not taken in one leap.
 AIM_DAMPING = 0.02
@@ -91,7 +87,7 @@ def _stack(points: np.ndarray, J_q: np.ndarray, move_pose: bool) -> np.ndarray:
     the hand pose and by the joints (their Jacobians J_q, (k, 3, n))."""
     blocks = []
     for c, Jq in zip(points, J_q):
-        pose = np.hstack([np.eye(3), -_skew(c)]) if move_pose else np.zeros((3, 0))
+        pose = np.hstack([np.eye(3), -pin.skew(c)]) if move_pose else np.zeros((3, 0))
         blocks.append(np.hstack([pose, Jq]))
     return np.vstack(blocks)
 
@@ -186,7 +182,7 @@ def reach(
                 M = data.oMf[fids[row]]
                 arm = M.rotation @ offset  # tip centre -> aim point, hand frame
                 bp.append(R @ (M.translation + arm) + p)
-                Jb.append(R @ (J6[row][:3] - _skew(arm) @ J6[row][3:]))
+                Jb.append(R @ (J6[row][:3] - pin.skew(arm) @ J6[row][3:]))
             J2 = _stack(np.array(bp), np.array(Jb), move_pose) / scale
             e2_0 = (aim_goal - np.array(bp)).reshape(-1)
         # a joint at its limit that the step would push further is held
