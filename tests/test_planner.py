@@ -212,8 +212,11 @@ def recheck_execution(grasp: Grasp, hand: Hand, obj: GraspObject):
 # fingertips: issue 17) but grasps on the cube (candidate 123), the cylinder
 # and the sphere, where the random search found none or later. The full sweep, every object with both hands at 1500 candidates,
 # is the slow suite (`python -m pytest -m slow`) and benchmarks/bench_planner.py.
-DEFAULT_SWEEP = {("dlr_hand_ii", "mug"), ("dlr_hand_ii", "screwdriver"), ("dlr_hand_ii", "torus"),
-                 ("allegro_right", "cube")}
+#: The default suite's pairs and candidate budgets: about twice the
+#: candidate of the first valid grasp at seed 0 (DLR Hand II: mug 1,
+#: screwdriver 48, torus 3; the Allegro's cube 10)
+DEFAULT_SWEEP = {("dlr_hand_ii", "mug"): 100, ("dlr_hand_ii", "screwdriver"): 100, ("dlr_hand_ii", "torus"): 100,
+                 ("allegro_right", "cube"): 100}
 FULL_BUDGET = 1500
 #: Pairs where the search finds no executable grasp at FULL_BUDGET (nor at
 #: 3000 candidates) since grasps must be realisable within the hand's force
@@ -238,14 +241,14 @@ def _found(grasps, hand_name: str, name: str) -> None:
     assert grasps, f"{name}: {grasps.message}"
 
 
-def _sweep(default: set, default_budget: int):
-    """(hand, object, budget) cases: the ``default`` pairs at ``default_budget``;
+def _sweep(default: dict):
+    """(hand, object, budget) cases: the ``default`` pairs at their budgets;
     every pair at the full budget, in the slow suite."""
     cases = []
     for hand_name in HANDS:
         for name in library_objects():
             if (hand_name, name) in default:
-                cases.append(pytest.param(hand_name, name, default_budget, id=f"{name}-{hand_name}"))
+                cases.append(pytest.param(hand_name, name, default[hand_name, name], id=f"{name}-{hand_name}"))
             cases.append(pytest.param(hand_name, name, FULL_BUDGET, id=f"{name}-{hand_name}-full",
                                       marks=pytest.mark.slow))
     return cases
@@ -270,7 +273,7 @@ def test_planned_grasps_are_valid_by_independent_checks(hands, hand_name, name, 
         recheck(g, hand, obj)
 
 
-@pytest.mark.parametrize("hand_name, name, budget", _sweep(DEFAULT_SWEEP, 150))
+@pytest.mark.parametrize("hand_name, name, budget", _sweep(DEFAULT_SWEEP))
 def test_every_object_gets_a_valid_grasp(hands, hand_name, name, budget):
     obj = GraspObject.load(name)
     grasps = plan(obj, hands[hand_name], n=1, time_budget=120, seed=0, max_evaluations=budget)
