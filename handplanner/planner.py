@@ -137,9 +137,9 @@ MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1")
 SIMULATE_POOL = 3
 #: Default search preshapes: a two-finger pinch of point contacts can never be
 #: force closure (it cannot resist torque about the line through its contacts).
-# the preshapes searched by default. Searching ("precision4", "open")
-# (the bandit shares the starts) gives more distinct grasps on small spiky
-# objects but fewer valid ones per candidate on the generated set (README)
+#: Searching ("precision4", "open") (the bandit shares the starts) gives more
+#: distinct grasps on small spiky objects but fewer valid ones per candidate
+#: on the generated set (README).
 DEFAULT_PRESHAPES = ("precision4",)
 
 
@@ -1062,11 +1062,11 @@ def plan(
     # random starts none
     arms = {}
     for rank, name in enumerate(names):
-        prior = PROPOSAL_PRIOR / 2**rank if proposals else 0.0
-        arms[(name, "proposal")] = [prior, prior]
+        if proposals:
+            arms[(name, "proposal")] = [PROPOSAL_PRIOR / 2**rank] * 2
         arms[(name, "random")] = [0.0, 0.0]
         result.preshape_starts[name] = [0, 0]
-    keys = [k for k in arms if proposals or k[1] == "random"]
+    keys = list(arms)
     while strategy == "multistart" and not out_of_time():
         # global phase: starts
         batch = []

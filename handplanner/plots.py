@@ -157,11 +157,9 @@ def slice_radii(contacts, reference, directions_2d: np.ndarray, plane=(0, 1), mo
     it = nx - 1
     rows, b, cones = [], [], []
     G = np.zeros((6, nx))
-    for k in range(n):
+    for k in range(n):  # G f - t d = 0: the t column is filled per direction
         G[:3, 3 * k:3 * k + 3] = np.eye(3)
-        cx = pin.skew(c[k])
-        G[3:, 3 * k:3 * k + 3] = cx
-    eq_rows = G  # G f - t d = 0: the t column is filled per direction
+        G[3:, 3 * k:3 * k + 3] = pin.skew(c[k])
     for k in range(n):
         # friction cone: (mu a.f, e1.f, e2.f) in SOC  <=>  s = -A x with A = -[mu a; e1; e2]
         A = np.zeros((3, nx))
@@ -187,6 +185,12 @@ def slice_radii(contacts, reference, directions_2d: np.ndarray, plane=(0, 1), mo
         A = np.zeros((1, nx))
         A[0, 3 * n:4 * n] = 1.0
         extra, extra_b = [A], [np.ones(1)]
+    # the same for every direction: the inequality rows, the cones, the objective (max t)
+    A_rest = np.vstack(extra + rows)
+    bb = np.concatenate([np.zeros(6)] + extra_b + b)
+    cone_list = [clarabel.ZeroConeT(6)] + ([clarabel.NonnegativeConeT(1)] if l1 else []) + cones
+    q = np.zeros(nx)
+    q[it] = -1.0
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     out = np.zeros(len(D))
@@ -194,13 +198,8 @@ def slice_radii(contacts, reference, directions_2d: np.ndarray, plane=(0, 1), mo
         d = np.zeros(6)
         d[i], d[j] = d2
         d /= np.linalg.norm(d)
-        E = eq_rows.copy()
-        E[:, it] = -d
-        A = np.vstack([E] + extra + rows)
-        bb = np.concatenate([np.zeros(6)] + extra_b + b)
-        cone_list = [clarabel.ZeroConeT(6)] + ([clarabel.NonnegativeConeT(1)] if l1 else []) + cones
-        q = np.zeros(nx)
-        q[it] = -1.0
+        G[:, it] = -d
+        A = np.vstack([G, A_rest])
         solver = clarabel.DefaultSolver(sp.csc_matrix((nx, nx)), q, sp.csc_matrix(A), bb, cone_list, settings)
         sol = solver.solve()
         if str(sol.status) not in ("Solved", "AlmostSolved"):
