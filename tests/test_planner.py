@@ -209,12 +209,13 @@ def recheck_execution(grasp: Grasp, hand: Hand, obj: GraspObject):
 # object was the box until issue 15: the random-posture search found its
 # first grasp there at candidate 292 of 300, the contact-first search none
 # in 300 (its proposals end on the Allegro's distal boxes, wider than its
-# fingertips: issue 17) but grasps on the cube (candidate 123), the cylinder
-# and the sphere, where the random search found none or later. The full sweep, every object with both hands at 1500 candidates,
-# is the slow suite (`python -m pytest -m slow`) and benchmarks/bench_planner.py.
-#: The default suite's pairs and candidate budgets: about twice the
-#: candidate of the first valid grasp at seed 0 (DLR Hand II: mug 1,
-#: screwdriver 48, torus 3; the Allegro's cube 10)
+# fingertips: issue 17) but grasps on the cube (then at candidate 123, now
+# 10), the cylinder and the sphere, where the random search found none or
+# later. The full sweep, every object with both hands at 1500 candidates, is
+# the slow suite (`python -m pytest -m slow`) and benchmarks/bench_planner.py.
+# Each default pair's budget is about twice the candidate of its first valid
+# grasp at seed 0 (DLR Hand II: mug 1, screwdriver 48, torus 3; the
+# Allegro's cube 10), 100 at least.
 DEFAULT_SWEEP = {("dlr_hand_ii", "mug"): 100, ("dlr_hand_ii", "screwdriver"): 100, ("dlr_hand_ii", "torus"): 100,
                  ("allegro_right", "cube"): 100}
 FULL_BUDGET = 1500
