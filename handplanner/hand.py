@@ -24,6 +24,7 @@ import os
 import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Mapping
 
@@ -138,6 +139,20 @@ class Preshape:
         """Configuration after closing by ``t`` (rad) for every finger, or by
         ``t[finger]`` per finger name (missing fingers stay at the start)."""
         return self.hand.close(self, t)
+
+    @cached_property
+    def _closing_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The start q (validated once), closing_j per entry of q, and the
+        finger (index in hand.fingers, -1 for none) of each entry."""
+        hand = self.hand
+        d = np.zeros(hand.model.nq)
+        finger_of = np.full(hand.model.nq, -1)
+        for k, f in enumerate(hand.fingers):
+            for j in f.joints:
+                finger_of[hand.joint_index(j)] = k
+        for j in hand.joint_names:
+            d[hand.joint_index(j)] = self.closing[j]
+        return hand.configuration(self.start), d, finger_of
 
 
 class Hand:
@@ -484,21 +499,18 @@ class Hand:
         Joints of no finger (e.g. a palm joint) move with the largest ``t``.
         """
         ps = self.preshape(preshape) if isinstance(preshape, str) else preshape
-        q = self.configuration(ps.start)
+        q0, d, finger_of = ps._closing_arrays
         if isinstance(t, Mapping):
-            unknown = set(t) - {f.name for f in self.fingers}
+            names = [f.name for f in self.fingers]
+            unknown = set(t) - set(names)
             if unknown:
                 raise InputError(f"close(): unknown fingers {sorted(unknown)}")
-            per_joint = {j: float(t.get(f.name, 0.0)) for f in self.fingers for j in f.joints}
             t_other = max([float(v) for v in t.values()] or [0.0])
+            t_finger = np.array([float(t.get(n, 0.0)) for n in names] + [t_other])
+            t_joint = t_finger[finger_of]  # -1: the joints of no finger, t_other
         else:
-            per_joint, t_other = {}, float(t)
-        for j in self.joint_names:
-            d = ps.closing[j]
-            if d:
-                i = self._q_index[j]
-                q[i] = q[i] + d * per_joint.get(j, t_other)
-        return np.clip(q, self.lower_q, self.upper_q)
+            t_joint = float(t)
+        return np.clip(q0 + d * t_joint, self.lower_q, self.upper_q)
 
     # --------------------------------------------------------- configurations
     @property

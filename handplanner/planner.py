@@ -135,12 +135,19 @@ PROPOSAL_STEP = 0.3
 MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1")
 #: plan(simulate=True) replays this many times n distinct grasps.
 SIMULATE_POOL = 3
-#: Default search preshapes: a two-finger pinch of point contacts can never be
-#: force closure (it cannot resist torque about the line through its contacts).
-#: Searching ("precision4", "open") (the bandit shares the starts) gives more
-#: distinct grasps on small spiky objects but fewer valid ones per candidate
-#: on the generated set (README).
+#: Default search preshapes: four fingertips against the thumb. A
+#: two-finger pinch of point contacts can never be force closure (it cannot
+#: resist torque about the line through its contacts); adding "open" (the
+#: fingers stretched, side by side) gives more distinct grasps on small
+#: objects, but fewer of them hold in MuJoCo (README).
 DEFAULT_PRESHAPES = ("precision4",)
+#: The preshape of rank r (0: the first) joins the search's bandit after r *
+#: PRESHAPE_JOIN candidates: the first alone finds most objects' grasps
+#: (median first valid 6 candidates on the generated set, 90th percentile
+#: 56); searched from the start, a second preshape costs valid grasps per
+#: candidate on the objects the first suits (README). Before that, the
+#: search is the first preshape's alone, candidate for candidate.
+PRESHAPE_JOIN = 200
 
 
 @dataclass
@@ -274,7 +281,7 @@ class _Problem:
             return
         r = max(f.tip_radius for f in hand.fingers)
         self.tables = {}
-        widest = 0.0
+        widest = {}  # per preshape: the widest thumb-partner span, open
         gm = hand.collision_model
         gdata = self._gdata = pin.GeometryData(gm)
         body = self._body = [i for i in range(len(gm.geometryObjects)) if not self.geom_tip[i]
@@ -296,13 +303,23 @@ class _Problem:
                 points.append(np.vstack([(self._spheres[i][0] @ gdata.oMg[i].rotation.T + gdata.oMg[i].translation)
                                          for i in body]))
             self.tables[name] = (ts, tips, np.array(points), partners)
-            widest = max(widest, float(np.max(np.linalg.norm(tips[0, partners] - tips[0, self.thumb_index], axis=1))))
+            widest[name] = float(np.max(np.linalg.norm(tips[0, partners] - tips[0, self.thumb_index], axis=1)))
         if not self.tables:
             return
+        # the inverse kinematics' compiled step (numba compiles it on its
+        # first use in a process): one short reach of the thumb, aimed
+        thumb = hand.fingers[self.thumb_index]
+        q = next(iter(self.preshapes.values())).q()
+        tip = hand.fingertip_positions(q)[self.thumb_index]
+        reach(hand, {thumb.name: tip + 0.005}, q, pin.SE3.Identity(), list(thumb.joints),
+              aims={thumb.name: np.array([1.0, 0.0, 0.0])}, iterations=2)
         cone = min(PROPOSAL_CONE, 0.75 * math.atan(self.mu))
-        self.chords = antipodal_chords(self.obj, PROPOSAL_SAMPLES, width_range=(0.005, widest - 2 * r),
+        self.chords = antipodal_chords(self.obj, PROPOSAL_SAMPLES, width_range=(0.005, max(widest.values()) - 2 * r),
                                        cone=cone, tip_radius=r, shift=FRAGILE_SHIFT,
                                        max_spread=MAX_CONTACT_SPREAD, seed=seed)
+        # each preshape's chords: those its thumb and partners span (the
+        # chords of a narrower width range are the same, in the same order)
+        self.chord_rows = {name: np.flatnonzero(self.chords.width <= w - 2 * r) for name, w in widest.items()}
 
     def propose(self, rng: np.random.Generator, name: str) -> np.ndarray | None:
         """A posture from a contact-first proposal, or None (no chords, or
@@ -341,7 +358,7 @@ class _Problem:
            as any candidate does (contacts are where the closing finds
            them)."""
         chords = self.chords
-        if chords is None or name not in self.tables or len(chords) == 0:
+        if chords is None or name not in self.tables or len(self.chord_rows[name]) == 0:
             return None
         hand = self.hand
         ts, tips, points, partners = self.tables[name]
@@ -428,7 +445,8 @@ class _Problem:
         contact)."""
         hand = self.hand
         th = self.thumb_index
-        i = int(rng.integers(len(chords)))
+        rows = self.chord_rows[name]
+        i = int(rows[rng.integers(len(rows))])
         k = partners[int(rng.integers(len(partners)))]
         r = hand.fingers[th].tip_radius
         c1 = chords.start[i] + r * chords.start_normals[i]
@@ -938,9 +956,10 @@ def plan(
         mu: contact friction; default the object's (its metadata) else the hand's.
         preshapes: names to search, in order of promise; default
             DEFAULT_PRESHAPES ("precision4") where the hand has it. The
-            starts are shared between preshapes and kinds of start by
-            Thompson sampling over their yield (the first preshape's
-            proposals carry the largest prior).
+            preshape of rank r joins the search after r * PRESHAPE_JOIN
+            (200) candidates; then the starts are shared between preshapes
+            and kinds of start by Thompson sampling over their yield (the
+            first preshape's proposals carry the largest prior).
         progress: called after every batch with a dict (evaluated, valid, best, elapsed).
         simulate: re-rank in physics: the best ``SIMULATE_POOL * n``
             distinct grasps are replayed in MuJoCo
@@ -983,7 +1002,7 @@ def plan(
     if not isinstance(hand, Hand):
         hand = Hand.load(hand)
     if preshapes is None:
-        preshapes = [p for p in hand.preshapes if p in DEFAULT_PRESHAPES] or list(hand.preshapes)
+        preshapes = [p for p in DEFAULT_PRESHAPES if p in hand.preshapes] or list(hand.preshapes)
     for p in preshapes:
         hand.preshape(p)  # raises a clear InputError for an unknown preshape
     if mu is None:
@@ -1059,23 +1078,27 @@ def plan(
     # start); reward 1 for a valid grasp, 1/2 for force closure that failed
     # a later check. Proposals carry a prior of PROPOSAL_PRIOR trials' worth
     # of successes, halved for each later preshape (the order of promise);
-    # random starts none
+    # random starts none. The preshape of rank r joins after r * PRESHAPE_JOIN
+    # candidates
     arms = {}
-    for rank, name in enumerate(names):
+    for r, name in enumerate(names):
         if proposals:
-            arms[(name, "proposal")] = [PROPOSAL_PRIOR / 2**rank] * 2
+            arms[(name, "proposal")] = [PROPOSAL_PRIOR / 2**r] * 2
         arms[(name, "random")] = [0.0, 0.0]
         result.preshape_starts[name] = [0, 0]
     keys = list(arms)
+    rank = {name: r for r, name in enumerate(names)}
     while strategy == "multistart" and not out_of_time():
         # global phase: starts
         batch = []
         for _ in range(starts_per_round):
             if out_of_time():
                 break
-            # which preshape and kind of start: Thompson sampling over their rewards so far
-            draws = [rng.beta(1.0 + arms[k][0], 1.0 + arms[k][1] - arms[k][0]) for k in keys]
-            name, arm = keys[int(np.argmax(draws))]
+            # which preshape and kind of start: Thompson sampling over their
+            # rewards so far, among the preshapes that have joined
+            live = [k for k in keys if rank[k[0]] * PRESHAPE_JOIN <= evaluated]
+            draws = [rng.beta(1.0 + arms[k][0], 1.0 + arms[k][1] - arms[k][0]) for k in live]
+            name, arm = live[int(np.argmax(draws))]
             x = problem.propose(rng, name) if arm == "proposal" else None
             if x is None:
                 if arm == "proposal":

@@ -187,6 +187,69 @@ def test_reach_meets_its_targets_with_aims_at_joint_limits(dlr):
     assert worst <= 1e-3, worst
 
 
+def _numpy_step(tips, J_tip, e, bp, Jb, e2_0, at_lo, at_hi, scale, damping, aim_damping, aim_weight, max_step):
+    """reach's step in plain numpy (the formula of the reach module's docstring)."""
+    def rows(points, J):
+        return np.vstack([np.hstack([np.eye(3), -pin.skew(c), Jq]) for c, Jq in zip(points, J)]) / scale
+
+    def pinv(J, lam):
+        return J.T @ np.linalg.inv(J @ J.T + lam**2 * np.eye(len(J)))
+
+    J1, J2 = rows(tips, J_tip), rows(bp, Jb)
+    held = np.zeros(len(at_lo), bool)
+    for _ in range(3):
+        cols = np.concatenate([np.ones(6, bool), ~held]).astype(float)
+        A1, A2 = J1 * cols, J2 * cols
+        P1 = pinv(A1, damping)
+        dx = P1 @ e.ravel()
+        N1 = (np.eye(len(dx)) - P1 @ A1) * cols
+        dx = dx + aim_weight * N1 @ (pinv(A2 @ N1, aim_damping) @ (e2_0.ravel() - A2 @ dx))
+        push = ~held & ((at_lo & (dx[6:] < 0)) | (at_hi & (dx[6:] > 0)))
+        if not push.any():
+            break
+        held |= push
+    if np.linalg.norm(dx) > max_step:
+        dx *= max_step / np.linalg.norm(dx)
+    return dx / scale
+
+
+def test_reach_step_kernel_matches_the_numpy_formula():
+    """The compiled step of reach against the same damped least squares
+    and null-space aims written in numpy, with joints held at their limits."""
+    from handplanner import _reach_kernels as rk
+
+    rng = np.random.default_rng(7)
+    for trial in range(20):
+        k, n = int(rng.integers(1, 5)), int(rng.integers(3, 10))
+        tips, bp = rng.normal(size=(k, 3)) * 0.05, rng.normal(size=(k, 3)) * 0.05
+        J_tip, Jb = rng.normal(size=(k, 3, n)) * 0.05, rng.normal(size=(k, 3, n)) * 0.05
+        e, e2 = rng.normal(size=(k, 3)) * 0.01, rng.normal(size=(k, 3)) * 0.01
+        at_lo, at_hi = rng.random(n) < 0.3, rng.random(n) < 0.3
+        at_hi &= ~at_lo
+        scale = np.concatenate([np.ones(3), np.full(3, 0.1), np.ones(n)])
+        max_step = 0.03 if trial % 2 else 10.0  # the trust region active, or not
+        got = rk.step(tips, J_tip, e, bp, Jb, e2, at_lo, at_hi, scale, True, 1e-3, 0.02, 0.5, max_step)
+        want = _numpy_step(tips, J_tip, e, bp, Jb, e2, at_lo, at_hi, scale, 1e-3, 0.02, 0.5, max_step)
+        np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-9 * np.abs(want).max())
+
+
+def test_a_later_preshape_joins_after_its_candidates(dlr, monkeypatch):
+    """The second preshape joins the bandit after PRESHAPE_JOIN candidates:
+    before, the search is the first preshape's alone, grasp for grasp; after,
+    it gets starts."""
+    import handplanner.planner as planner
+
+    monkeypatch.setattr(planner, "PRESHAPE_JOIN", 40)
+    obj = GraspObject.load("cube")
+    alone = plan(obj, dlr, n=3, time_budget=120, seed=0, max_evaluations=35, preshapes=["precision4"])
+    both = plan(obj, dlr, n=3, time_budget=120, seed=0, max_evaluations=35, preshapes=["precision4", "open"])
+    assert both.preshape_starts["open"] == [0, 0] and len(alone) > 0
+    assert [g.joint_values for g in both] == [g.joint_values for g in alone]
+    assert both.reasons == alone.reasons
+    later = plan(obj, dlr, n=3, time_budget=120, seed=0, max_evaluations=120, preshapes=["precision4", "open"])
+    assert later.preshape_starts["open"][0] > 0
+
+
 def test_link_spheres_cover_every_link(dlr):
     import coal
 
