@@ -1,8 +1,10 @@
-"""Numba kernel behind :func:`handplanner.reach.reach`: one damped
-least-squares step of the fingertip targets with the aims in their null
-space, in plain arrays (``cache=True``). The kinematics (tip placements and
-Jacobians) stay with Pinocchio; this is the linear algebra of a step, which
-in numpy costs some forty small calls (about 0.3 ms) per iteration.
+"""Numba kernels behind :func:`handplanner.reach.reach`: one iteration
+from the kinematics (:func:`iterate`: the targeted tips and aim points and
+their Jacobians in the object frame) and its damped least-squares step
+with the aims in the targets' null space (:func:`step`), in plain arrays
+(``cache=True``). The kinematics (frame placements and Jacobians) stay
+with Pinocchio; in numpy this arithmetic was some sixty small calls (about
+0.35 ms) an iteration, compiled it is about 10 us.
 
 Unknowns x = (v, w, dq) scaled by ``scale`` (rotations in units of the
 hand's length). A point c moved by a left twist (v, w) of the hand pose and
@@ -177,19 +179,20 @@ def iterate(frames: np.ndarray, J6: np.ndarray, qi: np.ndarray, R: np.ndarray, p
     """One iteration of :func:`handplanner.reach.reach` from the kinematics.
 
     Args:
-        frames: (k, 4, 4) the targeted tip frames' placements (hand frame).
-        J6: (k, 6, nv) their Jacobians (LOCAL_WORLD_ALIGNED: linear, angular).
+        frames: (k + m, 4, 4) placements (hand frame) of the k targeted tip
+            frames, then of the frames that carry the other aim points.
+        J6: (k + m, 6, nv) their Jacobians (LOCAL_WORLD_ALIGNED: linear, angular).
         qi: the free joints' columns.
         R, p: the hand pose (object frame).
         goal: (k, 3) the tip centres' targets (object frame).
-        aim_rows, aim_offsets, aim_goal: per aim, the targeted tip's row, the
-            aim point's offset from the tip centre (tip frame) and its goal.
+        aim_rows, aim_offsets, aim_goal: per aim point, the row of its frame,
+            its position in that frame and its goal (object frame).
 
     Returns:
         the largest target error [m] before the step, and the step
         (:func:`step`).
     """
-    k = frames.shape[0]
+    k = goal.shape[0]
     n = qi.shape[0]
     tips = np.empty((k, 3))
     J_tip = np.empty((k, 3, n))
@@ -217,7 +220,7 @@ def iterate(frames: np.ndarray, J6: np.ndarray, qi: np.ndarray, R: np.ndarray, p
     e_aim = np.empty((m, 3))
     for t in range(m):
         r = aim_rows[t]
-        arm = np.zeros(3)  # tip centre -> aim point, hand frame
+        arm = np.zeros(3)  # frame origin -> aim point, hand frame
         for a in range(3):
             for b in range(3):
                 arm[a] += frames[r, a, b] * aim_offsets[t, b]

@@ -59,6 +59,7 @@ from typing import Any, Callable, Iterable
 from . import batch
 from .batch import ClusterError, file_sha256, object_seed  # noqa: F401 (public)
 from .errors import HandDescriptionError, InputError
+from .grasp import Grasp
 from .hand_ref import HandRef
 
 #: Mesh suffixes collected from directories.
@@ -179,7 +180,7 @@ def _columns(con: sqlite3.Connection, table: str) -> set[str]:
 
 
 #: Grasp fields stored in the ``execution`` column.
-EXECUTION_FIELDS = ("pregrasp", "squeeze", "contact_forces", "joint_torques", "forces")
+EXECUTION_FIELDS = Grasp.EXECUTION_KEYS + ("forces",)
 
 
 # ---------------------------------------------------------------------------

@@ -114,6 +114,12 @@ PROPOSAL_REACH = 0.03
 #: (75 deg: the side of a ball or a cylinder; the predicted contacts' force
 #: closure decides whether it serves).
 PROPOSAL_NEIGHBOUR_COSINE = 0.25
+#: A link on the object after the reach (all but the fingertips; on the
+#: champagne glass 60 % of the reaches, mostly a medial phalanx) is pushed
+#: off to this gap [m] by a further reach (its link goals, in the targets'
+#: null space), at most PROPOSAL_PUSHES times, each from the last.
+PROPOSAL_LINK_MARGIN = 3e-3
+PROPOSAL_PUSHES = 3
 #: The other fingers' predicted contacts: their tips swept along the closing
 #: for PREDICT_TRAVEL rad of joint travel in PREDICT_STEPS steps.
 PREDICT_TRAVEL = 0.6
@@ -126,10 +132,14 @@ PROPOSAL_OVERLAP = 1.0
 SPHERE_GAP_EXACT = 0.02
 #: Kinds of search start: contact-first proposals and random postures,
 #: chosen by Thompson sampling on their success so far (the proposals'
-#: prior: PROPOSAL_PRIOR successful trials), and the first step of a hill
-#: climb from a proposal.
+#: prior: PROPOSAL_PRIOR successful trials); a proposal start makes up to
+#: PROPOSAL_ATTEMPTS proposals (each of PROPOSAL_TRIES chords) before it
+#: falls back to a random posture (which on the bundled and generated
+#: objects gave no valid grasp in 600 starts, README); and the first step
+#: of a hill climb from a proposal.
 ARMS = ("proposal", "random")
 PROPOSAL_PRIOR = 4.0
+PROPOSAL_ATTEMPTS = 3
 PROPOSAL_STEP = 0.3
 #: Measures plan() can search and rank by.
 MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1")
@@ -348,8 +358,12 @@ class _Problem:
            c_1 and c_2 and the neighbours' at their predicted contacts, the
            last links aimed into the surface (PROPOSAL_AIM); when that
            fails, thumb and partner alone, the neighbours curling as the
-           partner does. The configuration must be free of self-collision,
-           its links (but the fingertips) clear of the object, and the
+           partner does. A link (but the fingertips) on the object is
+           pushed off by further reaches with link goals
+           (:meth:`_link_goals`, up to PROPOSAL_PUSHES, the aims dropped:
+           the tips stay on their targets). The configuration must be free
+           of self-collision, its links (but the fingertips) clear of the
+           object, and the
            contacts it predicts force closure: thumb and partner, and every
            other finger where its tip sphere, swept along the closing, first
            touches (:meth:`_closing_contacts`). The fingers start up to
@@ -394,26 +408,42 @@ class _Problem:
                     more_aims[fingers[m].name] = self._aim(q0, T0, fingers[m].name, n_m)
                 sol = reach(hand, more, q0, T0, more_free, aims=more_aims)
                 placed = list(c["neighbours"])
+                task = (more, more_free, more_aims)
                 if sol.residual > PROPOSAL_TOLERANCE:
                     sol, placed = None, []
             if sol is None:
                 sol = reach(hand, targets, q0, T0, free, aims=aims)
+                task = (targets, free, aims)
             if sol.residual > PROPOSAL_TOLERANCE:
                 continue
-            q = sol.q
-            # the neighbours not placed curl as the partner does
             kj = [j for j in fingers[k].joints if j not in self.abduction]
-            for m in partners:
-                if m == k or m in placed:
-                    continue
-                mj = [j for j in fingers[m].joints if j not in self.abduction]
-                for a_j, b_j in zip(kj, mj):
-                    ia, ib = hand.joint_index(a_j), hand.joint_index(b_j)
-                    q[ib] = min(max(q0[ib] + q[ia] - q0[ia], hand.lower_q[ib]), hand.upper_q[ib])
+            unplaced = [m for m in partners if m != k and m not in placed]
+
+            def curl(q: np.ndarray) -> np.ndarray:
+                """The neighbours not placed curl as the partner does."""
+                for m in unplaced:
+                    mj = [j for j in fingers[m].joints if j not in self.abduction]
+                    for a_j, b_j in zip(kj, mj):
+                        ia, ib = hand.joint_index(a_j), hand.joint_index(b_j)
+                        q[ib] = min(max(q0[ib] + q[ia] - q0[ia], hand.lower_q[ib]), hand.upper_q[ib])
+                return q
+
+            q = curl(sol.q)
             if hand.self_collision(q):
                 continue
-            if self._clearance(q, sol.transform_hand_to_object) <= PRECISION_CLEARANCE:
-                continue  # a link (not a fingertip) on the object already
+            T = sol.transform_hand_to_object
+            for _ in range(PROPOSAL_PUSHES):
+                if self._clearance(q, T) > PRECISION_CLEARANCE:
+                    break
+                # a link (not a fingertip) on the object: reach again from
+                # here, the links pushed off it (PROPOSAL_LINK_MARGIN)
+                sol = reach(hand, task[0], q, T, task[1], link_goals=self._link_goals(q, T))
+                if sol.residual > PROPOSAL_TOLERANCE:
+                    break
+                q, T = curl(sol.q), sol.transform_hand_to_object
+            if (sol.residual > PROPOSAL_TOLERANCE or hand.self_collision(q)
+                    or self._clearance(q, T) <= PRECISION_CLEARANCE):
+                continue
             # the contacts this configuration predicts: thumb and partner at
             # their targets, and every other closing finger where its tip
             # sphere, swept along the closing, first touches (_closing_contacts);
@@ -543,6 +573,30 @@ class _Problem:
         pts = np.vstack([self._spheres[i][0] @ M.rotation.T + M.translation
                          for i, M in ((i, T * self._gdata.oMg[i]) for i in self._body)])
         return float(np.min(self._sphere_gaps(pts, self._radii)))
+
+    def _link_goals(self, q: np.ndarray, T: pin.SE3) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """Link goals (:func:`handplanner.reach.reach`) that push every
+        link that must stay off the object and is nearer than
+        PROPOSAL_LINK_MARGIN to it away: its sphere of least gap, moved
+        along the outward normal at its closest surface point to a gap of
+        PROPOSAL_LINK_MARGIN."""
+        hand = self.hand
+        gm = hand.collision_model
+        pin.updateGeometryPlacements(hand.model, hand.data, gm, self._gdata, q)
+        goals = []
+        for i in self._body:
+            M = T * self._gdata.oMg[i]
+            local, radii = self._spheres[i]
+            centres = local @ M.rotation.T + M.translation
+            gaps = self._sphere_gaps(centres, radii)
+            j = int(np.argmin(gaps))
+            if gaps[j] >= PROPOSAL_LINK_MARGIN:
+                continue
+            _, normal, _ = self.obj.closest_points(centres[j:j + 1])
+            go = gm.geometryObjects[i]
+            goals.append((hand.model.names[go.parentJoint], go.placement.act(local[j]),
+                          centres[j] + (PROPOSAL_LINK_MARGIN - gaps[j]) * normal[0]))
+        return goals
 
     def _sphere_gaps(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
         """Gaps [m] between spheres and the object (signed distance of the
@@ -1099,7 +1153,11 @@ def plan(
             live = [k for k in keys if rank[k[0]] * PRESHAPE_JOIN <= evaluated]
             draws = [rng.beta(1.0 + arms[k][0], 1.0 + arms[k][1] - arms[k][0]) for k in live]
             name, arm = live[int(np.argmax(draws))]
-            x = problem.propose(rng, name) if arm == "proposal" else None
+            x = None
+            for _ in range(PROPOSAL_ATTEMPTS if arm == "proposal" else 0):
+                x = problem.propose(rng, name)
+                if x is not None:
+                    break
             if x is None:
                 if arm == "proposal":
                     arms[(name, arm)][1] += 1  # no proposal reached: a failure of the arm

@@ -16,12 +16,13 @@ with J_f the fingertip's positional Jacobian in the hand frame
 step solves (J^T W J + lambda^2 D) dx = J^T W e for the stacked residuals e,
 with D weighting pose and joint steps to make them comparable (a rotation of
 1 rad moves a point ~0.1 m: the hand's size); joints are clipped to their
-limits after every step. Orientation goals (``aims``) are a second task in
-the targets' null space, dx += N_1 (J_2 N_1)^+ (e_2 - J_2 dx_1) with
-N_1 = I - J_1^+ J_1: they never pull a tip off its target. The kinematics
-is Pinocchio's; a step's linear algebra is a compiled kernel
-(:func:`handplanner._reach_kernels.step`, 10 us where numpy took 0.3 ms).
-Deterministic; no randomness.
+limits after every step. Orientation goals (``aims``) and goals for points
+of other links (``link_goals``: a phalanx pushed off the object) are a
+second task in the targets' null space, dx += N_1 (J_2 N_1)^+ (e_2 - J_2
+dx_1) with N_1 = I - J_1^+ J_1: they never pull a tip off its target. The
+kinematics is Pinocchio's; an iteration's arithmetic is a compiled kernel
+(:func:`handplanner._reach_kernels.iterate`: a reach of 27 iterations takes
+3.5 ms, 13.6 ms in numpy). Deterministic; no randomness.
 """
 
 from __future__ import annotations
@@ -93,6 +94,7 @@ def reach(
     free_joints: list[str],
     *,
     aims: dict[str, np.ndarray] | None = None,
+    link_goals: list[tuple[str, np.ndarray, np.ndarray]] | None = None,
     aim_weight: float = 0.5,
     aim_length: float = 0.02,
     move_pose: bool = True,
@@ -120,6 +122,10 @@ def reach(
             u*, a step ``aim_weight`` of the way in the targets' null
             space per iteration (a soft orientation goal; the tip targets
             come first).
+        link_goals: (joint name, point in that joint's frame [m], goal in
+            the object frame [m]) triples: points of other links pulled
+            toward their goals with the aims, in the targets' null space
+            (e.g. a phalanx pushed off the object).
         move_pose: also move the hand pose (else joints only).
         iterations: at most this many steps.
         tolerance: stop when every target is within this [m].
@@ -134,13 +140,20 @@ def reach(
     fids = [model.getFrameId(hand.fingers[names.index(f)].tip_frame) for f in targets]
     goal = np.array([np.asarray(targets[f], float) for f in targets])
     aims = dict(aims or {})
-    behind, aim_goal = [], []  # (row in targets, offset in the tip frame), goal
+    behind, aim_goal = [], []  # (row of the frame, the point in that frame), goal
     for f, u in aims.items():
         if f not in targets:
             raise InputError(f"reach: aim for {f!r}, which has no target")
         _, axis = _last_link_axis(hand, f)  # joint -> tip, in the tip frame
         behind.append((list(targets).index(f), -aim_length * axis))
         aim_goal.append(np.asarray(targets[f], float) - aim_length * np.asarray(u, float) / np.linalg.norm(u))
+    joints = []  # the joints that carry link goals
+    for name, point, target in link_goals or ():
+        if not model.existJointName(name):
+            raise InputError(f"reach: link goal on {name!r}, which is not a joint of hand {hand.name!r}")
+        joints.append(model.getJointId(name))
+        behind.append((len(targets) + len(joints) - 1, np.asarray(point, float)))
+        aim_goal.append(np.asarray(target, float))
     aim_goal = np.array(aim_goal).reshape(-1, 3)
     qi = np.array([hand.joint_index(j) for j in free_joints], dtype=int)
     lo, hi = hand.lower_q[qi], hand.upper_q[qi]
@@ -157,8 +170,9 @@ def reach(
         # one kinematics pass: tip frames and their Jacobians (hand frame)
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        frames = np.array([data.oMf[fid].homogeneous for fid in fids])
-        J6 = np.array([pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED) for fid in fids])
+        frames = np.array([data.oMf[fid].homogeneous for fid in fids] + [data.oMi[j].homogeneous for j in joints])
+        J6 = np.array([pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED) for fid in fids]
+                      + [pin.getJointJacobian(model, data, j, pin.LOCAL_WORLD_ALIGNED) for j in joints])
         # the damped least-squares step, the aims in the targets' null
         # space; a joint at its limit that the step would push further is
         # held (else the aims, blind to the limits, push it there every

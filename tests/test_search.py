@@ -187,6 +187,36 @@ def test_reach_meets_its_targets_with_aims_at_joint_limits(dlr):
     assert worst <= 1e-3, worst
 
 
+def test_reach_link_goals_move_a_link_and_keep_the_targets(dlr):
+    """A link goal (a point of the index's medial link) that a known
+    configuration meets together with the tip targets: the reach meets the
+    targets and brings the point to its goal, which it misses without it."""
+    rng = np.random.default_rng(3)
+    ps = dlr.preshape("precision4")
+    free = [j for f in dlr.fingers if f.name in ("thumb", "index") for j in f.joints]
+    idx = [dlr.joint_index(j) for j in free]
+    point = np.array([0.015, 0.005, 0.0])  # in the index_medial_flex joint's frame
+    jid = dlr.model.getJointId("index_medial_flex")
+    linked_err, plain_err = [], []
+    for trial in range(6):
+        q_true = ps.q_at(0.5)
+        q_true[idx] = np.clip(q_true[idx] + rng.uniform(-0.4, 0.4, len(idx)), dlr.lower_q[idx], dlr.upper_q[idx])
+        T = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3) * 0.05)
+        tips = dlr.fingertip_positions(q_true, T)
+        pin.forwardKinematics(dlr.model, dlr.data, q_true)
+        goal = T.act(dlr.data.oMi[jid].act(point))
+        targets = {"thumb": tips[0], "index": tips[1]}
+        for goals, errs in (([("index_medial_flex", point, goal)], linked_err), (None, plain_err)):
+            sol = reach(dlr, targets, ps.q_at(0.5), T, free, link_goals=goals, iterations=60)
+            got = dlr.fingertip_positions(sol.q, sol.transform_hand_to_object)
+            assert np.max(np.linalg.norm(got[:2] - tips[:2], axis=1)) <= 1e-3
+            pin.forwardKinematics(dlr.model, dlr.data, sol.q)
+            errs.append(float(np.linalg.norm(sol.transform_hand_to_object.act(dlr.data.oMi[jid].act(point)) - goal)))
+    assert np.median(linked_err) <= 2e-3 and np.median(plain_err) >= 3 * np.median(linked_err), (linked_err, plain_err)
+    with pytest.raises(InputError, match="not a joint"):
+        reach(dlr, targets, ps.q_at(0.5), T, free, link_goals=[("elbow", point, goal)])
+
+
 def _numpy_step(tips, J_tip, e, bp, Jb, e2_0, at_lo, at_hi, scale, damping, aim_damping, aim_weight, max_step):
     """reach's step in plain numpy (the formula of the reach module's docstring)."""
     def rows(points, J):
@@ -246,7 +276,7 @@ def test_a_later_preshape_joins_after_its_candidates(dlr, monkeypatch):
     assert both.preshape_starts["open"] == [0, 0] and len(alone) > 0
     assert [g.joint_values for g in both] == [g.joint_values for g in alone]
     assert both.reasons == alone.reasons
-    later = plan(obj, dlr, n=3, time_budget=120, seed=0, max_evaluations=120, preshapes=["precision4", "open"])
+    later = plan(obj, dlr, n=3, time_budget=120, seed=0, max_evaluations=70, preshapes=["precision4", "open"])
     assert later.preshape_starts["open"][0] > 0
 
 
