@@ -154,7 +154,7 @@ DEFAULT_PRESHAPES = ("precision4",)
 #: The preshape of rank r (0: the first) joins the search's bandit after r *
 #: PRESHAPE_JOIN candidates: the first alone finds most objects' grasps
 #: (median first valid 6 candidates on the generated set, 90th percentile
-#: 56); searched from the start, a second preshape costs valid grasps per
+#: 39); searched from the start, a second preshape costs valid grasps per
 #: candidate on the objects the first suits (README). Before that, the
 #: search is the first preshape's alone, candidate for candidate.
 PRESHAPE_JOIN = 200
