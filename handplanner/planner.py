@@ -298,6 +298,9 @@ class _Problem:
                              and not self.geom_tip_side[i]]
         self._spheres = {i: link_spheres(gm.geometryObjects[i]) for i in body}
         self._radii = np.concatenate([self._spheres[i][1] for i in body])
+        # per sphere: its geometry, and its centre in the geometry's frame
+        self._sphere_geometry = np.concatenate([np.full(len(self._spheres[i][1]), i) for i in body])
+        self._sphere_local = np.vstack([self._spheres[i][0] for i in body])
         for name, ps in self.preshapes.items():
             if name not in PRECISION:  # a power grasp wraps its links around the object: no tip targets
                 continue
@@ -432,17 +435,18 @@ class _Problem:
             if hand.self_collision(q):
                 continue
             T = sol.transform_hand_to_object
+            centres, gaps = self._body_gaps(q, T)
             for _ in range(PROPOSAL_PUSHES):
-                if self._clearance(q, T) > PRECISION_CLEARANCE:
+                if np.min(gaps) > PRECISION_CLEARANCE:
                     break
                 # a link (not a fingertip) on the object: reach again from
                 # here, the links pushed off it (PROPOSAL_LINK_MARGIN)
-                sol = reach(hand, task[0], q, T, task[1], link_goals=self._link_goals(q, T))
+                sol = reach(hand, task[0], q, T, task[1], link_goals=self._link_goals(centres, gaps))
                 if sol.residual > PROPOSAL_TOLERANCE:
                     break
                 q, T = curl(sol.q), sol.transform_hand_to_object
-            if (sol.residual > PROPOSAL_TOLERANCE or hand.self_collision(q)
-                    or self._clearance(q, T) <= PRECISION_CLEARANCE):
+                centres, gaps = self._body_gaps(q, T)
+            if sol.residual > PROPOSAL_TOLERANCE or hand.self_collision(q) or np.min(gaps) <= PRECISION_CLEARANCE:
                 continue
             # the contacts this configuration predicts: thumb and partner at
             # their targets, and every other closing finger where its tip
@@ -564,37 +568,35 @@ class _Problem:
         t /= np.linalg.norm(t)
         return math.cos(PROPOSAL_AIM) * inward + math.sin(PROPOSAL_AIM) * t
 
-    def _clearance(self, q: np.ndarray, T: pin.SE3) -> float:
-        """Least signed distance [m] of the links that must stay off the
-        object (all but the fingertips and their links) at q, pose T."""
+    def _body_gaps(self, q: np.ndarray, T: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (object frame) and gaps [m] (:meth:`_sphere_gaps`) of the
+        spheres of the links that must stay off the object (all but the
+        fingertips and their links) at q, pose T; their least gap is the
+        links' clearance."""
         hand = self.hand
         gm = hand.collision_model
         pin.updateGeometryPlacements(hand.model, hand.data, gm, self._gdata, q)
-        pts = np.vstack([self._spheres[i][0] @ M.rotation.T + M.translation
-                         for i, M in ((i, T * self._gdata.oMg[i]) for i in self._body)])
-        return float(np.min(self._sphere_gaps(pts, self._radii)))
+        centres = np.vstack([self._spheres[i][0] @ M.rotation.T + M.translation
+                             for i, M in ((i, T * self._gdata.oMg[i]) for i in self._body)])
+        return centres, self._sphere_gaps(centres, self._radii)
 
-    def _link_goals(self, q: np.ndarray, T: pin.SE3) -> list[tuple[str, np.ndarray, np.ndarray]]:
-        """Link goals (:func:`handplanner.reach.reach`) that push every
-        link that must stay off the object and is nearer than
-        PROPOSAL_LINK_MARGIN to it away: its sphere of least gap, moved
-        along the outward normal at its closest surface point to a gap of
-        PROPOSAL_LINK_MARGIN."""
+    def _link_goals(self, centres: np.ndarray, gaps: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """Link goals (:func:`handplanner.reach.reach`) from the body spheres'
+        centres and gaps (:meth:`_body_gaps`) that push every link nearer
+        than PROPOSAL_LINK_MARGIN to the object away: its sphere of least
+        gap, moved along the outward normal at its closest surface point to
+        a gap of PROPOSAL_LINK_MARGIN."""
         hand = self.hand
         gm = hand.collision_model
-        pin.updateGeometryPlacements(hand.model, hand.data, gm, self._gdata, q)
         goals = []
         for i in self._body:
-            M = T * self._gdata.oMg[i]
-            local, radii = self._spheres[i]
-            centres = local @ M.rotation.T + M.translation
-            gaps = self._sphere_gaps(centres, radii)
-            j = int(np.argmin(gaps))
+            rows = np.flatnonzero(self._sphere_geometry == i)
+            j = rows[int(np.argmin(gaps[rows]))]
             if gaps[j] >= PROPOSAL_LINK_MARGIN:
                 continue
             _, normal, _ = self.obj.closest_points(centres[j:j + 1])
             go = gm.geometryObjects[i]
-            goals.append((hand.model.names[go.parentJoint], go.placement.act(local[j]),
+            goals.append((hand.model.names[go.parentJoint], go.placement.act(self._sphere_local[j]),
                           centres[j] + (PROPOSAL_LINK_MARGIN - gaps[j]) * normal[0]))
         return goals
 
