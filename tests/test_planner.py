@@ -213,9 +213,10 @@ def recheck_execution(grasp: Grasp, hand: Hand, obj: GraspObject):
 # 10), the cylinder and the sphere, where the random search found none or
 # later. The full sweep, every object with both hands at 1500 candidates, is
 # the slow suite (`python -m pytest -m slow`) and benchmarks/bench_planner.py.
-# Each default pair's budget is about twice the candidate of its first valid
-# grasp at seed 0 (DLR Hand II: mug 1, screwdriver 48, torus 3; the
-# Allegro's cube 10), 100 at least.
+# Each default pair's budget is at least about twice the candidate of its
+# first valid grasp at seed 0 when the budgets were set (DLR Hand II: mug 1,
+# screwdriver 48, torus 3, in issue 15's fourth pass 1, 6, 2; the Allegro's
+# cube 10), 100 at least.
 DEFAULT_SWEEP = {("dlr_hand_ii", "mug"): 100, ("dlr_hand_ii", "screwdriver"): 100, ("dlr_hand_ii", "torus"): 100,
                  ("allegro_right", "cube"): 100}
 FULL_BUDGET = 1500
