@@ -31,7 +31,7 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from .closing import (close_fingers, closing_range, contact_spread, finger_geometries, hand_pose, link_spheres,
+from .closing import (close_fingers, closing_range, contact_normals, contact_spread, finger_geometries, hand_pose, link_spheres,
                       _rotation_between)
 from .contacts import Contacts
 from .errors import InputError
@@ -124,6 +124,11 @@ PROPOSAL_PUSHES = 3
 #: for PREDICT_TRAVEL rad of joint travel in PREDICT_STEPS steps.
 PREDICT_TRAVEL = 0.6
 PREDICT_STEPS = 6
+#: The predicted contacts (thumb, partner, the others' swept contacts) must
+#: have QM_BF >= this. Below 0.01 the closing turned out force closure
+#: with enough margin for a valid grasp in 2 of 130 proposals (1.5 %), above
+#: it in 166 of 907 (18 %; 14 generated objects, 80 proposals each).
+PROPOSAL_MIN_QUALITY = 0.01
 #: The nominal configuration's links may overlap the object by this many
 #: fingertip radii at the best roll angle (the inverse kinematics then
 #: moves them; the links' clearance is checked after it).
@@ -367,9 +372,11 @@ class _Problem:
            the tips stay on their targets). The configuration must be free
            of self-collision, its links (but the fingertips) clear of the
            object, and the
-           contacts it predicts force closure: thumb and partner, and every
-           other finger where its tip sphere, swept along the closing, first
-           touches (:meth:`_closing_contacts`). The fingers start up to
+           contacts it predicts force closure with QM_BF >=
+           PROPOSAL_MIN_QUALITY: thumb and partner, and every other finger
+           where its tip sphere, swept along the closing, first touches
+           (:meth:`_closing_contacts`, with the normals the closing will
+           give them). The fingers start up to
            PROPOSAL_OPENING of joint travel short of it (less when the
            opened start would touch the object) and close onto the object
            as any candidate does (contacts are where the closing finds
@@ -458,7 +465,7 @@ class _Problem:
             if len(pts) < 3 and len(partners) > 1:
                 continue
             predicted = qm_bf(Contacts(pts, nrm, self.mu), self.ows, tol=1e-2)
-            if not predicted.force_closure or predicted.lower < MIN_QUALITY:
+            if not predicted.force_closure or predicted.lower < PROPOSAL_MIN_QUALITY:
                 continue
             # the start: the fingers open by PROPOSAL_OPENING, less where
             # opening brings a link onto the object (a thumb inside a bowl
@@ -543,17 +550,15 @@ class _Problem:
         steps = np.linspace(0.0, PREDICT_TRAVEL, PREDICT_STEPS + 1)
         centres = np.array([hand.fingertip_positions(np.clip(q + t * direction, hand.lower_q, hand.upper_q), T)[fingers]
                             for t in steps])  # (steps, fingers, 3)
-        h, nh, sd = self.obj.closest_points(centres.reshape(-1, 3))
+        flat = centres.reshape(-1, 3)
+        h, nh, sd = self.obj.closest_points(flat)
         radius = np.array([hand.fingers[m].tip_radius for m in fingers])
         touch = (sd.reshape(len(steps), len(fingers)) <= radius)
-        pts, nrm = [], []
-        for f in range(len(fingers)):
-            hits = np.flatnonzero(touch[:, f])
-            if len(hits):
-                i = hits[0] * len(fingers) + f
-                pts.append(h[i])
-                nrm.append(nh[i])
-        return np.array(pts).reshape(-1, 3), np.array(nrm).reshape(-1, 3)
+        rows = [int(np.flatnonzero(touch[:, f])[0]) * len(fingers) + f for f in range(len(fingers)) if touch[:, f].any()]
+        # the normal the closing will give the contact: from the closest
+        # point toward the sphere's centre (an edge's is the sphere's, not
+        # a face's: contact_normals)
+        return h[rows].reshape(-1, 3), contact_normals(flat[rows], h[rows], sd[rows], nh[rows]).reshape(-1, 3)
 
     def _aim(self, q: np.ndarray, T: pin.SE3, finger: str, normal: np.ndarray) -> np.ndarray:
         """Where finger's last link should point (object frame) to touch a

@@ -418,3 +418,44 @@ def test_closing_contacts_sweep_the_tips_along_the_closing(dlr):
         assert len(pts) == 1
         assert np.linalg.norm(pts[0] - nearest) < 1e-6 and np.allclose(nrm[0], -v, atol=1e-6)
 
+
+
+def test_closing_contacts_on_an_edge_predict_the_spheres_normal(dlr):
+    """A wall whose edge the index tip sweeps onto: at closing step 0.3 rad
+    the tip centre is 0.6 r short of the wall's face plane and 0.5 r beside
+    the wall, so the sphere touches the edge (0.78 r away) and nothing
+    before. The predicted normal is the touching sphere's, from the edge
+    point toward the centre (as closing.contact_normals gives it: 40 deg
+    from the face normal), not the edge's pseudo-normal (45 deg)."""
+    from handplanner.planner import PREDICT_STEPS, PREDICT_TRAVEL, _Problem
+
+    assert np.isclose(PREDICT_TRAVEL / PREDICT_STEPS, 0.1)
+    ps = dlr.preshape("precision4")
+    q = ps.q()
+    k = [f.name for f in dlr.fingers].index("index")
+    direction = np.zeros(len(q))
+    for j in dlr.fingers[k].joints:
+        if ps.closing.get(j, 0):
+            direction[dlr.joint_index(j)] = ps.closing[j]
+    tip = lambda t: dlr.fingertip_positions(np.clip(q + t * direction, dlr.lower_q, dlr.upper_q))[k]  # noqa: E731
+    r = dlr.fingers[k].tip_radius
+    c = tip(0.3)
+    v = tip(0.31) - tip(0.29)
+    v /= np.linalg.norm(v)
+    # a 20 cm slab, its -z face (normal -v) 0.6 r ahead of the centre, its
+    # -y side (normal -u) 0.5 r beside it
+    slab = trimesh.creation.box(extents=(0.2, 0.2, 0.05))
+    R = _rotation_between(np.array([0.0, 0.0, -1.0]), -v)
+    u = R[:, 1]
+    centre = c + (0.6 * r + 0.025) * v + (0.5 * r + 0.1) * u
+    slab.apply_transform(np.block([[R, centre[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
+    obj = GraspObject.from_mesh(slab, name="edge")
+    assert obj.signed_distance(tip(0.2)[None])[0] > r  # the step before does not touch
+    edge_point = c + 0.6 * r * v + 0.5 * r * u
+    problem = _Problem(obj, dlr, 0.5, ["precision4"])
+    pts, nrm = problem._closing_contacts("precision4", q, pin.SE3.Identity(), [k])
+    assert len(pts) == 1
+    assert np.linalg.norm(pts[0] - edge_point) < 1e-4
+    expected = (c - edge_point) / np.linalg.norm(c - edge_point)
+    assert np.allclose(nrm[0], expected, atol=1e-3)
+

@@ -151,9 +151,11 @@ def test_live_viewer_draws_object_and_hand_in_chromium(viewer, mug, grasps, tmp_
         c = viz.COLORS[part]
         assert count_hue(empty, c) < 20, part
         assert count_hue(full, c) > 500, (part, count_hue(full, c))
-    # the contacts and their force arrows, with the hands hidden (the palm may hide them)
+    # the contacts and their force arrows, with the hands and the object
+    # hidden (the palm or the object may hide them from the camera)
     for r, _, _ in viewer.grasps:
         viewer.vis["grasps"][str(r)]["hand"].set_property("visible", False)
+    viewer.vis["object"].set_property("visible", False)
     bare = screenshot(viewer.url(), tmp_path / "bare.png", tmp_path)
     assert count_hue(bare, viz.COLORS["contact"]) > 5
     assert count_hue(empty, viz.COLORS["force"]) < 5 and count_hue(bare, viz.COLORS["force"]) > 20
