@@ -381,6 +381,23 @@ def test_proposals_start_clear_of_the_object(dlr):
 
 
 
+def _index_closing(dlr):
+    """precision4's start q, the index finger's row k, its tip centre after t
+    rad of closing (tip(t)) and its tip radius."""
+    ps = dlr.preshape("precision4")
+    q = ps.q()
+    k = [f.name for f in dlr.fingers].index("index")
+    direction = np.zeros(len(q))
+    for j in dlr.fingers[k].joints:
+        if ps.closing.get(j, 0):
+            direction[dlr.joint_index(j)] = ps.closing[j]
+
+    def tip(t: float) -> np.ndarray:
+        return dlr.fingertip_positions(np.clip(q + t * direction, dlr.lower_q, dlr.upper_q))[k]
+
+    return q, k, tip, dlr.fingers[k].tip_radius
+
+
 def test_closing_contacts_sweep_the_tips_along_the_closing(dlr):
     """_Problem._closing_contacts on a wall placed across the index tip's
     path: the tip sphere touches it between closing steps 0.2 and 0.3 rad,
@@ -390,15 +407,7 @@ def test_closing_contacts_sweep_the_tips_along_the_closing(dlr):
     from handplanner.planner import PREDICT_STEPS, PREDICT_TRAVEL, _Problem
 
     assert np.isclose(PREDICT_TRAVEL / PREDICT_STEPS, 0.1)
-    ps = dlr.preshape("precision4")
-    q = ps.q()
-    k = [f.name for f in dlr.fingers].index("index")
-    direction = np.zeros(len(q))
-    for j in dlr.fingers[k].joints:
-        if ps.closing.get(j, 0):
-            direction[dlr.joint_index(j)] = ps.closing[j]
-    tip = lambda t: dlr.fingertip_positions(np.clip(q + t * direction, dlr.lower_q, dlr.upper_q))[k]  # noqa: E731
-    r = dlr.fingers[k].tip_radius
+    q, k, tip, r = _index_closing(dlr)
     for t_wall, expect in ((0.25, 0.3), (PREDICT_TRAVEL + 0.15, None)):
         v = tip(t_wall + 0.01) - tip(t_wall - 0.01)
         v /= np.linalg.norm(v)
@@ -430,15 +439,7 @@ def test_closing_contacts_on_an_edge_predict_the_spheres_normal(dlr):
     from handplanner.planner import PREDICT_STEPS, PREDICT_TRAVEL, _Problem
 
     assert np.isclose(PREDICT_TRAVEL / PREDICT_STEPS, 0.1)
-    ps = dlr.preshape("precision4")
-    q = ps.q()
-    k = [f.name for f in dlr.fingers].index("index")
-    direction = np.zeros(len(q))
-    for j in dlr.fingers[k].joints:
-        if ps.closing.get(j, 0):
-            direction[dlr.joint_index(j)] = ps.closing[j]
-    tip = lambda t: dlr.fingertip_positions(np.clip(q + t * direction, dlr.lower_q, dlr.upper_q))[k]  # noqa: E731
-    r = dlr.fingers[k].tip_radius
+    q, k, tip, r = _index_closing(dlr)
     c = tip(0.3)
     v = tip(0.31) - tip(0.29)
     v /= np.linalg.norm(v)
