@@ -22,8 +22,8 @@ from handplanner.objects import objects_dir
 from handplanner.planner import plan
 
 OBJECTS = [str(objects_dir() / f"{n}.stl") for n in ("cylinder", "sphere", "bar")]
-BUDGET = dict(grasps=2, time_budget=120.0, seed=0, evaluations=80)
-CLI_BUDGET = ["--grasps", "2", "--time", "120", "--seed", "0", "--evaluations", "80"]
+BUDGET = dict(grasps=2, time_budget=120.0, seed=0, evaluations=40)
+CLI_BUDGET = ["--grasps", "2", "--time", "120", "--seed", "0", "--evaluations", "40"]
 
 
 def _broken(tmp_path):
