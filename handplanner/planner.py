@@ -31,8 +31,8 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from .closing import (close_fingers, closing_range, contact_normals, contact_spread, finger_geometries, hand_pose, link_spheres,
-                      _rotation_between)
+from .closing import (close_fingers, closing_range, contact_normals, contact_spread, finger_geometries, hand_pose,
+                      link_spheres, _rotation_between)
 from .contacts import Contacts
 from .errors import InputError
 from .forces import disturbance_wrenches, optimise_forces
@@ -303,8 +303,10 @@ class _Problem:
                              and not self.geom_tip_side[i]]
         self._spheres = {i: link_spheres(gm.geometryObjects[i]) for i in body}
         self._radii = np.concatenate([self._spheres[i][1] for i in body])
-        # per sphere: its geometry, and its centre in the geometry's frame
-        self._sphere_geometry = np.concatenate([np.full(len(self._spheres[i][1]), i) for i in body])
+        # each body geometry's rows among the spheres, and every sphere's
+        # centre in its geometry's frame
+        ends = np.cumsum([len(self._spheres[i][1]) for i in body])
+        self._sphere_rows = {i: slice(e - len(self._spheres[i][1]), e) for i, e in zip(body, ends)}
         self._sphere_local = np.vstack([self._spheres[i][0] for i in body])
         for name, ps in self.preshapes.items():
             if name not in PRECISION:  # a power grasp wraps its links around the object: no tip targets
@@ -554,7 +556,8 @@ class _Problem:
         h, nh, sd = self.obj.closest_points(flat)
         radius = np.array([hand.fingers[m].tip_radius for m in fingers])
         touch = (sd.reshape(len(steps), len(fingers)) <= radius)
-        rows = [int(np.flatnonzero(touch[:, f])[0]) * len(fingers) + f for f in range(len(fingers)) if touch[:, f].any()]
+        hit = np.flatnonzero(touch.any(axis=0))  # the fingers that touch, each at its first touching step
+        rows = np.argmax(touch[:, hit], axis=0) * len(fingers) + hit
         # the normal the closing will give the contact: from the closest
         # point toward the sphere's centre (an edge's is the sphere's, not
         # a face's: contact_normals)
@@ -593,16 +596,21 @@ class _Problem:
         a gap of PROPOSAL_LINK_MARGIN."""
         hand = self.hand
         gm = hand.collision_model
-        goals = []
+        near = []  # (geometry, its sphere of least gap) below the margin
         for i in self._body:
-            rows = np.flatnonzero(self._sphere_geometry == i)
-            j = rows[int(np.argmin(gaps[rows]))]
-            if gaps[j] >= PROPOSAL_LINK_MARGIN:
-                continue
-            _, normal, _ = self.obj.closest_points(centres[j:j + 1])
+            rows = self._sphere_rows[i]
+            j = rows.start + int(np.argmin(gaps[rows]))
+            if gaps[j] < PROPOSAL_LINK_MARGIN:
+                near.append((i, j))
+        if not near:
+            return []
+        js = [j for _, j in near]
+        _, normals, _ = self.obj.closest_points(centres[js])
+        goals = []
+        for (i, j), normal in zip(near, normals):
             go = gm.geometryObjects[i]
             goals.append((hand.model.names[go.parentJoint], go.placement.act(self._sphere_local[j]),
-                          centres[j] + (PROPOSAL_LINK_MARGIN - gaps[j]) * normal[0]))
+                          centres[j] + (PROPOSAL_LINK_MARGIN - gaps[j]) * normal))
         return goals
 
     def _sphere_gaps(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:

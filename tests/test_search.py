@@ -380,7 +380,6 @@ def test_proposals_start_clear_of_the_object(dlr):
         assert made >= 3, name
 
 
-
 def _index_closing(dlr):
     """precision4's start q, the index finger's row k, its tip centre after t
     rad of closing (tip(t)) and its tip radius."""
@@ -428,7 +427,6 @@ def test_closing_contacts_sweep_the_tips_along_the_closing(dlr):
         assert np.linalg.norm(pts[0] - nearest) < 1e-6 and np.allclose(nrm[0], -v, atol=1e-6)
 
 
-
 def test_closing_contacts_on_an_edge_predict_the_spheres_normal(dlr):
     """A wall whose edge the index tip sweeps onto: at closing step 0.3 rad
     the tip centre is 0.6 r short of the wall's face plane and 0.5 r beside
@@ -459,4 +457,3 @@ def test_closing_contacts_on_an_edge_predict_the_spheres_normal(dlr):
     assert np.linalg.norm(pts[0] - edge_point) < 1e-4
     expected = (c - edge_point) / np.linalg.norm(c - edge_point)
     assert np.allclose(nrm[0], expected, atol=1e-3)
-
