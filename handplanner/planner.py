@@ -124,6 +124,9 @@ PROPOSAL_PUSHES = 3
 #: for PREDICT_TRAVEL rad of joint travel in PREDICT_STEPS steps.
 PREDICT_TRAVEL = 0.6
 PREDICT_STEPS = 6
+#: ... and the first touch refined by this many bisections (0.1 rad / 2^6:
+#: about 0.1 mm of fingertip travel).
+PREDICT_BISECTIONS = 6
 #: The predicted contacts (thumb, partner, the others' swept contacts) must
 #: have QM_BF >= this. Below 0.01 the closing turned out force closure
 #: with enough margin for a valid grasp in 2 of 130 proposals (1.5 %), above
@@ -536,9 +539,10 @@ class _Problem:
         """Predicted contacts (points, outward normals; object frame) of
         ``fingers`` closing from q at pose T: each tip sphere is swept along
         the preshape's closing motion, PREDICT_STEPS steps up to
-        PREDICT_TRAVEL [rad] of joint travel, and its contact is the
-        surface point closest to it at the first step where it touches
-        (signed distance of the centre <= the tip radius). A finger that does
+        PREDICT_TRAVEL [rad] of joint travel, the first step where it
+        touches (signed distance of the centre <= the tip radius) refined by
+        PREDICT_BISECTIONS bisections, and its contact is the surface point
+        closest to the sphere's centre there. A finger that does
         not touch within that travel predicts no contact. (Only the tips
         are swept: the closing itself, with every link, decides.)"""
         if not fingers:
@@ -557,11 +561,35 @@ class _Problem:
         radius = np.array([hand.fingers[m].tip_radius for m in fingers])
         touch = (sd.reshape(len(steps), len(fingers)) <= radius)
         hit = np.flatnonzero(touch.any(axis=0))  # the fingers that touch, each at its first touching step
-        rows = np.argmax(touch[:, hit], axis=0) * len(fingers) + hit
+        first = np.argmax(touch[:, hit], axis=0)
+        rows = first * len(fingers) + hit
+        h, nh, sd, c = h[rows], nh[rows], sd[rows], flat[rows]
+        # where the sphere first touches: bisection between the last free
+        # step and the first touching one (a step is up to a centimetre of
+        # fingertip travel; the surface point closest to a sphere that far
+        # inside is not where it touches)
+        bracket = np.flatnonzero(first > 0)
+        if len(bracket):
+            lo, hi = steps[first[bracket] - 1], steps[first[bracket]]
+            which = [fingers[i] for i in hit[bracket]]
+            # each finger's rows of q that its closing moves (a finger's tip
+            # depends on its own joints only: all fingers bisect at once)
+            moved = [[hand.joint_index(j) for j in hand.fingers[m].joints if ps.closing.get(j, 0)] for m in which]
+            for _ in range(PREDICT_BISECTIONS):
+                mid = 0.5 * (lo + hi)
+                qt = np.array(q, float)
+                for rows_m, t in zip(moved, mid):
+                    qt[rows_m] += t * direction[rows_m]
+                ct = hand.fingertip_positions(np.clip(qt, hand.lower_q, hand.upper_q), T)[which]
+                ht, nht, sdt = self.obj.closest_points(ct)
+                inside = sdt <= radius[hit[bracket]]
+                hi, lo = np.where(inside, mid, hi), np.where(inside, lo, mid)
+                done = bracket[inside]
+                h[done], nh[done], sd[done], c[done] = ht[inside], nht[inside], sdt[inside], ct[inside]
         # the normal the closing will give the contact: from the closest
         # point toward the sphere's centre (an edge's is the sphere's, not
         # a face's: contact_normals)
-        return h[rows].reshape(-1, 3), contact_normals(flat[rows], h[rows], sd[rows], nh[rows]).reshape(-1, 3)
+        return h.reshape(-1, 3), contact_normals(c, h, sd, nh).reshape(-1, 3)
 
     def _aim(self, q: np.ndarray, T: pin.SE3, finger: str, normal: np.ndarray) -> np.ndarray:
         """Where finger's last link should point (object frame) to touch a

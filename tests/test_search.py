@@ -399,15 +399,17 @@ def _index_closing(dlr):
 
 def test_closing_contacts_sweep_the_tips_along_the_closing(dlr):
     """_Problem._closing_contacts on a wall placed across the index tip's
-    path: the tip sphere touches it between closing steps 0.2 and 0.3 rad,
-    so the prediction is the wall point nearest the tip at step 0.3 (the
-    first of PREDICT_STEPS steps that touches); a wall beyond the swept
-    travel predicts nothing."""
-    from handplanner.planner import PREDICT_STEPS, PREDICT_TRAVEL, _Problem
+    path: the tip sphere touches it at closing step t_wall = 0.25 rad,
+    between the sweep's steps 0.2 and 0.3, so the prediction is where the
+    sphere first touches (the tangent point, to the bisection's resolution
+    of 0.1 / 2^PREDICT_BISECTIONS rad); a wall beyond the swept travel
+    predicts nothing."""
+    from handplanner.planner import PREDICT_BISECTIONS, PREDICT_STEPS, PREDICT_TRAVEL, _Problem
 
     assert np.isclose(PREDICT_TRAVEL / PREDICT_STEPS, 0.1)
     q, k, tip, r = _index_closing(dlr)
-    for t_wall, expect in ((0.25, 0.3), (PREDICT_TRAVEL + 0.15, None)):
+    resolution = 0.1 / 2**PREDICT_BISECTIONS
+    for t_wall in (0.25, PREDICT_TRAVEL + 0.15):
         v = tip(t_wall + 0.01) - tip(t_wall - 0.01)
         v /= np.linalg.norm(v)
         # a 20 cm slab whose face, normal -v, is tangent to the tip sphere at t_wall
@@ -418,23 +420,29 @@ def test_closing_contacts_sweep_the_tips_along_the_closing(dlr):
         obj = GraspObject.from_mesh(slab, name="wall")
         problem = _Problem(obj, dlr, 0.5, ["precision4"])
         pts, nrm = problem._closing_contacts("precision4", q, pin.SE3.Identity(), [k])
-        if expect is None:
+        if t_wall > PREDICT_TRAVEL:
             assert len(pts) == 0
             continue
-        c = tip(expect)
-        nearest = c - ((c - face) @ v) * v  # the wall point nearest the tip centre
         assert len(pts) == 1
-        assert np.linalg.norm(pts[0] - nearest) < 1e-6 and np.allclose(nrm[0], -v, atol=1e-6)
+        # within one bisection bracket of the tangent point (the tip moves
+        # |tip(t + resolution) - tip(t)| in a bracket)
+        bound = np.linalg.norm(tip(t_wall + resolution) - tip(t_wall))
+        assert np.linalg.norm(pts[0] - face) <= bound + 1e-6
+        assert np.allclose(nrm[0], -v, atol=1e-6)
 
 
 def test_closing_contacts_on_an_edge_predict_the_spheres_normal(dlr):
     """A wall whose edge the index tip sweeps onto: at closing step 0.3 rad
     the tip centre is 0.6 r short of the wall's face plane and 0.5 r beside
-    the wall, so the sphere touches the edge (0.78 r away) and nothing
-    before. The predicted normal is the touching sphere's, from the edge
-    point toward the centre (as closing.contact_normals gives it: 40 deg
-    from the face normal), not the edge's pseudo-normal (45 deg)."""
-    from handplanner.planner import PREDICT_STEPS, PREDICT_TRAVEL, _Problem
+    the wall (0.78 r from the edge), and at 0.2 rad more than r from the
+    wall. The predicted contact is where the sphere first touches the edge,
+    t* with dist(tip(t*), edge line) = r (solved here with brentq), and its
+    normal the touching sphere's, from the edge point toward the centre (as
+    closing.contact_normals gives it: 60 deg from the face normal), not the
+    edge's pseudo-normal (45 deg) nor the normal at step 0.3 (40 deg)."""
+    from scipy.optimize import brentq
+
+    from handplanner.planner import PREDICT_BISECTIONS, PREDICT_STEPS, PREDICT_TRAVEL, _Problem
 
     assert np.isclose(PREDICT_TRAVEL / PREDICT_STEPS, 0.1)
     q, k, tip, r = _index_closing(dlr)
@@ -445,15 +453,26 @@ def test_closing_contacts_on_an_edge_predict_the_spheres_normal(dlr):
     # -y side (normal -u) 0.5 r beside it
     slab = trimesh.creation.box(extents=(0.2, 0.2, 0.05))
     R = _rotation_between(np.array([0.0, 0.0, -1.0]), -v)
-    u = R[:, 1]
+    u, w = R[:, 1], R[:, 0]  # w: along the edge
     centre = c + (0.6 * r + 0.025) * v + (0.5 * r + 0.1) * u
     slab.apply_transform(np.block([[R, centre[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
     obj = GraspObject.from_mesh(slab, name="edge")
     assert obj.signed_distance(tip(0.2)[None])[0] > r  # the step before does not touch
     edge_point = c + 0.6 * r * v + 0.5 * r * u
+
+    def on_edge(t: float) -> np.ndarray:
+        """The edge line's point nearest the tip centre at t."""
+        return edge_point + ((tip(t) - edge_point) @ w) * w
+
+    t_star = brentq(lambda t: np.linalg.norm(tip(t) - on_edge(t)) - r, 0.2, 0.3, xtol=1e-12)
+    # the sphere meets the edge before its face or side (so the edge is the contact)
+    assert (on_edge(t_star) - tip(t_star)) @ v > 0 and (on_edge(t_star) - tip(t_star)) @ u > 0
     problem = _Problem(obj, dlr, 0.5, ["precision4"])
     pts, nrm = problem._closing_contacts("precision4", q, pin.SE3.Identity(), [k])
     assert len(pts) == 1
-    assert np.linalg.norm(pts[0] - edge_point) < 1e-4
-    expected = (c - edge_point) / np.linalg.norm(c - edge_point)
-    assert np.allclose(nrm[0], expected, atol=1e-3)
+    bound = np.linalg.norm(tip(t_star + 0.1 / 2**PREDICT_BISECTIONS) - tip(t_star))
+    assert np.linalg.norm(pts[0] - on_edge(t_star)) <= bound + 1e-6
+    expected = (tip(t_star) - on_edge(t_star)) / r
+    assert np.degrees(np.arccos(np.clip(nrm[0] @ expected, -1, 1))) < np.degrees(bound / r) + 0.1
+    pseudo = -(u + v) / np.sqrt(2.0)  # the edge's pseudo-normal, 45 deg from each face
+    assert np.degrees(np.arccos(expected @ pseudo)) > 3 * (np.degrees(bound / r) + 0.1)
