@@ -39,7 +39,7 @@ def call(P, AX, MU, Minv, c, tol, tilt=K.TILT, repeat=3):
     best = np.inf
     for _ in range(repeat):
         t = time.perf_counter()
-        out = K.weakest_region(P, AX, MU, K.MODEL_MINKOWSKI, Minv, c, NONE, INIT, tol, 1e-10, 2000, tilt)
+        out = K.weakest_region(P, AX, MU, K.MODEL_MINKOWSKI, Minv, c, NONE, NONE, INIT, tol, 1e-10, 2000, tilt)
         best = min(best, time.perf_counter() - t)
     return best * 1e3, out
 

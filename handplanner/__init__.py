@@ -6,6 +6,8 @@ The public API is small; everything else lives in its own module:
 - ``handplanner.wrench``: support functions of grasp wrench spaces (pure, vectorised).
 - ``handplanner.quality``: inscribed ball, QM_BF, L1 epsilon, GWS volume, force closure.
 - ``handplanner.ows``: :class:`ObjectWrenchSpace`, the paper's task wrench space.
+- ``handplanner.tws``: :class:`TaskWrenchSpace`, any task wrench space (ball, OWS,
+  gravity, tool forces, torques, unions) for ``quality.qm``.
 - :class:`Hand` (``handplanner.hand``): a URDF hand loaded with Pinocchio;
   its distances to an object in ``handplanner.distance``.
 - :class:`GraspObject` (``handplanner.objects``): an object mesh with mass properties.
@@ -31,6 +33,7 @@ _LAZY = {
     "Contacts": "handplanner.contacts",
     "QualityResult": "handplanner.quality",
     "ObjectWrenchSpace": "handplanner.ows",
+    "TaskWrenchSpace": "handplanner.tws",
     "Hand": "handplanner.hand",
     "HandRef": "handplanner.hand_ref",
     "Grasp": "handplanner.grasp",
@@ -48,7 +51,7 @@ _LAZY = {
     "HandDescriptionError": "handplanner.errors",
 }
 _SUBMODULES = {"contacts", "wrench", "quality", "ows", "hand", "hand_ref", "distance", "objects", "errors",
-               "closing", "planner", "grasp", "paper", "forces", "generated", "simulate"}
+               "closing", "planner", "grasp", "paper", "forces", "generated", "simulate", "tws"}
 
 __all__ = sorted(_LAZY) + sorted(_SUBMODULES)
 

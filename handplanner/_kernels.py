@@ -167,14 +167,36 @@ def _dot6(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
 
 
+#: With more TWS samples (plus packed ellipsoid rows) than this, facets get
+#: the metric's bound first and their exact ratio lazily (weakest_region).
+LAZY_MIN = 32
+
+
 @njit(cache=True)
-def _tws_support_exact(n, center, samples):
-    """Support of the task wrench space (task space) in unit direction n."""
-    if samples.shape[0] == 0:
+def _tws_support_exact(n, center, samples, ellipsoids):
+    """Support of the task wrench space (task space) in unit direction n.
+
+    Without samples and ellipsoids the TWS is the unit ball about
+    ``center``: h = center.n + 1. Otherwise it is the convex hull of the
+    samples (m, 6) and of the ellipsoids packed in ``ellipsoids`` (7 E, 6):
+    block e is a centre row c_e and the six rows of B_e, the ellipsoid
+    {c_e + B_e^T z : |z| <= 1} (B_e may be singular: a flat or a point
+    ellipsoid), whose support is c_e.n + |B_e n|; h is the largest of them.
+    """
+    if samples.shape[0] == 0 and ellipsoids.shape[0] == 0:
         return _dot6(center, n) + 1.0
     best = -np.inf
     for j in range(samples.shape[0]):
         v = _dot6(samples[j], n)
+        if v > best:
+            best = v
+    for e in range(ellipsoids.shape[0] // 7):
+        b = 7 * e
+        sq = 0.0
+        for a in range(1, 7):
+            t = _dot6(ellipsoids[b + a], n)
+            sq += t * t
+        v = _dot6(ellipsoids[b], n) + math.sqrt(sq)
         if v > best:
             best = v
     return best
@@ -478,7 +500,7 @@ def _ratio(d, hT):
 
 
 @njit(cache=True)
-def _initial_points(P, AX, MU, model, Minv, center, samples, init_dirs, X, best_dir):
+def _initial_points(P, AX, MU, model, Minv, center, samples, ellipsoids, init_dirs, X, best_dir):
     """Support points of the initial directions into X; returns (npts, upper)."""
     u_buf = np.zeros(6)
     w_buf = np.zeros(6)
@@ -490,7 +512,7 @@ def _initial_points(P, AX, MU, model, Minv, center, samples, init_dirs, X, best_
         for a in range(6):
             n[a] = init_dirs[t, a] / nn
         h = _mapped_support(n, P, AX, MU, model, Minv, u_buf, w_buf, y)
-        hT = _tws_support_exact(n, center, samples)
+        hT = _tws_support_exact(n, center, samples, ellipsoids)
         if hT > 1e-300:
             r = h / hT
             if r < upper:
@@ -559,13 +581,13 @@ def _hpop(hk, hi, size):
 
 
 @njit(cache=True)
-def _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples):
+def _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples, ellipsoids):
     """Least exact ratio over the live facets (those kept out of the heap too)."""
     best = np.inf
     for f in range(nslots):
         if FALIVE[f] and FKEY[f] < best:
             if not FEXACT[f]:
-                FKEY[f] = _ratio(FD[f], _tws_support_exact(FN[f], center, samples))
+                FKEY[f] = _ratio(FD[f], _tws_support_exact(FN[f], center, samples, ellipsoids))
                 FEXACT[f] = True
                 if FKEY[f] >= best:
                     continue
@@ -814,7 +836,7 @@ def _pair_new(FV, slots, nhor, stamp, HT, pair_t):
 @njit(cache=True, inline="always")
 def _commit(FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, free, nfree, hk, hi, hsize,
             stamp, hor_f, hor_g, nhor, visl, nvis, pair_t, slots,
-            center, samples, lazy, thr):
+            center, samples, ellipsoids, lazy, general, thr):
     """Replace the visible facets by the new ones (capacities checked by the caller).
 
     New facets whose ratio already meets the stopping threshold thr never
@@ -839,9 +861,10 @@ def _commit(FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, free, nfree, hk, hi, hsiz
             FNB[g, pos] = s
         key = _ratio(d, hE)
         FEXACT[s] = not lazy
-        if lazy and d < 0.0:
-            # h_E >= h_T bounds the ratio from below only for d >= 0
-            key = _ratio(d, _tws_support_exact(FN[s], center, samples))
+        if (lazy and d < 0.0) or (not lazy and general):
+            # h_E >= h_T bounds the ratio from below only for d >= 0; a
+            # small TWS (not lazy) is evaluated exactly at once
+            key = _ratio(d, _tws_support_exact(FN[s], center, samples, ellipsoids))
             FEXACT[s] = True
         FKEY[s] = key
         if not (thr > 0.0 and key >= thr):
@@ -897,11 +920,11 @@ def _save_state(ist, fst, npts, nslots, nfree, hsize, stamp, pending, iterations
 
 
 @njit(cache=True)
-def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_iter,
+def _main_loop(P, AX, MU, model, Minv, center, samples, ellipsoids, tol_rel, tol_abs, max_iter,
                X, z, Qwork, u_buf, w_buf, y, nq, best_dir,
                FV, FN, FD, FERR, FNB, FALIVE, FKEY, FEXACT, FSTAMP, FDIST, free, stack, visl,
                hk, hi, hor_f, hor_j, hor_g, pair_t, slots, HT,
-               eps, tolv, ulp, lazy, tilt, ist, fst):
+               eps, tolv, ulp, lazy, general, tilt, ist, fst):
     """The main loop of weakest_region, on arrays it never rebinds.
 
     Returns 0 when done, 1 when the horizon arrays are too short (grow them,
@@ -976,7 +999,7 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
                         hsize = _hpop(hk, hi, hsize)  # stale: the facet is gone
                         continue
                     if not FEXACT[f]:
-                        FKEY[f] = _ratio(FD[f], _tws_support_exact(FN[f], center, samples))
+                        FKEY[f] = _ratio(FD[f], _tws_support_exact(FN[f], center, samples, ellipsoids))
                         FEXACT[f] = True
                         hsize = _hpop(hk, hi, hsize)
                         hsize = _hpush_ng(hk, hi, hsize, FKEY[f], f)
@@ -984,7 +1007,7 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
                     found = True
                     break
                 if not found or key >= thr:
-                    lower = _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples)
+                    lower = _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples, ellipsoids)
                     if not found and not (lower >= thr):
                         status = STATUS_NUMERICAL  # an empty heap below thr: cannot happen
                         break
@@ -1017,7 +1040,7 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
                     for a in range(6):
                         nq[a] /= nn
                 h = _mapped_support(nq, P, AX, MU, model, Minv, u_buf, w_buf, y)
-                r = _ratio(h, _tws_support_exact(nq, center, samples))
+                r = _ratio(h, _tws_support_exact(nq, center, samples, ellipsoids))
                 if r < upper:
                     upper = r
                     best_dir[:] = nq
@@ -1029,7 +1052,7 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
                     break
                 if upper - lower <= max(tol_rel * abs(upper), tol_abs):
                     # lower was the heap's: include the facets kept out of it
-                    lower = _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples)
+                    lower = _alive_min(FALIVE, FKEY, FEXACT, FN, FD, nslots, center, samples, ellipsoids)
                     status = STATUS_CONVERGED
                     break
                 dist0 = (FN[f, 0] * y[0] + FN[f, 1] * y[1] + FN[f, 2] * y[2] + FN[f, 3] * y[3]
@@ -1107,7 +1130,7 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
         nslots = nslots2
         nfree, hsize = _commit(FN, FD, FNB, FALIVE, FKEY, FEXACT, FSTAMP, free, nfree2,
                                hk, hi, hsize, stamp, hor_f, hor_g, nhor, visl, nvis,
-                               pair_t, slots, center, samples, lazy, thr)
+                               pair_t, slots, center, samples, ellipsoids, lazy, general, thr)
         created += nhor
         retry = 0
         untilted = False
@@ -1118,7 +1141,7 @@ def _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_it
 
 
 @njit(cache=True)
-def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, tol_abs, max_iter, tilt):
+def weakest_region(P, AX, MU, model, Minv, center, samples, ellipsoids, init_dirs, tol_rel, tol_abs, max_iter, tilt):
     """The paper's iterative "weakest region" algorithm (section IV).
 
     Finds k* = min over unit n of h_G'(n) / h_T'(n) in task space: the largest
@@ -1182,7 +1205,7 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     pcap = n_init + max_iter + 8
     X0 = np.empty((pcap, 6))
     best_dir = np.zeros(6)
-    npts, upper = _initial_points(P, AX, MU, model, Minv, center, samples, init_dirs, X0, best_dir)
+    npts, upper = _initial_points(P, AX, MU, model, Minv, center, samples, ellipsoids, init_dirs, X0, best_dir)
     lower = -np.inf
     u_buf = np.zeros(6)
     w_buf = np.zeros(6)
@@ -1259,7 +1282,7 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
         for sgn in (1.0, -1.0):
             n = sgn * g
             h = _mapped_support(n, P, AX, MU, model, Minv, u_buf, w_buf, y)
-            hT = _tws_support_exact(n, center, samples)
+            hT = _tws_support_exact(n, center, samples, ellipsoids)
             r = _ratio(h, hT)
             if r < upper:
                 upper = r
@@ -1298,7 +1321,11 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     hk = np.empty(8192)
     hi = np.empty(8192, dtype=np.int64)
     hsize = 0
-    lazy = samples.shape[0] > 0
+    # a bound first, the exact h_TWS only when the facet is popped: worth it
+    # for many samples (the OWS hull); a few points and ellipsoids cost less
+    # than the bookkeeping
+    general = samples.shape[0] + ellipsoids.shape[0] > 0  # not the unit ball about center
+    lazy = samples.shape[0] + ellipsoids.shape[0] > LAZY_MIN
 
     z = np.zeros(6)
     for j in range(7):
@@ -1331,8 +1358,8 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
         hE = _dot6(center, nrm) + 1.0
         FKEY[f] = _ratio(d, hE)
         FEXACT[f] = not lazy
-        if lazy and d < 0.0:
-            FKEY[f] = _ratio(d, _tws_support_exact(nrm, center, samples))
+        if (lazy and d < 0.0) or (not lazy and general):
+            FKEY[f] = _ratio(d, _tws_support_exact(nrm, center, samples, ellipsoids))
             FEXACT[f] = True
         hk, hi, hsize = _hpush(hk, hi, hsize, FKEY[f], f)
 
@@ -1357,11 +1384,11 @@ def weakest_region(P, AX, MU, model, Minv, center, samples, init_dirs, tol_rel, 
     _save_state(ist, fst, npts, nslots, nfree, hsize, stamp, 7, 0, 0, STATUS_CONVERGED, 7,
                 -1, -1, False, 0, 0, 0, 0, upper, lower, thr, 0.0)
     while True:
-        code = _main_loop(P, AX, MU, model, Minv, center, samples, tol_rel, tol_abs, max_iter,
+        code = _main_loop(P, AX, MU, model, Minv, center, samples, ellipsoids, tol_rel, tol_abs, max_iter,
                           X, z, Qwork, u_buf, w_buf, y, nq, best_dir,
                           FV, FN, FD, FERR, FNB, FALIVE, FKEY, FEXACT, FSTAMP, FDIST, free, stack, visl,
                           hk, hi, hor_f, hor_j, hor_g, pair_t, slots, HT,
-                          eps, tolv, ulp, lazy, tilt, ist, fst)
+                          eps, tolv, ulp, lazy, general, tilt, ist, fst)
         if code == 0:
             break
         if code == 1:

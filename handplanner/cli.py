@@ -14,6 +14,11 @@ def _fmt(value, width: int) -> str:
     return f"{value:{width}.4f}" if value is not None else f"{'-':>{width}s}"
 
 
+#: --tws: the task wrench space specs (handplanner.tws.parse).
+TWS_HELP = ("task wrench space to rank by: ows, ball, gravity, torque:AXIS:NM (AXIS x|y|z|ax,ay,az), "
+            "force:X,Y,Z:N[@PX,PY,PZ] or a .json file (handplanner tws --out)")
+
+
 def _cmd_plan(args: argparse.Namespace) -> None:
     import json
 
@@ -36,6 +41,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     grasps = plan(
         obj, hand, n=args.n, time_budget=args.time, seed=args.seed, mu=args.mu,
         preshapes=args.preshape, progress=progress, exact_hull=args.exact, simulate=args.simulate,
+        tws=args.tws,
     )
     if interactive:
         print(file=sys.stderr)
@@ -53,15 +59,18 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     if not grasps:
         print(grasps.message)
     else:
-        print(f"{'rank':>4s} {'QM_BF':>8s} {'QM_BF hull':>10s} {'ball':>8s} {'eps L1':>8s} {'max f':>7s}  {'preshape':10s} "
-              f"{'found at':>8s}  contacts per finger")
+        task = grasps[0].tws.get("kind") if grasps[0].tws and "qm" in grasps[0].qualities else None
+        if task:
+            print(f"ranked by QM of the task wrench space {json.dumps(grasps[0].tws)}")
+        print(f"{'rank':>4s}" + (f" {'QM task':>8s}" if task else "") + f" {'QM_BF':>8s} {'QM_BF hull':>10s} {'ball':>8s} "
+              f"{'eps L1':>8s} {'max f':>7s}  {'preshape':10s} {'found at':>8s}  contacts per finger")
         print("     (QM_BF: multiples of a unit disturbance resisted with unit finger forces; ball, eps: N per unit finger "
               "force;\n      max f: the largest contact force [N] holding 1.5 x the weight along every axis)")
         for i, g in enumerate(grasps, 1):
             q = g.qualities
             per = ", ".join(f"{k} {v}" for k, v in g.contacts_per_finger().items())
             print(
-                f"{i:4d} {q['qm_bf']:8.4f} {_fmt(q.get('qm_bf_hull'), 10)} {q['inscribed_ball']:8.4f} "
+                f"{i:4d}" + (f" {q['qm']:8.4f}" if task else "") + f" {q['qm_bf']:8.4f} {_fmt(q.get('qm_bf_hull'), 10)} {q['inscribed_ball']:8.4f} "
                 f"{q['epsilon_l1']:8.4f} {g.forces.get('max_force', float('nan')):7.2f}  "
                 f"{g.preshape:10s} {g.stats.get('time', 0.0):7.2f}s  {per}"
                 + (f"  held {g.simulation['held_directions']}/6" if g.simulation else "")
@@ -188,6 +197,36 @@ def _cmd_ows(args: argparse.Namespace) -> None:
 
         plots.ows_projections(ows, out=args.plot, title=f"{obj.name}: object wrench space, {len(ows)} samples "
                               f"(mu {args.mu:g}{', gravity' if args.gravity else ''})")
+        print(f"wrote {args.plot}")
+
+
+def _cmd_tws(args: argparse.Namespace) -> None:
+    import json
+
+    from . import tws
+    from .objects import GraspObject
+    from .ows import ObjectWrenchSpace
+
+    obj = GraspObject.load(args.object, scale=args.scale)
+    ows = ObjectWrenchSpace.from_mesh(obj, mu=args.mu, mass=obj.mass)
+    space = tws.parse(args.tws, obj, ows)
+    np.set_printoptions(precision=6, suppress=True)
+    print(f"object            {obj.name}  (mass {obj.mass:.4g} kg)")
+    print(f"task wrench space {json.dumps(space.description)}")
+    print(f"reference         {space.reference} m")
+    print(f"parts             {len(space.points)} wrench points, {len(space.centers)} ellipsoids")
+    E = np.vstack([np.eye(6), -np.eye(6)])
+    h = space.support(E)
+    names = ("fx", "fy", "fz", "tx", "ty", "tz")
+    print("extent (support along +-axes): " + ", ".join(f"{n} [{-h[k + 6] + 0.0:.4g}, {h[k] + 0.0:.4g}]" for k, n in enumerate(names)))
+    if args.out:
+        space.save(args.out)
+        print(f"wrote {args.out}")
+    if args.plot:
+        from . import plots
+
+        plots.tws_projections(space, ows=ows, out=args.plot,
+                              title=f"{obj.name}: task wrench space {args.tws} beside the OWS")
         print(f"wrote {args.plot}")
 
 
@@ -390,6 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--open", action="store_true", help="with --show: also open the page in a web browser")
     p.add_argument("--simulate", action="store_true",
                    help="re-rank the best grasps in MuJoCo: holding ones first (needs the sim extra)")
+    p.add_argument("--tws", default=None, help=TWS_HELP + " (default ows: QM_BF)")
     p.add_argument("-v", "--verbose", action="store_true",
                    help="also print the search's diagnostics: cost per candidate, starts, rejection reasons")
     p.set_defaults(func=_cmd_plan)
@@ -426,6 +466,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", default=None, metavar="OUT.png",
                    help="plot the OWS projections (samples, hull, ellipsoid; the paper's Figs. 8, 10-13) to a PNG")
     p.set_defaults(func=_cmd_ows)
+
+    p = sub.add_parser("tws", help="a task wrench space for an object (what plan --tws ranks by), and its projections")
+    p.add_argument("object", help="mesh file (STL, OBJ, PLY, OFF, GLB) or a bundled object's name")
+    p.add_argument("--tws", required=True, help=TWS_HELP)
+    p.add_argument("--mu", type=float, default=0.5, help="disturbance friction of the OWS drawn beside it (default 0.5)")
+    p.add_argument("--scale", type=float, default=1.0, help="scale the mesh into metres (e.g. 0.001 for mm)")
+    p.add_argument("--plot", default=None, metavar="OUT.png", help="write its projections beside the OWS's (PNG)")
+    p.add_argument("--out", default=None, metavar="TWS.json", help="write the space as JSON (plan --tws TWS.json)")
+    p.set_defaults(func=_cmd_tws)
 
     p = sub.add_parser("objects", help="list the bundled objects")
     p.set_defaults(func=_cmd_objects)

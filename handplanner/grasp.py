@@ -55,6 +55,11 @@ class Grasp:
             (:meth:`handplanner.simulate.SimulationResult.to_dict`: ``held``,
             ``held_directions``, displacements...), else None.
         object_path, object_scale: how to reload the object.
+        tws: the task wrench space that ranked the grasp, as its description
+            (:attr:`handplanner.tws.TaskWrenchSpace.description`, e.g.
+            {"kind": "ows", "method": "ellipsoid", ...} or {"kind":
+            "torque", "axis": [0, 0, 1], "magnitude": 0.5, ...}); with a
+            task space its quality is ``qualities["qm"]``.
     """
 
     object_name: str
@@ -74,6 +79,7 @@ class Grasp:
     joint_torques: dict[str, float] | None = None
     forces: dict[str, float] = field(default_factory=dict)
     simulation: dict | None = None
+    tws: dict | None = None
 
     #: Keys of :meth:`to_dict` that files written before grasps were
     #: executable (pregrasp, squeeze, forces) lack.
@@ -113,6 +119,7 @@ class Grasp:
             "joint_torques": _joint_dict(self.joint_torques),
             "forces": {k: float(v) for k, v in self.forces.items()},
             "simulation": self.simulation,
+            "tws": self.tws,
         }
 
     @classmethod
@@ -152,9 +159,16 @@ class Grasp:
                 joint_torques=_read_joint_dict(data.get("joint_torques"), "joint_torques"),
                 forces={str(k): float(v) for k, v in (data.get("forces") or {}).items()},
                 simulation=_read_simulation(data.get("simulation")),
+                tws=_read_tws(data.get("tws")),
             )
         except KeyError as exc:
             raise InputError(f"Grasp.from_dict: missing key {exc.args[0]!r}") from None
+
+
+def _read_tws(values) -> dict | None:
+    if values is not None and not isinstance(values, dict):
+        raise InputError(f"Grasp.from_dict: tws must be a dict (a task wrench space's description), got {values!r:.80}")
+    return values
 
 
 def _joint_dict(values: dict | None) -> dict | None:

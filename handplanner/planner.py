@@ -41,7 +41,9 @@ from .hand import Hand, Preshape
 from .ows import ObjectWrenchSpace, fibonacci_sphere
 from .proposals import antipodal_chords
 from .reach import last_link_direction, reach
-from .quality import epsilon_l1, inscribed_ball, qm_bf
+from .quality import epsilon_l1, inscribed_ball, qm, qm_bf
+from .tws import parse as parse_tws
+from .tws import vertices as task_vertices
 
 #: Two grasps are distinct when their palms are this far apart [m] ...
 MIN_TRANSLATION = 0.01
@@ -225,12 +227,21 @@ class PlanResult(list):
 class _Problem:
     """Everything the search needs about one hand and one object."""
 
-    def __init__(self, obj, hand: Hand, mu: float, preshapes: list[str], measure: str = "qm_bf"):
+    def __init__(self, obj, hand: Hand, mu: float, preshapes: list[str], measure: str = "qm_bf", tws=None):
         self.obj = obj
         self.hand = hand
         self.mu = mu
-        self.measure = measure
         self.ows = ObjectWrenchSpace.from_mesh(obj, mu=0.5, mass=obj.mass)
+        # the task wrench space that ranks the grasps (None: the measure's own)
+        self.tws = None if tws is None else parse_tws(tws, obj, self.ows)
+        self.measure = "qm" if self.tws is not None else measure
+        if self.tws is not None:
+            self.ranking = dict(self.tws.description)
+        elif measure == "qm_bf":
+            self.ranking = {"kind": "ows", "method": "ellipsoid", "mu": float(self.ows.mu), "mass": self.ows.mass,
+                            "samples": len(self.ows)}
+        else:
+            self.ranking = {"kind": measure}
         self.distance = hand.object_distance(obj)
         self.geom_finger, self.geom_tip, self.geom_tip_side = finger_geometries(hand)
         self.preshapes = {n: hand.preshape(n) for n in preshapes}
@@ -245,6 +256,10 @@ class _Problem:
         self._bound_radius = float(np.max(np.linalg.norm(vertices - self._bound_centre, axis=1)))
         self.centres = {n: self._centre_table(n) for n in self.preshapes}
         self.disturbances = disturbance_wrenches(float(obj.mass), FORCE_MARGIN)
+        if self.tws is not None:
+            # ... and the task: the grasp exerts each of its wrenches t at the
+            # stated magnitude, i.e. balances the disturbance -t
+            self.disturbances = np.vstack([self.disturbances, -task_vertices(self.tws.moved(self.com))])
         self.disturbance = float(np.linalg.norm(self.disturbances[0, :3]))  # N, each of the 6
         self.stiffness = np.array([hand.joint_stiffness[j] for j in hand.joint_names])
         self.tau_max = np.array([hand.torque_limits[j] for j in hand.joint_names])
@@ -283,6 +298,8 @@ class _Problem:
         r = 0.25 * float(np.min(self.extents))
         c = Contacts(self.com + r * v, v, 0.5)
         qm_bf(c, self.ows, tol=1e-4)
+        if self.tws is not None:
+            qm(c, self.tws, tol=1e-4)
         inscribed_ball(c, self.ows.reference, torque_scale=self.obj.longest_axis)
         epsilon_l1(c, self.ows.reference)
 
@@ -827,7 +844,10 @@ class _Problem:
             **execution,
         )
         score = q_bf.lower
-        if self.measure != "qm_bf":
+        if self.tws is not None:
+            score = qm(closure.contacts, self.tws, tol=1e-4).lower
+            grasp.qualities["qm"] = score
+        elif self.measure != "qm_bf":
             fn = inscribed_ball if self.measure == "inscribed_ball" else epsilon_l1
             score = fn(closure.contacts, self.ows.reference, tol=1e-4).lower
             grasp.qualities[self.measure] = score
@@ -978,6 +998,9 @@ class _Problem:
         }
         if hull:  # the exact measure (Fig. 7 level 2): ~0.1 s a grasp
             grasp.qualities["qm_bf_hull"] = qm_bf(c, ows, method="hull").lower
+        if self.tws is not None:
+            grasp.qualities["qm"] = qm(c, self.tws).lower
+        grasp.tws = dict(self.ranking)
         grasp.force_closure = exact.force_closure
         return grasp
 
@@ -1036,6 +1059,7 @@ def plan(
     strategy: str = "multistart",
     simulate: bool = False,
     proposals: bool = True,
+    tws=None,
 ) -> PlanResult:
     """Plan up to ``n`` distinct valid grasps, ranked by QM_BF.
 
@@ -1071,6 +1095,15 @@ def plan(
             (:meth:`_Problem.propose`: antipodal contacts reached by
             inverse kinematics) as well as random postures (default); False
             gives the random-posture search alone (for comparison).
+        tws: the task wrench space the search maximises and ranks by, QM
+            = the largest k with k TWS inside the GWS (:func:`handplanner.quality.qm`):
+            a :class:`handplanner.tws.TaskWrenchSpace` (its torques about
+            the object's centre of mass, the OWS's reference) or a spec
+            (:func:`handplanner.tws.parse`: "ows", "ball", "gravity",
+            "torque:AXIS:NM", "force:X,Y,Z:N", a .json file). None or "ows"
+            is the OWS (``measure``). Validity is unchanged (force closure
+            with QM_BF >= MIN_QUALITY); each grasp carries "qm" among its
+            qualities and the space's description in ``tws``.
         strategy: "multistart" (default: random starts + hill climbs) or
             "anneal" (one simulated-annealing chain, GraspIt!-style), kept for
             the comparison in benchmarks/bench_planner.py.
@@ -1086,6 +1119,10 @@ def plan(
         raise InputError(f"plan: strategy={strategy!r} must be 'multistart' or 'anneal'")
     if measure not in MEASURES:
         raise InputError(f"plan: measure={measure!r} is not supported; use one of {', '.join(MEASURES)}")
+    if isinstance(tws, str) and tws.strip() == "ows":
+        tws = None
+    if tws is not None and measure != "qm_bf":
+        raise InputError(f"plan: give either measure={measure!r} or tws, not both (tws ranks by QM of that space)")
     try:
         time_budget = float(time_budget)
     except (TypeError, ValueError):
@@ -1126,7 +1163,8 @@ def plan(
             f"{largest * 1000:.1f} mm, less than three fingertip radii ({3 * tip * 1000:.1f} mm)"
         )
         return result
-    problem = _Problem(obj, hand, mu, preshapes, measure)
+    problem = _Problem(obj, hand, mu, preshapes, measure, tws)
+    measure = problem.measure
     problem.warm_up()
     if proposals:  # the object's chords (and the kernels they compile): preparation, like the OWS
         problem.prepare_proposals(seed=int(rng.integers(2**31)))

@@ -5,6 +5,8 @@
   sampled disturbance wrenches, the outline of their convex hull's
   projection and the projection of the enclosing ellipsoid (which contains
   them, since the ellipsoid contains every sample).
+- :func:`tws_projections`: a task wrench space's projections beside the
+  OWS (:func:`tws_outline` gives the numbers).
 - :func:`gws_slice`: a planar slice (through the origin) of a grasp's GWS,
   with the OWS ellipsoid scaled by QM_BF inside it.
 
@@ -105,17 +107,85 @@ def ows_projections(ows, out=None, planes: Sequence = DEFAULT_PLANES, title: str
         e = ellipse_outline(c, M)
         ax.plot(e[:, 0], e[:, 1], "-", color="tab:red", lw=1.5, label="enclosing ellipsoid")
         ax.plot([c[0]], [c[1]], "+", color="tab:red")
-        ax.set_xlabel(LABELS[i])
-        ax.set_ylabel(LABELS[j])
-        ax.grid(alpha=0.3)
-        ax.ticklabel_format(style="sci", scilimits=(-3, 3))
+        _label(ax, i, j)
+    return _finish(fig, axes, title or f"object wrench space: {len(S)} samples, projections (mu {ows.mu:g})", out)
+
+
+def _label(ax, i: int, j: int) -> None:
+    ax.set_xlabel(LABELS[i])
+    ax.set_ylabel(LABELS[j])
+    ax.grid(alpha=0.3)
+    ax.ticklabel_format(style="sci", scilimits=(-3, 3))
+
+
+def _finish(fig, axes, title: str, out):
+    """Legend, title and layout of a row of projections; written to ``out`` (PNG) when given."""
     axes[0][0].legend(loc="upper left", fontsize=8, framealpha=0.8)
-    fig.suptitle(title or f"object wrench space: {len(S)} samples, projections (mu {ows.mu:g})")
+    fig.suptitle(title)
     fig.tight_layout()
     if out is not None:
         fig.savefig(out, dpi=110)
-        plt.close(fig)
+        _plt().close(fig)
     return fig
+
+
+def tws_outline(space, plane=(0, 1), n: int = 360) -> np.ndarray:
+    """Closed outline (m+1, 2) of a task wrench space's projection onto
+    wrench coordinates (i, j): the 2D hull of its support points in n
+    in-plane directions d (a point set's maximiser of w . d, an ellipsoid's
+    c + A A^T d / |A^T d|), so the outline's support in every in-plane
+    direction is the space's h_TWS there (to the angular sampling)."""
+    i, j = _plane(plane)
+    t = np.linspace(0.0, 2.0 * math.pi, int(n), endpoint=False)
+    U = np.zeros((len(t), 6))
+    U[:, i], U[:, j] = np.cos(t), np.sin(t)
+    cand = []
+    if len(space.points):
+        cand.append(space.points[np.argmax(U @ space.points.T, axis=1)])
+    for c, A in zip(space.centers, space.maps):
+        g = U @ A  # (n, 6) = (A^T d)^T
+        norm = np.linalg.norm(g, axis=1, keepdims=True)
+        cand.append(c + np.where(norm > 1e-300, g / np.maximum(norm, 1e-300), 0.0) @ A.T)
+    pts = np.vstack(cand)[:, [i, j]]
+    return hull_outline(pts)
+
+
+#: Default planes of :func:`tws_projections`: those of the OWS plots and force-torque about z.
+TWS_PLANES = DEFAULT_PLANES + ((2, 5),)
+
+
+def tws_projections(space, ows=None, out=None, planes: Sequence = TWS_PLANES, title: str | None = None,
+                    max_points: int = 4000, seed: int = 0):
+    """Plot a task wrench space projected onto planes (i, j) of wrench
+    coordinates, beside the object wrench space (its samples and enclosing
+    ellipsoid, as :func:`ows_projections`) when ``ows`` is given: the
+    paper's Figs. 10-13 with the task's space drawn in. Both about the
+    space's reference (the OWS is moved there when they differ).
+
+    Returns:
+        the matplotlib Figure.
+    """
+    plt = _plt()
+    planes = [_plane(p) for p in planes]
+    if ows is not None and not np.allclose(ows.reference, space.reference, rtol=0, atol=1e-12):
+        ows = ows.moved(space.reference)
+    fig, axes = plt.subplots(1, len(planes), figsize=(4.6 * len(planes), 4.4), squeeze=False)
+    rng = np.random.default_rng(seed)
+    for ax, (i, j) in zip(axes[0], planes):
+        if ows is not None:
+            S = np.asarray(ows.samples, dtype=float)
+            shown = S if len(S) <= max_points else S[rng.choice(len(S), max_points, replace=False)]
+            ax.scatter(shown[:, i], shown[:, j], s=3, c="tab:blue", alpha=0.25, linewidths=0, label="OWS samples")
+            c, M = ellipse_projection(ows, (i, j))
+            e = ellipse_outline(c, M)
+            ax.plot(e[:, 0], e[:, 1], "-", color="tab:blue", lw=1.0, label="OWS ellipsoid")
+        outline = tws_outline(space, (i, j))
+        ax.fill(outline[:, 0], outline[:, 1], color="tab:orange", alpha=0.3, lw=0)
+        ax.plot(outline[:, 0], outline[:, 1], "-", color="tab:orange", lw=1.8, label="task wrench space")
+        ax.plot([0.0], [0.0], "k+")
+        _label(ax, i, j)
+    kind = space.description.get("kind", "task wrench space")
+    return _finish(fig, axes, title or f"task wrench space ({kind}), projections", out)
 
 
 # ------------------------------------------------------------------ GWS slice

@@ -135,13 +135,13 @@ def inscribed_ball(
     Returns:
         :class:`QualityResult`; ``value`` in units of the unit finger force.
     """
-    Minv = np.eye(6)
-    measure = "inscribed_ball"
+    from . import tws
+
+    measure = "inscribed_ball" if torque_scale is None else "inscribed_ball_torque_scaled"
     if torque_scale is not None:
-        L = as_number(torque_scale, "torque_scale", positive=True)
-        Minv = np.diag([1.0, 1.0, 1.0, 1.0 / L, 1.0 / L, 1.0 / L])
-        measure = "inscribed_ball_torque_scaled"
-    return _evaluate(contacts, reference, model, Minv, np.zeros(6), None, tol, max_iterations, measure)
+        torque_scale = as_number(torque_scale, "torque_scale", positive=True)
+    r = np.zeros(3) if reference is None else _reference(reference, measure)
+    return _qm(contacts, tws.ball(1.0, torque_scale, r), model, tol, max_iterations, measure)
 
 
 def epsilon_l1(contacts: Contacts, reference: np.ndarray | None = None, tol: float = DEFAULT_TOL) -> QualityResult:
@@ -175,19 +175,53 @@ def qm_bf(
         :class:`QualityResult` with ``value`` = k (dimensionless: multiples of
         the unit disturbance that each unit finger force can resist).
     """
+    from . import tws
+
     if method not in ("ellipsoid", "hull"):
         raise InputError(f"qm_bf: method={method!r} must be 'ellipsoid' or 'hull'")
-    Minv = ows.inverse_map
-    center = Minv @ ows.center
-    if float(center @ center) >= 1.0:
-        raise InputError(
-            "qm_bf: the OWS ellipsoid does not contain the origin; eq. 6 scales about "
-            "the origin, so choose a torque reference inside the object"
-        )
-    samples = None
-    if method == "hull":
-        samples = np.ascontiguousarray(ows.samples @ Minv.T)
-    return _evaluate(contacts, ows.reference, model, Minv, center, samples, tol, max_iterations, f"qm_bf_{method}")
+    return _qm(contacts, tws.from_ows(ows, method), model, tol, max_iterations, f"qm_bf_{method}")
+
+
+def qm(
+    contacts: Contacts,
+    tws,
+    tol: float = DEFAULT_TOL,
+    model: str = "minkowski",
+    max_iterations: int = MAX_ITERATIONS,
+) -> QualityResult:
+    """The largest k with k * TWS inside the GWS (eq. 6), for any task wrench space.
+
+    Args:
+        contacts: the grasp, in the frame of the TWS (its torques about
+            ``tws.reference``).
+        tws: a :class:`handplanner.tws.TaskWrenchSpace` (``handplanner.tws``'s
+            constructors: ball, from_ows, gravity, ellipsoid, from_wrenches,
+            force_at, torque_about, union, scaling).
+        tol: relative tolerance of the certified bracket.
+        model: "minkowski" (the paper's GWS) or "l1".
+
+    Returns:
+        :class:`QualityResult`, ``value`` = k: the multiple of the TWS that
+        unit finger forces resist (``qm(c, tws.from_ows(ows))`` is
+        :func:`qm_bf`, ``qm(c, tws.ball())`` :func:`inscribed_ball`).
+    """
+    from .tws import TaskWrenchSpace
+
+    if not isinstance(tws, TaskWrenchSpace):
+        raise InputError(f"qm: tws must be a handplanner.tws.TaskWrenchSpace, got {type(tws).__name__}")
+    return _qm(contacts, tws, model, tol, max_iterations, "qm")
+
+
+def _qm(contacts, space, model, tol, max_iterations, measure) -> QualityResult:
+    Minv, center, samples, ellipsoids = space.kernel_inputs
+    return _evaluate(contacts, space.reference, model, Minv, center, samples, ellipsoids, tol, max_iterations, measure)
+
+
+def _reference(reference, measure: str) -> np.ndarray:
+    r = np.asarray(reference, dtype=float).reshape(-1)
+    if r.shape != (3,) or not np.all(np.isfinite(r)):
+        raise InputError(f"{measure}: reference {r.tolist()} must be 3 finite numbers")
+    return r
 
 
 def force_closure(contacts: Contacts, reference: np.ndarray | None = None) -> bool:
@@ -253,7 +287,8 @@ def inscribed_ball_batch(contacts_list, reference=None, model="minkowski", tol: 
 # ---------------------------------------------------------------------------
 
 
-def _evaluate(contacts, reference, model, Minv, center, samples, tol, max_iterations, measure) -> QualityResult:
+def _evaluate(contacts, reference, model, Minv, center, samples, ellipsoids, tol, max_iterations,
+              measure) -> QualityResult:
     if not isinstance(contacts, Contacts):
         raise InputError(f"{measure}: contacts must be a handplanner.Contacts, got {type(contacts).__name__}")
     if model not in ("minkowski", "l1"):
@@ -262,9 +297,7 @@ def _evaluate(contacts, reference, model, Minv, center, samples, tol, max_iterat
     max_iterations = int(max_iterations)
     if max_iterations < 1:
         raise InputError(f"{measure}: max_iterations={max_iterations} must be >= 1")
-    r = np.zeros(3) if reference is None else np.asarray(reference, dtype=float).reshape(-1)
-    if r.shape != (3,) or not np.all(np.isfinite(r)):
-        raise InputError(f"{measure}: reference {r.tolist()} must be 3 finite numbers")
+    r = _reference(reference, measure)
     P = np.ascontiguousarray(contacts.positions - r)
     AX = np.ascontiguousarray(-contacts.normals)
     MU = np.full(len(P), contacts.mu)
@@ -285,12 +318,25 @@ def _evaluate(contacts, reference, model, Minv, center, samples, tol, max_iterat
             measure=measure,
             model=model,
         )
-    samples = np.zeros((0, 6)) if samples is None else samples
     init = _INIT_DIRECTIONS
-    out = K.weakest_region(P, AX, MU, kmodel, Minv, center, samples, init, tol, ABSOLUTE_TOL, max_iterations, K.TILT)
+    out = K.weakest_region(P, AX, MU, kmodel, Minv, center, samples, ellipsoids, init, tol, ABSOLUTE_TOL,
+                           max_iterations, K.TILT)
     if out[4] == K.STATUS_DEGENERATE:
         init = np.vstack([_INIT_DIRECTIONS, _EXTRA_DIRECTIONS])
-        out = K.weakest_region(P, AX, MU, kmodel, Minv, center, samples, init, tol, ABSOLUTE_TOL, max_iterations, K.TILT)
+        out = K.weakest_region(P, AX, MU, kmodel, Minv, center, samples, ellipsoids, init, tol, ABSOLUTE_TOL,
+                               max_iterations, K.TILT)
+    if out[4] == K.STATUS_NUMERICAL and out[1] - out[0] > tol * abs(out[1]) and len(samples) + len(ellipsoids):
+        # round-off stopped a task space's iteration short of the tolerance:
+        # again from more initial directions; both brackets are certified, so
+        # their intersection is (today's OWS ellipsoid and ball keep their bits)
+        init = np.vstack([_INIT_DIRECTIONS, _EXTRA_DIRECTIONS])
+        again = K.weakest_region(P, AX, MU, kmodel, Minv, center, samples, ellipsoids, init, tol, ABSOLUTE_TOL,
+                                 max_iterations, K.TILT)
+        if again[4] not in (K.STATUS_DEGENERATE, K.STATUS_NOT_FORCE_CLOSURE):
+            lo, up = max(out[0], again[0]), min(out[1], again[1])
+            best = again if again[1] <= out[1] else out
+            status = K.STATUS_CONVERGED if up - lo <= max(tol * abs(up), ABSOLUTE_TOL) else best[4]
+            out = (lo, up, best[2], out[3] + again[3], status, *best[5:])
     lower, upper, n, iterations, status, npts, nfacets = out[:7]
     fc = bool(lower > 0.0 and status not in (K.STATUS_DEGENERATE, K.STATUS_NOT_FORCE_CLOSURE))
     if not fc:

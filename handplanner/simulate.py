@@ -147,6 +147,10 @@ class SimulationResult:
         max_force_multiple: with ``bisect``: the largest force multiple
             [N/kg] held in all 6 directions (0 if none; None if not run).
         ows_share: with ``ows_samples``: share of OWS disturbances held.
+        task_wrench, max_task_multiple: with ``task_wrench`` w: it, and the
+            largest s for which the pushes s w and -s w (object frame,
+            torque about the centre of mass, for the push time each) both
+            held (0 if even a tiny one did not; None if not run).
         reason: why it failed ("" when it held).
         sim_time: wall-clock seconds of the pass/fail test (build excluded).
         trajectory: with ``record``: ``frames``, a list of (time [s], hand
@@ -168,6 +172,8 @@ class SimulationResult:
     reason: str = ""
     max_force_multiple: float | None = None
     ows_share: float | None = None
+    task_wrench: np.ndarray | None = None
+    max_task_multiple: float | None = None
     sim_time: float = 0.0
     trajectory: dict | None = field(default=None, repr=False)
 
@@ -193,6 +199,8 @@ class SimulationResult:
             "max_force_multiple": None if self.max_force_multiple is None else float(self.max_force_multiple),
             "max_disturbance": None if self.max_disturbance is None else float(self.max_disturbance),
             "ows_share": None if self.ows_share is None else float(self.ows_share),
+            "task_wrench": None if self.task_wrench is None else [float(x) for x in self.task_wrench],
+            "max_task_multiple": None if self.max_task_multiple is None else float(self.max_task_multiple),
             "sim_time": float(self.sim_time),
         }
 
@@ -594,7 +602,8 @@ class _Runner:
 
 def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, mass: float | None = None,
                    mu: float | None = None, bisect: bool = False, ows_samples: int = 0, seed: int = 0,
-                   record: bool = False, options: SimulationOptions | None = None) -> SimulationResult:
+                   record: bool = False, options: SimulationOptions | None = None,
+                   task_wrench=None) -> SimulationResult:
     """Simulate one grasp (see the module docstring for the protocol).
 
     Args:
@@ -607,6 +616,10 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
         bisect: also find the largest force multiple [N/kg] held in all 6
             directions (about 6 more tests).
         ows_samples: also test this many random OWS disturbances.
+        task_wrench: also find the largest multiple s of this wrench (6,)
+            (force [N], torque [N m] about the centre of mass, object
+            frame; e.g. (0, 0, 0, 0, 0, 0.01), an axial torque) held in both
+            senses (doubling from 1, then 6 bisections): ``max_task_multiple``.
         seed: seed of the OWS samples.
         record: keep the trajectory of the closing and of the 6 pushes
             (for :func:`replay_html`).
@@ -614,6 +627,10 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
     _check_grasp(grasp)
     if int(ows_samples) < 0:
         raise InputError(f"simulate: ows_samples={ows_samples} must be >= 0")
+    if task_wrench is not None:
+        task_wrench = np.asarray(task_wrench, dtype=float).reshape(-1)
+        if task_wrench.shape != (6,) or not np.all(np.isfinite(task_wrench)) or not np.any(task_wrench):
+            raise InputError(f"simulate: task_wrench={task_wrench.tolist()} must be 6 finite numbers, not all zero")
     if scene is not None and (mass is not None or options is not None):
         raise InputError("simulate_grasp: mass and options belong to the scene; give them to Scene(), not with scene=")
     if scene is None:
@@ -652,15 +669,56 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
     if bisect:
         res.max_force_multiple = _bisect(run, opt.force_multiple if res.held else 0.0, opt, scene.mass,
                                          known_fail=None if res.held else opt.force_multiple)
+    # object-frame pushes are applied in the world with the object as it sits after the squeeze
+    R1 = np.zeros(9)
+    _mujoco().mju_quat2Mat(R1, run.q1)
+    R1 = R1.reshape(3, 3)
     if ows_samples:
         W = ows_disturbances(scene.obj, int(ows_samples), mu=scene.mu, seed=seed) * force
-        # object-frame pushes, applied in the world with the object as it sits after the squeeze
-        R1 = np.zeros(9)
-        _mujoco().mju_quat2Mat(R1, run.q1)
-        R1 = R1.reshape(3, 3)
         W = np.hstack([W[:, :3] @ R1.T, W[:, 3:] @ R1.T])
         res.ows_share = float(np.mean([run.push(w).held for w in W]))
+    if task_wrench is not None:
+        w = np.concatenate([R1 @ task_wrench[:3], R1 @ task_wrench[3:]])
+        res.task_wrench = task_wrench
+        res.max_task_multiple = _bisect_multiple(run, w)
     return res
+
+
+def _bisect_multiple(run: _Runner, w: np.ndarray, steps: int = 6) -> float:
+    """Largest s with the pushes s w and -s w both held: doubling from 1
+    until a failure (halving when 1 fails), then ``steps`` bisections."""
+    def holds(s: float) -> bool:
+        return run.push(s * w).held and run.push(-s * w).held
+
+    lo, hi = 0.0, None
+    s = 1.0
+    if holds(s):
+        lo = s
+        while hi is None:
+            s *= 2.0
+            if s > 1e4:
+                return lo
+            if holds(s):
+                lo = s
+            else:
+                hi = s
+    else:
+        hi = s
+        while lo == 0.0:
+            s *= 0.5
+            if s < 1e-3:
+                return 0.0
+            if holds(s):
+                lo = s
+            else:
+                hi = s
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        if holds(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
 
 
 def _bisect(run: _Runner, held_at: float, opt: SimulationOptions, mass: float, known_fail: float | None,
@@ -705,7 +763,7 @@ def ows_disturbances(obj, n: int, mu: float = 0.5, seed: int = 0) -> np.ndarray:
 
 def simulate(grasps: Sequence | Any, obj=None, hand=None, *, mass: float | None = None, mu: float | None = None,
              bisect: bool = False, ows_samples: int = 0, seed: int = 0, record: bool = False,
-             options: SimulationOptions | None = None, progress=None) -> list[SimulationResult]:
+             options: SimulationOptions | None = None, progress=None, task_wrench=None) -> list[SimulationResult]:
     """Simulate grasps (a list, or one :class:`Grasp`): one
     :class:`SimulationResult` each, in order. The scene is compiled once per
     hand and object. See :func:`simulate_grasp` for the arguments."""
@@ -727,7 +785,7 @@ def simulate(grasps: Sequence | Any, obj=None, hand=None, *, mass: float | None 
         if key not in scenes:
             scenes[key] = Scene(h, o, mass=mass, options=options)
         out.append(simulate_grasp(g, scene=scenes[key], mu=mu, bisect=bisect, ows_samples=ows_samples,
-                                  seed=seed, record=record))
+                                  seed=seed, record=record, task_wrench=task_wrench))
         if progress is not None:
             progress(i, g, out[-1])
     return out

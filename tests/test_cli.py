@@ -30,7 +30,7 @@ def test_help_explains_every_subcommand(capsys):
         main(["--help"])
     assert exc.value.code == 0
     out = capsys.readouterr().out
-    for name in ("fig4", "ows", "objects", "hands"):
+    for name in ("fig4", "ows", "tws", "objects", "hands"):
         assert name in out
 
 
@@ -52,3 +52,23 @@ def test_plan_verbose_accounts_for_every_candidate(capsys):
     # the same starts, split by preshape (the two asked for)
     by_preshape = {k: int(v) for k, v in re.findall(r"preshape (\w+): (\d+) starts", out)}
     assert set(by_preshape) == {"precision4", "open"} and sum(by_preshape.values()) == sum(starts.values())
+
+
+def test_tws_command_prints_the_spaces_extent_and_writes_it(tmp_path, capsys):
+    import json
+
+    import numpy as np
+
+    from handplanner import tws
+
+    out_json, out_png = tmp_path / "t.json", tmp_path / "t.png"
+    assert main(["tws", "screwdriver", "--tws", "torque:z:0.1", "--out", str(out_json), "--plot", str(out_png)]) == 0
+    out = capsys.readouterr().out
+    assert "tz [-0.1, 0.1]" in out and "fx [0, 0]" in out
+    assert json.loads(out_json.read_text())["description"]["kind"] == "torque"
+    U = np.random.default_rng(0).normal(size=(50, 6))
+    assert np.allclose(tws.TaskWrenchSpace.load(out_json).support(U), 0.1 * np.abs(U[:, 5]))
+    assert out_png.stat().st_size > 10_000
+    assert main(["tws", "mug", "--tws", "torque:z"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("handplanner: error:") and "torque:z" in err

@@ -320,7 +320,7 @@ def test_stabilised_queries_certify_the_plain_iteration_value():
         P, AX, MU = np.ascontiguousarray(c.positions), np.ascontiguousarray(-c.normals), np.full(k, c.mu)
         for Minv, center in tws:
             runs = [
-                K.weakest_region(P, AX, MU, K.MODEL_MINKOWSKI, Minv, center, np.zeros((0, 6)), init, 1e-6, 1e-12, 2000, tilt)
+                K.weakest_region(P, AX, MU, K.MODEL_MINKOWSKI, Minv, center, np.zeros((0, 6)), np.zeros((0, 6)), init, 1e-6, 1e-12, 2000, tilt)
                 for tilt in (0.0, K.TILT)
             ]
             h, _ = support(c, U, linear_map=Minv)

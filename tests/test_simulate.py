@@ -172,6 +172,25 @@ def test_deterministic(hand, scene, grasps):
         assert abs(q_m - (mult * q_s + off)) < 2e-3
 
 
+def test_task_wrench_multiple_is_where_the_pushes_stop_holding(hand, scene, grasps):
+    """simulate_grasp(task_wrench=w): the largest s with s w and -s w held
+    (a torque about the cylinder's axis, object frame): at s both pushes
+    hold, at 1.1 s one does not (the bisection's last bracket is s/64
+    wide at most, from doubling)."""
+    w = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.01])
+    r = sim.simulate_grasp(grasps[0], scene=scene, task_wrench=w)
+    s = r.max_task_multiple
+    assert s > 0 and np.allclose(r.task_wrench, w)
+    run = sim._Runner(scene, grasps[0], None, False)
+    R1 = np.zeros(9)
+    mujoco.mju_quat2Mat(R1, run.q1)
+    R1 = R1.reshape(3, 3)
+    world = np.concatenate([R1 @ w[:3], R1 @ w[3:]])
+    assert run.push(s * world).held and run.push(-s * world).held
+    assert not (run.push(1.1 * s * world).held and run.push(-1.1 * s * world).held)
+    assert r.to_dict()["max_task_multiple"] == s
+
+
 def test_a_penetrating_start_fails(hand, scene, grasps):
     g = copy.deepcopy(grasps[0])
     T = g.transform_hand_to_object
