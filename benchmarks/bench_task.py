@@ -1,6 +1,6 @@
 """Planning for a task (issue 16): the README's screwdriver and mug examples, as markdown tables.
 
-    python benchmarks/bench_task.py [--candidates 400] [--n 5] [--seed 0] [--rerank]
+    python benchmarks/bench_task.py [--candidates 400] [--n 5] [--seed 0] [--rerank] [--torques 0.1 0.02] [--no-mug]
 
 - **Screwdriver, driving a screw**: planned for the OWS (QM_BF) and for a
   torque about its axis (``tws="torque:z:0.1"``). For the top grasps of
@@ -61,12 +61,17 @@ def main() -> None:
     ap.add_argument("--candidates", type=int, default=400, help="candidates per plan (default 400)")
     ap.add_argument("--n", type=int, default=5, help="grasps per plan (default 5)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--torques", type=float, nargs="*", default=[0.1],
+                    help="axial torques [N m] the screwdriver is planned for (default 0.1)")
+    ap.add_argument("--no-mug", action="store_true", help="only the screwdriver")
     ap.add_argument("--rerank", action="store_true", help="plan(simulate=True): the top n re-ranked in MuJoCo "
                     "(holding first) from the best 3 n")
     args = ap.parse_args()
     hand = Hand.load("dlr_hand_ii")
-    compare("screwdriver", "torque:z:0.1", hand, args, task_wrench=np.array([0, 0, 0, 0, 0, 0.01]))
-    compare("mug", "gravity", hand, args, bisect=True)
+    for nm in args.torques:
+        compare("screwdriver", f"torque:z:{nm:g}", hand, args, task_wrench=np.array([0, 0, 0, 0, 0, 0.01]))
+    if not args.no_mug:
+        compare("mug", "gravity", hand, args, bisect=True)
 
 
 if __name__ == "__main__":
