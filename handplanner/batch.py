@@ -124,8 +124,14 @@ def plan_object(path: str, sha256: str, params: dict) -> dict:
                     f"... != {sha256[:12]}...)")
     try:
         obj = GraspObject.load(path, scale=params["scale"])
+        task = params.get("tws")
+        if isinstance(task, dict):  # a space stored with the run (a .json file's)
+            from .tws import TaskWrenchSpace
+
+            task = TaskWrenchSpace.from_dict(task)
         result = plan(obj, hand, n=params["grasps"], time_budget=params["time"], seed=seed,
-                      mu=params["mu"], preshapes=params["preshapes"], max_evaluations=params["evaluations"])
+                      mu=params["mu"], preshapes=params["preshapes"], max_evaluations=params["evaluations"],
+                      tws=task)
         info = {
             "name": obj.name, "mass": float(obj.mass), "volume": float(obj.volume),
             "center_of_mass": [float(v) for v in obj.center_of_mass],

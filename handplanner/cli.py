@@ -334,7 +334,7 @@ def _cmd_db_build(args: argparse.Namespace) -> None:
         args.objects, args.out, hand=args.hand, grasps=args.grasps, time_budget=args.time, seed=args.seed,
         evaluations=args.evaluations, workers=args.workers, scale=args.scale, mu=args.mu,
         preshapes=args.preshape, new_run=args.new_run, progress=database.progress_printer(),
-        scheduler=args.scheduler,
+        scheduler=args.scheduler, tws=args.tws,
     )
     if rep.planned + rep.failed and sys.stderr.isatty():
         print(file=sys.stderr)
@@ -499,6 +499,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scale", type=float, default=1.0, help="scale of every mesh into metres (default 1)")
     p.add_argument("--mu", type=float, default=None, help="contact friction (default: the object's, else the hand's)")
     p.add_argument("--preshape", action="append", default=None, help="preshape to search (repeatable)")
+    p.add_argument("--tws", default=None, help=TWS_HELP + " (default ows: QM_BF), resolved on each object")
     p.add_argument("--new-run", action="store_true",
                    help="add a new run when the database was built with other parameters (default: refuse)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",

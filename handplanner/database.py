@@ -91,7 +91,7 @@ CREATE TABLE IF NOT EXISTS grasps (
     pose TEXT NOT NULL, joint_values TEXT NOT NULL, contacts TEXT NOT NULL, qualities TEXT NOT NULL,
     {", ".join(f"{c} REAL" for c in QUALITY_COLUMNS)},
     force_closure INTEGER NOT NULL, preshape TEXT NOT NULL, stats TEXT NOT NULL, execution TEXT,
-    simulation TEXT, held INTEGER,
+    simulation TEXT, held INTEGER, tws TEXT,
     UNIQUE (run_id, object_id, rank));
 CREATE INDEX IF NOT EXISTS grasps_qm_bf ON grasps (qm_bf);
 CREATE INDEX IF NOT EXISTS grasps_object ON grasps (object_id, run_id);
@@ -171,6 +171,8 @@ def _connect_for_build(path: str | os.PathLike) -> sqlite3.Connection:
     if "simulation" not in cols:  # ... or simulated
         con.execute("ALTER TABLE grasps ADD COLUMN simulation TEXT")
         con.execute("ALTER TABLE grasps ADD COLUMN held INTEGER")
+    if "tws" not in cols:  # ... or ranked by a task wrench space
+        con.execute("ALTER TABLE grasps ADD COLUMN tws TEXT")
     con.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
     return con
 
@@ -207,16 +209,42 @@ class BuildReport:
         self.lost = [] if self.lost is None else self.lost
 
 
-def _run_parameters(hand, grasps, time_budget, evaluations, seed, scale, mu, preshapes) -> dict:
+def _run_parameters(hand, grasps, time_budget, evaluations, seed, scale, mu, preshapes, tws=None) -> dict:
     """The run's parameters (stored as JSON; equal parameters resume a run).
-    ``hand`` is the :class:`~handplanner.hand_ref.HandRef` the workers load."""
-    return {
+    ``hand`` is the :class:`~handplanner.hand_ref.HandRef` the workers load;
+    ``tws`` a task wrench space spec or a space's dict (absent for the OWS,
+    so that runs from before task spaces resume)."""
+    params = {
         "hand": hand.to_dict(),
         "grasps": int(grasps), "time": float(time_budget),
         "evaluations": None if evaluations is None else int(evaluations), "seed": int(seed),
         "scale": float(scale), "mu": None if mu is None else float(mu),
         "preshapes": None if preshapes is None else list(preshapes), "version": batch._version(),
     }
+    if tws is not None:
+        params["tws"] = tws
+    return params
+
+
+def _task_space(tws):
+    """A build's --tws as it is stored and sent to the workers: None for the
+    OWS, a spec string (checked here), or, for a .json file, the space's
+    dict (the workers need not see the file)."""
+    from . import tws as _tws
+    from .objects import GraspObject
+    from .ows import ObjectWrenchSpace
+
+    if tws is None or (isinstance(tws, str) and tws.strip() == "ows"):
+        return None
+    if isinstance(tws, _tws.TaskWrenchSpace):
+        return tws.to_dict()
+    if isinstance(tws, str) and tws.strip().endswith(".json"):
+        return _tws.TaskWrenchSpace.load(tws.strip()).to_dict()
+    import trimesh
+
+    probe = GraspObject.from_mesh(trimesh.creation.box(extents=(0.05, 0.05, 0.05)), name="probe")
+    _tws.parse(tws, probe, ObjectWrenchSpace.from_mesh(probe, mass=probe.mass))  # a clear error for a bad spec
+    return str(tws).strip()
 
 
 def _hand_ref(params: dict) -> HandRef:
@@ -274,11 +302,12 @@ def _write_result(con: sqlite3.Connection, run_id: int, scale: float, r: dict) -
                 rows.append((object_id, run_id, rank, json.dumps(_pose_matrix(g)), json.dumps(g["joint_values"]),
                              json.dumps(g["contacts"]), json.dumps(q), *[q.get(c) for c in QUALITY_COLUMNS],
                              int(g["force_closure"]), g["preshape"], json.dumps(g["stats"]),
-                             json.dumps({k: g.get(k) for k in EXECUTION_FIELDS})))
+                             json.dumps({k: g.get(k) for k in EXECUTION_FIELDS}),
+                             None if g.get("tws") is None else json.dumps(g["tws"])))
             con.executemany(
                 f"INSERT INTO grasps (object_id, run_id, rank, pose, joint_values, contacts, qualities, "
-                f"{', '.join(QUALITY_COLUMNS)}, force_closure, preshape, stats, execution) "
-                f"VALUES ({', '.join('?' * (11 + len(QUALITY_COLUMNS)))})", rows)
+                f"{', '.join(QUALITY_COLUMNS)}, force_closure, preshape, stats, execution, tws) "
+                f"VALUES ({', '.join('?' * (12 + len(QUALITY_COLUMNS)))})", rows)
             con.execute("INSERT INTO tasks VALUES (?, ?, ?, 'done', ?, ?, ?, ?, ?, ?, ?)",
                         (run_id, r["path"], r["sha256"], object_id, r["seed"], len(rows), r["evaluated"],
                          r["valid"], r["seconds"], r["message"] or None))
@@ -308,6 +337,7 @@ def build(
     new_run: bool = False,
     progress: Callable[[dict], None] | None = None,
     scheduler: Any = None,
+    tws=None,
 ) -> BuildReport:
     """Plan ``grasps`` grasps for every mesh of ``objects`` (files and
     directories) into the SQLite file ``out``; see the module docstring.
@@ -320,7 +350,10 @@ def build(
     ``report.lost`` and planned by a re-run. ``evaluations``: the planner's ``max_evaluations`` (a
     deterministic budget); ``time_budget`` still caps each object.
     ``progress`` is called after each object with a dict (done, total,
-    grasps, failed, elapsed, rate [objects/s], eta [s]).
+    grasps, failed, elapsed, rate [objects/s], eta [s]). ``tws``: plan
+    for a task wrench space (a spec as ``plan``'s, e.g. "gravity" or
+    "torque:z:0.1", resolved on each object; a .json file's space is stored
+    with the run); the grasps then carry ``qualities["qm"]`` and ``tws``.
     """
     from .hand import Hand
 
@@ -338,7 +371,8 @@ def build(
     for p in preshapes or ():
         hand_obj.preshape(p)
     meshes = collect_meshes(objects)
-    params = _run_parameters(hand_obj.ref, grasps, time_budget, evaluations, seed, scale, mu, preshapes)
+    params = _run_parameters(hand_obj.ref, grasps, time_budget, evaluations, seed, scale, mu, preshapes,
+                             _task_space(tws))
     # connect before the database file is made: a wrong address changes nothing
     client = batch.connect_dask(scheduler) if scheduler is not None else None
     try:
@@ -537,7 +571,8 @@ class GraspDatabase:
         sql = ("SELECT g.rank, o.name, o.path, o.scale, o.sha256, r.parameters, g.pose, g.joint_values, g.contacts, "
                "g.qualities, g.force_closure, g.preshape, g.stats, " +
                ("g.execution" if "execution" in cols else "NULL") + ", " +
-               ("g.simulation" if has_sim else "NULL") + " FROM grasps g JOIN objects o ON o.id = g.object_id "
+               ("g.simulation" if has_sim else "NULL") + ", " + ("g.tws" if "tws" in cols else "NULL") +
+               " FROM grasps g JOIN objects o ON o.id = g.object_id "
                "JOIN runs r ON r.id = g.run_id WHERE " + " AND ".join(where) +
                " ORDER BY g.qm_bf DESC, o.name, o.path, g.rank")
         if top is not None:
@@ -546,7 +581,7 @@ class GraspDatabase:
             sql += f" LIMIT {int(top)}"
         out = []
         for (rank, name, path, scale, sha, params, pose, jv, contacts, q, fc, preshape, stats,
-             execution, simulation) in self._con.execute(sql, args):
+             execution, simulation, task) in self._con.execute(sql, args):
             M = json.loads(pose)
             out.append({
                 "run": rid, "rank": rank, "object_sha256": sha,
@@ -558,6 +593,7 @@ class GraspDatabase:
                 "qualities": json.loads(q), "force_closure": bool(fc), "stats": json.loads(stats),
                 **(json.loads(execution) if execution else {}),
                 "simulation": json.loads(simulation) if simulation else None,
+                "tws": json.loads(task) if task else None,
             })
         return out
 
@@ -575,7 +611,8 @@ def export(db_path: str | os.PathLike, out: str | os.PathLike, format: str = "js
     ``Grasp.from_dict``) or ``parquet`` (needs pyarrow: one column per
     quality, ``joint_values`` a struct with one field per joint name,
     ``pose`` the 4x4 hand-to-object transform as nested lists, ``contacts``
-    a JSON string, ``held`` and ``simulation`` (JSON) when simulated).
+    a JSON string, ``held`` and ``simulation`` (JSON) when simulated, ``tws``
+    (JSON) when ranked by a task wrench space).
     Returns the number of rows."""
     if format not in ("json", "parquet"):
         raise InputError(f"db export: --format {format!r} must be 'json' or 'parquet'")
@@ -600,7 +637,8 @@ def export(db_path: str | os.PathLike, out: str | os.PathLike, format: str = "js
                  "contacts": json.dumps(r["contacts"]),
                  "execution": json.dumps({k: r.get(k) for k in EXECUTION_FIELDS}),
                  "held": None if not r.get("simulation") else bool(r["simulation"]["held"]),
-                 "simulation": None if not r.get("simulation") else json.dumps(r["simulation"])} for r in rows]
+                 "simulation": None if not r.get("simulation") else json.dumps(r["simulation"]),
+                 "tws": None if not r.get("tws") else json.dumps(r["tws"])} for r in rows]
         pq.write_table(pa.Table.from_pylist(flat), str(out))
     return len(rows)
 

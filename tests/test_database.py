@@ -461,3 +461,25 @@ def test_parquet_without_pyarrow_is_a_clear_error(reference, tmp_path, monkeypat
     target = tmp_path / "g.parquet"
     assert main(["db", "export", str(out), "--format", "parquet", str(target)]) == 2
     assert "pyarrow" in capsys.readouterr().err and not target.exists()
+
+
+def test_a_build_for_a_task_wrench_space_stores_it_per_grasp(tmp_path, capsys):
+    """db build --tws torque:z:0.05 on one object: its grasps are plan()'s
+    with tws (the same qualities, "qm" among them), each row carries the
+    space's description, the run its spec; a bad spec is refused before
+    anything is written."""
+    db = tmp_path / "task.sqlite"
+    assert main(["db", "build", OBJECTS[0], "--out", str(db), "--workers", "1", "--tws", "torque:z:0.05",
+                 *CLI_BUDGET]) == 0
+    rows = GraspDatabase(db).rows()
+    assert rows and all(r["tws"] == {"kind": "torque", "axis": [0.0, 0.0, 1.0], "magnitude": 0.05,
+                                     "both_senses": True} for r in rows)
+    sha = hashlib.sha256(open(OBJECTS[0], "rb").read()).hexdigest()
+    expected = plan(OBJECTS[0], Hand.load("dlr_hand_ii"), n=2, time_budget=120.0, seed=object_seed(0, sha),
+                    max_evaluations=BUDGET["evaluations"], tws="torque:z:0.05")
+    ranked = sorted(rows, key=lambda r: r["rank"])  # rank: the task's order (the listing is by QM_BF)
+    assert [r["qualities"]["qm"] for r in ranked] == pytest.approx([g.qualities["qm"] for g in expected], rel=1e-12)
+    assert GraspDatabase(db).runs()[-1]["parameters"]["tws"] == "torque:z:0.05"
+    bad = tmp_path / "bad.sqlite"
+    assert main(["db", "build", OBJECTS[0], "--out", str(bad), "--tws", "torque:z", *CLI_BUDGET]) == 2
+    assert "torque:z" in capsys.readouterr().err and not bad.exists()
