@@ -43,6 +43,7 @@ from .proposals import antipodal_chords
 from .reach import last_link_direction, reach
 from .quality import epsilon_l1, inscribed_ball, qm, qm_bf
 from .tws import parse as parse_tws
+from .tws import has_magnitudes as task_has_magnitudes
 from .tws import vertices as task_vertices
 
 #: Two grasps are distinct when their palms are this far apart [m] ...
@@ -256,9 +257,10 @@ class _Problem:
         self._bound_radius = float(np.max(np.linalg.norm(vertices - self._bound_centre, axis=1)))
         self.centres = {n: self._centre_table(n) for n in self.preshapes}
         self.disturbances = disturbance_wrenches(float(obj.mass), FORCE_MARGIN)
-        if self.tws is not None:
+        if self.tws is not None and task_has_magnitudes(self.tws):
             # ... and the task: the grasp exerts each of its wrenches t at the
-            # stated magnitude, i.e. balances the disturbance -t
+            # stated magnitude, i.e. balances the disturbance -t (not for the
+            # scale-free spaces, a ball and the OWS, whose QM is relative)
             self.disturbances = np.vstack([self.disturbances, -task_vertices(self.tws.moved(self.com))])
         self.disturbance = float(np.linalg.norm(self.disturbances[0, :3]))  # N, each of the 6
         self.stiffness = np.array([hand.joint_stiffness[j] for j in hand.joint_names])
@@ -1101,9 +1103,13 @@ def plan(
             the object's centre of mass, the OWS's reference) or a spec
             (:func:`handplanner.tws.parse`: "ows", "ball", "gravity",
             "torque:AXIS:NM", "force:X,Y,Z:N", a .json file). None or "ows"
-            is the OWS (``measure``). Validity is unchanged (force closure
-            with QM_BF >= MIN_QUALITY); each grasp carries "qm" among its
-            qualities and the space's description in ``tws``.
+            is the OWS (``measure``). Validity is as for the OWS (force
+            closure with QM_BF >= MIN_QUALITY, every check), and for a space
+            of stated magnitudes (gravity, a torque, a force, wrenches, an
+            ellipsoid; not a ball) the force test also balances its
+            wrenches (:func:`handplanner.tws.vertices`) within the hand's
+            limits; each grasp carries "qm" among its qualities and the
+            space's description in ``tws``.
         strategy: "multistart" (default: random starts + hill climbs) or
             "anneal" (one simulated-annealing chain, GraspIt!-style), kept for
             the comparison in benchmarks/bench_planner.py.

@@ -32,7 +32,10 @@ S = conv(union of the contacts' unit-force wrenches), whose interior holds
 the origin exactly when the grasp is force closure (a GJK-style
 minimum-norm-point iteration on S's support function). So ``value`` is
 continuous across the force-closure boundary: positive inside, negative
-outside.
+outside. A task space (:mod:`handplanner.tws`) need not surround the origin
+(a force one way, the flat gravity space), so QM of it can be positive
+without force closure: such a grasp gets the weakest-region bracket, whose
+inner polytope is still inside the GWS (:func:`_without_force_closure`).
 """
 
 from __future__ import annotations
@@ -287,6 +290,38 @@ def inscribed_ball_batch(contacts_list, reference=None, model="minkowski", tol: 
 # ---------------------------------------------------------------------------
 
 
+def _without_force_closure(P, AX, MU, kmodel, Minv, center, samples, ellipsoids, tol, max_iterations, dist_up, u,
+                           gjk_it, measure, model) -> QualityResult:
+    """QM of a task space for a grasp that is not force closure: the
+    weakest-region bracket (its inner polytope is still a subset of the GWS,
+    so its lower bound holds; facets through the origin give 0), reported
+    with force_closure False. When that lower bound is not positive the
+    value is minus the distance to force closure (the optimiser's signal;
+    k* >= 0 > it, so the bracket stays honest) and the upper bound the
+    kernel's."""
+    init = np.vstack([_INIT_DIRECTIONS, _EXTRA_DIRECTIONS])
+    out = K.weakest_region(P, AX, MU, kmodel, Minv, center, samples, ellipsoids, init, tol, ABSOLUTE_TOL,
+                           max_iterations, K.TILT)
+    lower, upper, n, iterations, status, npts, nfacets = out[:7]
+    ok = status not in (K.STATUS_DEGENERATE, K.STATUS_NOT_FORCE_CLOSURE) and lower > 0.0
+    d = Minv.T @ n
+    direction = d / np.linalg.norm(d) if ok and np.linalg.norm(d) > 0 else u / np.linalg.norm(u)
+    upper = float(upper) if np.isfinite(upper) else np.inf
+    return QualityResult(
+        value=float(lower) if ok else -dist_up,
+        lower=float(lower) if ok else -dist_up,
+        upper=max(upper, 0.0),
+        direction=direction,
+        iterations=gjk_it + int(iterations),
+        force_closure=False,
+        status=_STATUS[int(status)] if ok else "not_force_closure",
+        measure=measure,
+        model=model,
+        n_points=int(npts),
+        n_facets=int(nfacets),
+    )
+
+
 def _evaluate(contacts, reference, model, Minv, center, samples, ellipsoids, tol, max_iterations,
               measure) -> QualityResult:
     if not isinstance(contacts, Contacts):
@@ -304,9 +339,15 @@ def _evaluate(contacts, reference, model, Minv, center, samples, ellipsoids, tol
     Minv = np.ascontiguousarray(Minv, dtype=float)
     kmodel = K.MODEL_MINKOWSKI if model == "minkowski" else K.MODEL_L1
     dist_lo, dist_up, x, interior, gjk_it = K.min_norm_point(P, AX, MU, Minv, 1e-13, 500)
+    general = len(samples) + len(ellipsoids) > 0
     if dist_lo > ABSOLUTE_TOL and not interior:
         # certified outside: a separating direction exists
         u = Minv.T @ (-x / np.linalg.norm(x))
+        if general:
+            # a task space need not surround the origin (a force one way, a
+            # flat gravity space): its k* may be positive without force closure
+            return _without_force_closure(P, AX, MU, kmodel, Minv, center, samples, ellipsoids, tol,
+                                          max_iterations, dist_up, u, int(gjk_it), measure, model)
         return QualityResult(
             value=-dist_up,
             lower=-dist_up,

@@ -647,6 +647,8 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
     if run.unstable:  # MuJoCo reset the state while closing: nothing after it means anything
         res = SimulationResult(False, 0, [], reason="the simulation was unstable while the hand closed", **common)
         res.max_force_multiple = 0.0 if bisect else None
+        if task_wrench is not None:
+            res.task_wrench, res.max_task_multiple = task_wrench, 0.0
         res.sim_time = time.perf_counter() - t0
         return res
     if run.start_penetration > opt.max_penetration:
@@ -654,6 +656,8 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
                                f"{1000 * run.start_penetration:.1f} mm (> {1000 * opt.max_penetration:.0f} mm)",
                                **common)
         res.max_force_multiple = 0.0 if bisect else None
+        if task_wrench is not None:
+            res.task_wrench, res.max_task_multiple = task_wrench, 0.0
         res.sim_time = time.perf_counter() - t0
         return res
     dirs = run.six(force)

@@ -116,9 +116,15 @@ class TaskWrenchSpace:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "reference", _vector(self.reference, 3, "TaskWrenchSpace: reference"))
-        pts = np.asarray(self.points, dtype=float).reshape(-1, 6)
-        c = np.asarray(self.centers, dtype=float).reshape(-1, 6)
-        A = np.asarray(self.maps, dtype=float).reshape(-1, 6, 6)
+        try:
+            pts = np.asarray(self.points, dtype=float).reshape(-1, 6)
+            c = np.asarray(self.centers, dtype=float).reshape(-1, 6)
+            A = np.asarray(self.maps, dtype=float).reshape(-1, 6, 6)
+        except (TypeError, ValueError):
+            raise InputError("TaskWrenchSpace: points must be rows of 6 numbers (force, torque), centers rows "
+                             "of 6 and maps 6 x 6 matrices") from None
+        if not isinstance(self.description, dict):
+            raise InputError(f"TaskWrenchSpace: description must be a dict, got {self.description!r:.60}")
         if len(c) != len(A):
             raise InputError(f"TaskWrenchSpace: {len(c)} ellipsoid centres but {len(A)} maps")
         if len(pts) + len(c) == 0:
@@ -246,7 +252,15 @@ class TaskWrenchSpace:
         if not isinstance(ells, list) or not all(isinstance(e, dict) and {"center", "map"} <= set(e) for e in ells):
             raise InputError(f"{where}: 'ellipsoids' must be a list of {{'center': [6], 'map': [[6] x 6]}}")
         centers = np.array([_vector(e["center"], 6, f"{where}: ellipsoid center") for e in ells]).reshape(-1, 6)
-        maps = np.array([_matrix(e["map"], 6, f"{where}: ellipsoid map") for e in ells]).reshape(-1, 6, 6)
+        maps = []
+        for e in ells:
+            M = _matrix(e["map"], 6, f"{where}: ellipsoid map")
+            if M.shape != (6, 6):
+                raise InputError(f"{where}: an ellipsoid map must be 6 x 6, got {M.shape[0]} x {M.shape[1]}")
+            maps.append(M)
+        maps = np.array(maps).reshape(-1, 6, 6)
+        if not isinstance(data.get("description", {}), dict):
+            raise InputError(f"{where}: 'description' must be a JSON object")
         points = _matrix(data.get("points", []), 6, f"{where}: points") if data.get("points") else np.zeros((0, 6))
         return cls(data["reference"], points, centers, maps, dict(data.get("description", {"kind": "file"})))
 
@@ -421,6 +435,24 @@ def torque_about(axis, magnitude: float, point=None, both_senses: bool = True,
     if point is not None:
         desc["point"] = _vector(point, 3, "tws.torque_about: point").tolist()
     return TaskWrenchSpace(reference, points=pts, description=desc)
+
+
+def has_magnitudes(space: TaskWrenchSpace) -> bool:
+    """Whether the space states physical magnitudes (gravity, a torque, a
+    force, a user's wrenches or ellipsoid, a file), so that a grasp must
+    produce its wrenches as they are; a ball and the OWS (unit
+    disturbances) are scale-free: only their QM, a ratio, matters."""
+    def physical(desc: dict) -> bool:
+        kind = desc.get("kind")
+        if kind in ("ball", "ows"):
+            return False
+        if kind == "scaled":
+            return physical(desc.get("of", {}))
+        if kind == "union":
+            return all(physical(d) for d in desc.get("of", []))
+        return True
+
+    return physical(space.description)
 
 
 def vertices(space: TaskWrenchSpace) -> np.ndarray:

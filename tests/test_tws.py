@@ -337,3 +337,36 @@ def test_vertices_span_the_space_for_the_force_optimisation():
         V = tws.vertices(space)
         U = V / np.linalg.norm(V, axis=1, keepdims=True)
         assert np.all(space.support(U) >= np.linalg.norm(V, axis=1) - 1e-12)
+
+
+def test_a_task_space_without_force_closure_gets_an_honest_bracket():
+    """Three fingers under a sphere (20 deg from its bottom, normals through
+    its centre) are not force closure, yet they push it up with 3 cos(20
+    deg) N (every finger along its inward normal: no torque about the
+    centre). QM of a one-way upward force of 1 N is then at least that:
+    the bracket must contain it (a not-force-closure certificate below 0
+    would be false), and force_closure stays False."""
+    th = np.radians(20)
+    a = np.array([0.0, 2.1, 4.2])
+    P = 0.04 * np.stack([np.sin(th) * np.cos(a), np.sin(th) * np.sin(a), -np.cos(th) * np.ones(3)], axis=1)
+    c = Contacts(P, P / 0.04, 0.5)
+    assert not inscribed_ball(c).force_closure
+    res = qm(c, tws.force_at([0, 0, 0], 1.0, directions=[[0, 0, 1]]))
+    assert not res.force_closure
+    assert res.lower <= 3 * np.cos(th) <= res.upper
+    h_G, _ = support(c, np.array([0, 0, 1.0, 0, 0, 0]))
+    assert res.upper <= h_G + 1e-9  # the pure upward direction's ratio bounds it
+
+
+def test_bad_space_files_are_refused_with_what_is_wrong(tmp_path):
+    bad = tmp_path / "map.json"
+    bad.write_text(json.dumps({"reference": [0, 0, 0], "ellipsoids": [{"center": [0] * 6, "map": [[0] * 6] * 3}]}))
+    with pytest.raises(InputError, match="6 x 6"):
+        tws.TaskWrenchSpace.load(bad)
+    bad.write_text(json.dumps({"reference": [0, 0, 0], "points": [[1, 0, 0, 0, 0, 0]], "description": "x"}))
+    with pytest.raises(InputError, match="description"):
+        tws.TaskWrenchSpace.load(bad)
+    with pytest.raises(InputError, match="rows of 6"):
+        tws.TaskWrenchSpace([0, 0, 0], points=[1, 2, 3, 4, 5])
+    assert not tws.has_magnitudes(tws.ball()) and tws.has_magnitudes(tws.torque_about([0, 0, 1], 0.1))
+    assert not tws.has_magnitudes(tws.union(tws.ball(), 2.0 * tws.ball()))
