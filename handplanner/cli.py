@@ -61,7 +61,8 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     else:
         task = grasps[0].tws.get("kind") if grasps[0].tws and "qm" in grasps[0].qualities else None
         if task:
-            print(f"ranked by QM of the task wrench space {json.dumps(grasps[0].tws)}")
+            print(f"ranked by QM of the task wrench space {json.dumps(grasps[0].tws)} (QM task: multiples of it "
+                  "exerted with unit finger forces; max f also covers its wrenches when it states magnitudes)")
         print(f"{'rank':>4s}" + (f" {'QM task':>8s}" if task else "") + f" {'QM_BF':>8s} {'QM_BF hull':>10s} {'ball':>8s} "
               f"{'eps L1':>8s} {'max f':>7s}  {'preshape':10s} {'found at':>8s}  contacts per finger")
         print("     (QM_BF: multiples of a unit disturbance resisted with unit finger forces; ball, eps: N per unit finger "
