@@ -42,6 +42,7 @@ from .ows import ObjectWrenchSpace, fibonacci_sphere
 from .proposals import antipodal_chords
 from .reach import last_link_direction, reach
 from .quality import epsilon_l1, inscribed_ball, qm, qm_bf
+from .tws import from_ows as tws_from_ows
 from .tws import parse as parse_tws
 from .tws import has_magnitudes as task_has_magnitudes
 from .tws import vertices as task_vertices
@@ -239,8 +240,7 @@ class _Problem:
         if self.tws is not None:
             self.ranking = dict(self.tws.description)
         elif measure == "qm_bf":
-            self.ranking = {"kind": "ows", "method": "ellipsoid", "mu": float(self.ows.mu), "mass": self.ows.mass,
-                            "samples": len(self.ows)}
+            self.ranking = dict(tws_from_ows(self.ows).description)
         else:
             self.ranking = {"kind": measure}
         self.distance = hand.object_distance(obj)
