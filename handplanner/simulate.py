@@ -673,10 +673,11 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
     if bisect:
         res.max_force_multiple = _bisect(run, opt.force_multiple if res.held else 0.0, opt, scene.mass,
                                          known_fail=None if res.held else opt.force_multiple)
-    # object-frame pushes are applied in the world with the object as it sits after the squeeze
-    R1 = np.zeros(9)
-    _mujoco().mju_quat2Mat(R1, run.q1)
-    R1 = R1.reshape(3, 3)
+    if ows_samples or task_wrench is not None:
+        # object-frame pushes are applied in the world with the object as it sits after the squeeze
+        R1 = np.zeros(9)
+        _mujoco().mju_quat2Mat(R1, run.q1)
+        R1 = R1.reshape(3, 3)
     if ows_samples:
         W = ows_disturbances(scene.obj, int(ows_samples), mu=scene.mu, seed=seed) * force
         W = np.hstack([W[:, :3] @ R1.T, W[:, 3:] @ R1.T])
