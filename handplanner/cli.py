@@ -78,7 +78,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
             )
     if args.out:
         doc = {"object": {"name": obj.name, "path": str(obj.path) if obj.path else None, "scale": obj.scale},
-               "hand": hand.name, "seed": args.seed, "grasps": [g.to_dict() for g in grasps]}
+               "hand": hand.name, "hand_ref": hand.ref.to_dict(), "seed": args.seed, "grasps": [g.to_dict() for g in grasps]}
         with open(args.out, "w") as fh:
             json.dump(doc, fh, indent=1)
         print(f"wrote {len(grasps)} grasps to {args.out}")
@@ -249,6 +249,39 @@ def _cmd_hands(args: argparse.Namespace) -> None:
         print(f"{name:16s} {len(hand.joint_names):3d} joints; fingers: {fingers}; preshapes: {', '.join(hand.preshapes)}")
 
 
+def _cmd_describe_hand(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from .describe import describe_urdf, description_toml
+    from .hand import Hand
+
+    desc = describe_urdf(args.urdf)
+    text = description_toml(desc)
+    if args.out:
+        Path(args.out).write_text(text, encoding="utf-8")
+        print(f"wrote {args.out}", file=sys.stderr)
+    else:
+        print(text, end="")
+    if args.html or args.png:
+        from . import viz
+
+        import contextlib
+
+        hand = Hand.from_urdf(args.urdf)
+        with contextlib.redirect_stdout(sys.stderr):  # (meshcat prints its URL: stdout is the TOML)
+            viewer = viz.GraspViewer()
+        try:
+            viewer.show_hand(hand, args.preshape)
+            if args.html:
+                viewer.save_html(args.html)
+                print(f"wrote {args.html}", file=sys.stderr)
+            if args.png:
+                viz.screenshot(viewer.url(), args.png)
+                print(f"wrote {args.png}", file=sys.stderr)
+        finally:
+            viewer.close()
+
+
 def _sim_kwargs(args: argparse.Namespace) -> dict:
     return {"mass": args.mass, "mu": args.mu, "bisect": args.bisect, "ows_samples": args.ows, "seed": args.seed}
 
@@ -415,13 +448,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plan", help="plan grasps on an object, ranked by QM_BF")
     p.add_argument("object", help="mesh file (STL, OBJ, PLY, OFF, GLB) or a bundled object's name (handplanner objects)")
-    p.add_argument("--hand", default="dlr_hand_ii", help="dlr_hand_ii (default), allegro_right, or a hand.toml path")
+    p.add_argument("--hand", default="dlr_hand_ii", help="dlr_hand_ii (default), allegro_right, a hand.toml path, or a bare URDF (handplanner describe-hand)")
     p.add_argument("-n", type=int, default=10, help="number of distinct grasps wanted (default 10)")
     p.add_argument("--time", type=float, default=10.0, help="search time budget in seconds (default 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--mu", type=float, default=None, help="contact friction (default: the object's, else the hand's)")
     p.add_argument("--preshape", action="append", default=None,
-                   help="preshape to search (repeatable, in order of promise; default precision4)")
+                   help="preshape to search (repeatable, in order of promise; default precision4, else precision)")
     p.add_argument("--scale", type=float, default=1.0, help="scale the mesh into metres (e.g. 0.001 for mm)")
     p.add_argument("--out", default=None, help="write the grasps as JSON (with the object's path and scale)")
     p.add_argument("--exact", action="store_true", help="also rank-check with QM_BF on the exact OWS hull (slower)")
@@ -483,12 +516,22 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("hands", help="list the known hands")
     p.set_defaults(func=_cmd_hands)
 
+    p = sub.add_parser("describe-hand", help="generate a hand description from a bare URDF: print it as TOML "
+                                             "(save as hand.toml to edit) and draw it in meshcat")
+    p.add_argument("urdf", help="the hand's URDF file")
+    p.add_argument("--out", default=None, metavar="hand.toml", help="write the TOML there instead of printing it")
+    p.add_argument("--html", default=None, metavar="OUT.html",
+                   help="draw the description (fingers coloured, tip spheres, approach arrow) as a static page")
+    p.add_argument("--png", default=None, metavar="OUT.png", help="... and a screenshot of it (headless chromium)")
+    p.add_argument("--preshape", default=None, help="preshape to draw (default the first, open)")
+    p.set_defaults(func=_cmd_describe_hand)
+
     p = sub.add_parser("db", help="offline grasp databases (SQLite): build, query, show, export")
     dbsub = p.add_subparsers(dest="db_command", required=True)
     p = dbsub.add_parser("build", help="plan grasps for every mesh of files/directories into an SQLite database "
                          "(resumable: re-run the same command to continue)")
     p.add_argument("objects", nargs="+", help="mesh files and directories of meshes (stl, obj, ply, off, glb)")
-    p.add_argument("--hand", default="dlr_hand_ii", help="hand name or hand.toml path (default dlr_hand_ii)")
+    p.add_argument("--hand", default="dlr_hand_ii", help="hand name, hand.toml path or bare URDF (default dlr_hand_ii)")
     p.add_argument("--grasps", type=int, default=50, help="distinct grasps per object (default 50)")
     p.add_argument("--time", type=float, default=30.0, help="search seconds per object (default 30)")
     p.add_argument("--evaluations", type=int, default=None,

@@ -45,6 +45,9 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 DESCRIPTION_FILE = "hand.toml"
+#: A description file without one of these keys is partial: the rest is
+#: generated from its URDF (:meth:`Hand.from_urdf`).
+COMPLETE = ("approach", "mu", "max_finger_force", "fingers", "preshapes")
 _LIMIT_TOL = 1e-9
 #: Joint stiffness of the impedance controller of a hand whose description
 #: gives none [N m / rad]: a hand-sized finger joint that deflects 0.2 rad
@@ -99,9 +102,12 @@ def _package_share(distribution: str) -> Path:
 class Finger:
     """One finger: its independent joints (base to tip) and its fingertip.
 
-    The fingertip is a sphere of radius ``tip_radius`` (m) centred at the origin
-    ``c`` of frame ``tip_frame``; touching an object whose outward normal at the
-    contact is ``n``, the contact point is ``c - tip_radius * n``.
+    The fingertip is a sphere of radius ``tip_radius`` (m) centred at ``c``,
+    the point ``tip_offset`` (m, default the origin) of frame ``tip_frame``;
+    touching an object whose outward normal at the contact is ``n``, the
+    contact point is ``c - tip_radius * n``. ``abduction`` is the finger's
+    sideways joint, which the planner's inverse kinematics leaves as the
+    preshape set it (default: the joint with "abduction" in its name).
     ``link_lengths`` (m, from the data sheet) run from joint ``length_from`` to
     the far end of the stretched fingertip.
     ``pad_direction`` is the unit vector, in the tip frame, from the sphere's
@@ -115,11 +121,18 @@ class Finger:
     pad_direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
     link_lengths: tuple[float, ...] = ()
     length_from: str | None = None
+    tip_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    abduction: str | None = None
 
 
 @dataclass(frozen=True)
 class Preshape:
     """A named start configuration and the direction each joint closes in.
+
+    ``kind`` is "precision" (the grasp holds with the fingertips: every other
+    link keeps clear of the object) or "power" (links touch and are
+    contacts); the description's ``kind``, default "power" for a preshape
+    whose name contains "power", else "precision".
 
     Closing motion: ``q_j(t) = clip(start_j + t * closing_j, lower_j, upper_j)``
     with ``t >= 0`` in radians of joint travel and ``closing_j`` in {-1, 0, +1}.
@@ -130,6 +143,7 @@ class Preshape:
     start: Mapping[str, float]
     closing: Mapping[str, int]
     hand: "Hand" = field(repr=False, compare=False)
+    kind: str = "precision"
 
     def q(self) -> np.ndarray:
         """Start configuration vector (Pinocchio order)."""
@@ -209,7 +223,8 @@ class Hand:
         self.thumb: str | None = desc.get("thumb", "thumb" if any(f.name == "thumb" for f in self.fingers) else None)
         if self.thumb is not None and self.thumb not in {f.name for f in self.fingers}:
             raise self._err(f"thumb {self.thumb!r} is not one of the fingers {[f.name for f in self.fingers]}")
-        self._tip_ids = [self.model.getFrameId(f.tip_frame) for f in self.fingers]
+        self._tip_ids = [self._tip_centre_frame(f) for f in self.fingers]
+        self.data = self.model.createData()  # (after the tip centre frames)
         self._check_coupled(desc.get("coupled", {}))
         self.collision_model: pin.GeometryModel = self._load_geometry(pin.GeometryType.COLLISION)
         self._visual_model: pin.GeometryModel | None = None
@@ -219,10 +234,24 @@ class Hand:
     # ------------------------------------------------------------------ loading
     @classmethod
     def load(cls, name_or_path: str | os.PathLike) -> "Hand":
-        """Load a hand by name (a subfolder of :func:`robots_dir`) or from a path
-        to a description file or to the folder that holds one."""
+        """Load a hand by name (a subfolder of :func:`robots_dir`), from a path
+        to a description file or to the folder that holds one, or from a
+        bare URDF (a path ending in ``.urdf``: :meth:`from_urdf`, with the
+        ``hand.toml`` beside it laid over the generated description when
+        that file describes this URDF)."""
         text = str(name_or_path)
         path = Path(text).expanduser()
+        if path.suffix.lower() == ".urdf":
+            beside = path.parent / DESCRIPTION_FILE
+            if beside.is_file():
+                try:
+                    with open(beside, "rb") as f:
+                        written = tomllib.load(f)
+                except tomllib.TOMLDecodeError as exc:
+                    raise HandDescriptionError(f"{beside}: not valid TOML: {exc}") from exc
+                if isinstance(written.get("urdf"), str) and (beside.parent / written["urdf"]).resolve() == path.resolve():
+                    return cls.from_urdf(path, overrides=beside)
+            return cls.from_urdf(path)
         if path.is_dir():
             path = path / DESCRIPTION_FILE
         elif not path.exists() and os.sep not in text and "/" not in text and not text.endswith(".toml"):
@@ -240,7 +269,42 @@ class Hand:
                 desc = tomllib.load(f)
         except tomllib.TOMLDecodeError as exc:
             raise HandDescriptionError(f"{path}: not valid TOML: {exc}") from exc
+        if not all(k in desc for k in COMPLETE) and isinstance(desc.get("urdf"), str):
+            # a description of a few values: the rest is generated from its URDF
+            return cls.from_urdf(path.parent / desc["urdf"], overrides=path)
         return cls(path.resolve(), desc)
+
+    @classmethod
+    def from_urdf(cls, urdf_path: str | os.PathLike, overrides: Mapping | str | os.PathLike | None = None) -> "Hand":
+        """A hand from its URDF alone: the description is generated
+        (:func:`handplanner.describe.describe_urdf`: fingers, tips, thumb,
+        approach, closing directions, preshapes), and ``overrides`` (a
+        description dict, or the path of a hand.toml) is laid over it
+        (:func:`handplanner.describe.merge_description`: what it gives wins)."""
+        from handplanner.describe import describe_urdf, merge_description
+
+        urdf = Path(urdf_path).expanduser()
+        if not urdf.is_file():
+            raise HandDescriptionError(f"URDF file {urdf} does not exist")
+        desc = describe_urdf(urdf)
+        if overrides is not None:
+            if isinstance(overrides, Mapping):
+                written = dict(overrides)
+            else:
+                where = Path(overrides).expanduser().resolve()
+                try:
+                    with open(where, "rb") as f:
+                        written = tomllib.load(f)
+                except OSError as exc:
+                    raise HandDescriptionError(f"{where}: cannot read the hand description: {exc}") from exc
+                except tomllib.TOMLDecodeError as exc:
+                    raise HandDescriptionError(f"{where}: not valid TOML: {exc}") from exc
+            written.pop("urdf", None)  # (the URDF is this one)
+            desc = merge_description(desc, written)
+        desc["urdf"] = str(urdf.resolve())
+        hand = cls(urdf.resolve(), desc)
+        hand._generated = True
+        return hand
 
     def _err(self, msg: str) -> HandDescriptionError:
         return HandDescriptionError(f"{self.description_path}: {msg}")
@@ -262,6 +326,8 @@ class Hand:
             )
         if not path.is_file():
             raise self._err(f"URDF file {path} does not exist")
+        # package://NAME/... resolves under any folder above the URDF too
+        dirs += [str(p) for p in path.parents]
         return path, dirs
 
     def _root_link(self) -> str:
@@ -364,12 +430,38 @@ class Hand:
             lengths = tuple(float(x) for x in f.get("link_lengths", ()))
             length_from = f.get("length_from", joints[0])
             self._check_joint(length_from, f"finger {name!r}: length_from")
-            out.append(Finger(name, joints, tip, float(r), pad, lengths, length_from))
+            offset = f.get("tip_offset", (0.0, 0.0, 0.0))
+            try:
+                offset = tuple(float(x) for x in np.asarray(offset, float).reshape(3))
+            except (TypeError, ValueError):
+                raise self._err(f"finger {name!r}: tip_offset must be a 3-vector [m], got {offset!r}") from None
+            if not all(math.isfinite(x) for x in offset):
+                raise self._err(f"finger {name!r}: tip_offset must be finite, got {offset!r}")
+            abduction = f.get("abduction", next((j for j in joints if "abduction" in j), None))
+            if abduction is not None and abduction not in joints:
+                raise self._err(f"finger {name!r}: abduction joint {abduction!r} is not one of its joints {list(joints)}")
+            out.append(Finger(name, joints, tip, float(r), pad, lengths, length_from, offset, abduction))
         used = [j for f in out for j in f.joints]
         dup = sorted({j for j in used if used.count(j) > 1})
         if dup:
             raise self._err(f"joints {dup} belong to more than one finger")
         return tuple(out)
+
+    def _tip_centre_frame(self, f: Finger) -> int:
+        """The frame at finger f's sphere centre: its tip frame, or (a
+        ``tip_offset``) a frame added there, "<finger>_tip_centre"."""
+        fid = self.model.getFrameId(f.tip_frame)
+        if not any(f.tip_offset):
+            return fid
+        fr = self.model.frames[fid]
+        placement = fr.placement * pin.SE3(np.eye(3), np.asarray(f.tip_offset, float))
+        return self.model.addFrame(pin.Frame(f"{f.name}_tip_centre", fr.parentJoint, fid, placement,
+                                             pin.FrameType.OP_FRAME))
+
+    @property
+    def tip_frame_ids(self) -> tuple[int, ...]:
+        """Pinocchio frame ids of the fingertip sphere centres, one per finger."""
+        return tuple(self._tip_ids)
 
     def _check_coupled(self, raw) -> None:
         """The description's coupled joints must be the URDF's mimic joints."""
@@ -475,10 +567,13 @@ class Hand:
                 self._check_joint(j, where)
                 if d not in (-1, 0, 1):
                     raise self._err(f"{where}: closing direction of {j!r} must be -1, 0 or +1, got {d!r}")
+            kind = spec.get("kind", "power" if "power" in name.lower() else "precision")
+            if kind not in ("precision", "power"):
+                raise self._err(f"{where}: kind must be \"precision\" or \"power\", got {kind!r}")
             full_start = self.joint_values(self.neutral())
             full_start.update({j: float(v) for j, v in start.items()})
             full_closing = {j: int(closing.get(j, 0)) for j in self.joint_names}
-            out[name] = Preshape(name, full_start, full_closing, self)
+            out[name] = Preshape(name, full_start, full_closing, self, kind)
         return out
 
     @property
@@ -728,8 +823,16 @@ class Hand:
 
     # ------------------------------------------------------------ identity
     def description_sha256(self) -> str:
-        """Hex sha256 of the description file and the URDF, as they are on disk now."""
+        """Hex sha256 of the description file and the URDF, as they are on
+        disk now; for a hand from :meth:`from_urdf`, of the URDF and the
+        description it was given (generated, with any overrides)."""
         h = hashlib.sha256()
+        if getattr(self, "_generated", False):
+            import json
+
+            h.update(Path(self.urdf_path).read_bytes())
+            h.update(json.dumps({k: v for k, v in self._desc.items() if k != "urdf"}, sort_keys=True, default=str).encode())
+            return h.hexdigest()
         for p in (self.description_path, self.urdf_path):
             h.update(Path(p).read_bytes())
         return h.hexdigest()

@@ -56,8 +56,6 @@ MIN_JOINT_DISTANCE = 0.25
 #: Least QM_BF of a returned grasp: force closure that resists less than 0.1 %
 #: of a unit disturbance is numerically marginal and of no practical use.
 MIN_QUALITY = 1e-3
-#: Precision preshapes (contacts on fingertips only).
-PRECISION = ("pinch", "precision4", "open")
 #: Depth of the grasp centre before the object centre, in object sizes.
 DEPTH_RANGE = (-0.1, 0.3)
 #: A precision grasp touches with its fingertips only (a fingertip sphere, or
@@ -162,7 +160,7 @@ SIMULATE_POOL = 3
 #: resist torque about the line through its contacts); adding "open" (the
 #: fingers stretched, side by side) gives more distinct grasps on small
 #: objects, but fewer of them hold in MuJoCo (README).
-DEFAULT_PRESHAPES = ("precision4",)
+DEFAULT_PRESHAPES = ("precision4", "precision")
 #: The preshape of rank r (0: the first) joins the search's bandit after r *
 #: PRESHAPE_JOIN candidates: the first alone finds most objects' grasps
 #: (median first valid 6 candidates on the generated set, 90th percentile
@@ -246,9 +244,7 @@ class _Problem:
         self.distance = hand.object_distance(obj)
         self.geom_finger, self.geom_tip, self.geom_tip_side = finger_geometries(hand)
         self.preshapes = {n: hand.preshape(n) for n in preshapes}
-        self.abduction = [
-            next((j for j in f.joints if "abduction" in j), None) for f in hand.fingers
-        ]
+        self.abduction = [f.abduction for f in hand.fingers]
         self.axes = np.asarray(obj.principal_axes, float)
         self.extents = np.asarray(obj.extents, float)
         self.com = np.asarray(obj.center_of_mass, float)
@@ -331,7 +327,7 @@ class _Problem:
         self._sphere_rows = {i: slice(e - len(self._spheres[i][1]), e) for i, e in zip(body, ends)}
         self._sphere_local = np.vstack([self._spheres[i][0] for i in body])
         for name, ps in self.preshapes.items():
-            if name not in PRECISION:  # a power grasp wraps its links around the object: no tip targets
+            if ps.kind == "power":  # a power grasp wraps its links around the object: no tip targets
                 continue
             moving = [k for k, f in enumerate(hand.fingers) if any(ps.closing[j] for j in f.joints)]
             partners = [k for k in moving if k != self.thumb_index]
@@ -789,7 +785,7 @@ class _Problem:
         d0 = self.distance.compute(ps.q(), T, max_distance=0.005)
         if np.min(d0) <= 0.0:
             return Candidate(x, name, -10.0 + float(np.min(d0)), False, "preshape collides")
-        power = name not in PRECISION
+        power = self.preshapes[name].kind == "power"
         closure = close_fingers(hand, obj, ps, T, self.mu, distance=self.distance, use_links=power)
         if closure.link_contacts:
             # precision preshapes hold with fingertips only; power ones reject too-deep links
@@ -1078,7 +1074,8 @@ def plan(
             carries all of them.
         mu: contact friction; default the object's (its metadata) else the hand's.
         preshapes: names to search, in order of promise; default
-            DEFAULT_PRESHAPES ("precision4") where the hand has it. The
+            the first of DEFAULT_PRESHAPES ("precision4", else the
+            generated descriptions' "precision") the hand has. The
             preshape of rank r joins the search after r * PRESHAPE_JOIN
             (200) candidates; then the starts are shared between preshapes
             and kinds of start by Thompson sampling over their yield (the
@@ -1142,7 +1139,7 @@ def plan(
     if not isinstance(hand, Hand):
         hand = Hand.load(hand)
     if preshapes is None:
-        preshapes = [p for p in DEFAULT_PRESHAPES if p in hand.preshapes] or list(hand.preshapes)
+        preshapes = [p for p in DEFAULT_PRESHAPES if p in hand.preshapes][:1] or list(hand.preshapes)
     for p in preshapes:
         hand.preshape(p)  # raises a clear InputError for an unknown preshape
     if mu is None:

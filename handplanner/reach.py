@@ -69,7 +69,7 @@ def _last_link_axis(hand, finger: str) -> tuple[int, np.ndarray]:
     names = [f.name for f in hand.fingers]
     if finger not in names:
         raise InputError(f"reach: {finger!r} is not a finger of hand {hand.name!r} ({', '.join(names)})")
-    fid = hand.model.getFrameId(hand.fingers[names.index(finger)].tip_frame)
+    fid = hand.tip_frame_ids[names.index(finger)]
     fr = hand.model.frames[fid]
     p_f = np.asarray(fr.placement.translation, float)  # tip centre in its joint's frame
     return fid, fr.placement.rotation.T @ (p_f / np.linalg.norm(p_f))
@@ -137,7 +137,7 @@ def reach(
     if unknown:
         raise InputError(f"reach: {unknown} are not fingers of hand {hand.name!r} ({', '.join(names)})")
     model, data = hand.model, hand.data
-    fids = [model.getFrameId(hand.fingers[names.index(f)].tip_frame) for f in targets]
+    fids = [hand.tip_frame_ids[names.index(f)] for f in targets]
     goal = np.array([np.asarray(targets[f], float) for f in targets])
     aims = dict(aims or {})
     behind, aim_goal = [], []  # (row of the frame, the point in that frame), goal

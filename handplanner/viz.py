@@ -55,6 +55,8 @@ COLORS = {
     "weakest": 0xA020D0,  # purple weakest-direction arrow
     "force": 0xD8D800,    # yellow contact-force arrows
 }
+#: Colours of the fingers in :meth:`GraspViewer.show_hand` (thumb first).
+FINGER_COLORS = (0xE41A1C, 0x377EB8, 0x4DAF4A, 0xFF7F00, 0x984EA3, 0xA65628)
 CONE_OPACITY = 0.45
 BACKGROUND = (1.0, 1.0, 1.0)  # white, so that every part's colour stands out
 
@@ -261,6 +263,10 @@ class GraspViewer:
 
     def title(self) -> str:
         obj = getattr(self, "object", None)
+        if obj is None and getattr(self, "hand", None) is not None:
+            h = self.hand
+            return (f"handplanner: hand {h.name}: " + ", ".join(f.name for f in h.fingers)
+                    + f" (thumb {h.thumb}); approach {np.round(h.approach, 3).tolist()}")
         parts = [f"handplanner: {getattr(obj, 'name', 'scene')}"]
         if self.grasps:
             hand = self.grasps[0][2].name
@@ -353,6 +359,47 @@ class GraspViewer:
                     node["weakest"][str(k)].set_transform(T)
         node.set_property("visible", bool(visible))
         self.grasps.append((rank, grasp, hand))
+
+    def show_hand(self, hand, preshape: str | None = None) -> None:
+        """Draw a hand's description (what :mod:`handplanner.describe`
+        generates) in its root frame at a preshape's start (default the
+        first): every finger's collision geometry in a colour of its own
+        (FINGER_COLORS; the palm grey), each fingertip's contact sphere
+        (translucent) and the approach direction as an arrow from the
+        fingertips' centroid back toward the palm's side."""
+        _, g = _meshcat()
+        from .closing import finger_geometries
+
+        ps = hand.preshape(preshape or hand.preshapes[0])
+        q = ps.q()
+        self.hand = hand
+        gm = hand.collision_model
+        data, gdata = hand.model.createData(), gm.createData()
+        pin.forwardKinematics(hand.model, data, q)
+        pin.updateGeometryPlacements(hand.model, data, gm, gdata, q)
+        finger_of, _, _ = finger_geometries(hand)
+        for i, go in enumerate(gm.geometryObjects):
+            color = COLORS["palm"] if finger_of[i] < 0 else FINGER_COLORS[finger_of[i] % len(FINGER_COLORS)]
+            for k, (geom, offset) in enumerate(_shape_parts(go)):
+                node = self.vis["hand"]["links"][go.name][str(k)]
+                node.set_object(geom, g.MeshLambertMaterial(color=color))
+                node.set_transform(gdata.oMg[i].homogeneous @ offset)
+        tips = hand.fingertip_positions(q)
+        for k, (f, c) in enumerate(zip(hand.fingers, tips)):
+            T = np.eye(4)
+            T[:3, 3] = c
+            node = self.vis["hand"]["tips"][f.name]
+            node.set_object(g.Sphere(1.05 * f.tip_radius), g.MeshLambertMaterial(
+                color=FINGER_COLORS[k % len(FINGER_COLORS)], transparent=True, opacity=0.5))
+            node.set_transform(T)
+        size = float(np.max(np.ptp(np.vstack([tips, [np.zeros(3)]]), axis=0)))
+        centre = tips.mean(axis=0)
+        for k, (geom, T) in enumerate(arrow_parts(centre - 0.6 * size * hand.approach, 0.6 * size * hand.approach,
+                                                  0.01 * size)):
+            self.vis["hand"]["approach"][str(k)].set_object(geom, g.MeshLambertMaterial(color=COLORS["weakest"]))
+            self.vis["hand"]["approach"][str(k)].set_transform(T)
+        self._size = size
+        self._setup_view(0.5 * centre, size)
 
     def select(self, rank: int) -> None:
         """Show only grasp ``rank``."""
@@ -466,7 +513,12 @@ def load_grasps_file(path: str | os.PathLike):
         o = doc["object"]
         grasps = [Grasp.from_dict(d) for d in doc["grasps"]]
         obj = GraspObject.load(o.get("path") or o["name"], scale=float(o.get("scale", 1.0)))
-        hand = Hand.load(doc["hand"])
+        if "hand_ref" in doc:  # the hand as planned with (also a bare URDF's), its files checked
+            from .hand_ref import HandRef
+
+            hand = HandRef.from_dict(doc["hand_ref"]).load()
+        else:
+            hand = Hand.load(doc["hand"])
     except (KeyError, TypeError) as exc:
         raise InputError(f"{path}: not a grasps JSON file written by 'handplanner plan --out' (missing {exc})") from None
     return obj, hand, grasps

@@ -14,7 +14,7 @@ from handplanner import Hand, GraspObject, InputError
 from handplanner.closing import close_fingers, finger_geometries, hand_pose
 from handplanner.grasp import Grasp
 from handplanner.objects import library_objects
-from handplanner.planner import (MAX_CONTACT_SPREAD, MIN_NORMAL_FORCE, MIN_NORMAL_SHARE, MIN_QUALITY, PRECISION,
+from handplanner.planner import (MAX_CONTACT_SPREAD, MIN_NORMAL_FORCE, MIN_NORMAL_SHARE, MIN_QUALITY,
                                  SQUEEZE_FRICTION, plan)
 
 HANDS = ("dlr_hand_ii", "allegro_right")
@@ -98,7 +98,7 @@ def recheck(grasp: Grasp, hand: Hand, obj: GraspObject):
     # a precision grasp touches with its contacts' fingertip spheres only:
     # every other geometry at least 0.5 mm from the surface (dense surface
     # samples overestimate a geometry's distance, never underestimate it)
-    if grasp.preshape in PRECISION:
+    if hand.preshape(grasp.preshape).kind == "precision":
         geom_finger, geom_tip, _ = finger_geometries(hand)
         links = np.asarray(hand.geometry_links)
         # the contacts' geometries: a fingertip sphere, or the link carrying

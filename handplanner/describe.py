@@ -1,0 +1,777 @@
+"""Hand descriptions generated from a URDF alone.
+
+A :class:`handplanner.Hand` needs to know what a URDF does not say: which
+joints make which finger, where each fingertip's contact sphere is, which
+finger is the thumb, how the hand approaches, which way each joint closes,
+and named preshapes. :func:`describe_urdf` derives all of it from the URDF's
+kinematic tree and collision geometry, as a description dict of the
+``hand.toml`` schema (:mod:`handplanner.hand`); :func:`description_toml`
+writes it as TOML to save and edit, and :func:`merge_description` lays a
+written ``hand.toml`` over it (the written values win).
+
+How each value is found (q_ref: every joint at 0, clipped into its limits):
+
+- **Palm and fingers.** The fingers are the kinematic chains to the leaf
+  links that have an actuated (revolute or prismatic, not mimic) joint on
+  the way; a leaf whose actuated joints are a prefix of another leaf's is
+  part of that finger. The palm is the deepest link that every finger's
+  chain passes through. *Palm joints* move no finger alone: the actuated
+  joints above the palm, those shared by several fingers, and a finger's
+  leading joints beyond the common number of joints per finger (the DLR
+  Hand II's ``thumb_palm``, which turns the thumb's base into opposition:
+  three joints per finger, four on the thumb's chain). A palm joint is set
+  by each preshape and does not close.
+- **Fingertips.** The tip link is the chain's leaf, or the nearest link
+  above it (up to the finger's last actuated joint) that has collision
+  geometry; its contact sphere is the geometry's sphere, a capsule's (or a
+  cylinder's, inset by its radius) end farther from the finger's last
+  joint, or, for a mesh or a box, a sphere fitted to the surface cap at its
+  farthest point along the last link (radius at most half the link's
+  width). A sphere whose centre is not the link's origin gives the finger a
+  ``tip_offset`` (the centre in the tip link's frame).
+- **Flexion joints** of a finger are its revolute joints whose axis is
+  parallel (within FLEXION_ANGLE) to its last revolute joint's, and its
+  prismatic joints; they close. The others (abduction, rotation) hold
+  their preshape value; the last of them is the finger's ``abduction``.
+- **Closing signs.** All flexion joints of a finger close the same way
+  (a joint whose axis points the other way gets the other sign). The
+  fingers' senses, with the palm joints' values (a grid of GRID values each),
+  are the ones for which closing (from q_ref by CLOSING_SHARE of each
+  joint's range, within its limits) brings the fingertips together the
+  most: the largest decrease of the summed pairwise tip distances. Ties (a hand
+  whose fingers curl in parallel either way) go to the sense with more
+  joint travel (fingers flex further than they extend).
+- **Thumb**: the finger whose tip closes against the others' (the most
+  negative summed cosine between its closing direction and theirs). Its
+  rotation joints and the palm joints are then set (GRID values each) for
+  the best opposition in the precision preshape's start: the mean over
+  the fingers k of u_k . v_thumb - u_k . v_k, u_k the unit vector from the
+  thumb's tip to finger k's and v the tips' closing directions (2: thumb
+  and finger close straight at each other).
+  The other fingers are named index, middle, ring, little from the thumb's
+  side of the line through their bases.
+- **Approach** (the palm normal): the sum of the fingertips' closing
+  directions but the thumb's, the fingers straight (q_ref); for a hand whose
+  fingers close against each other in balance (their sum with the thumb's
+  below 0.5: a parallel gripper), the direction from the root frame's
+  origin to the fingertips.
+- **Preshapes**: ``open`` (every flexion joint at its open limit),
+  ``precision`` (every finger; the fingers pre-curled, the knuckle by
+  PRECURL of its range and the others by PRECURL_DISTAL, and with three or
+  more fingers beside the thumb, more than SPREAD_SPACING tip radii apart,
+  the outer ones drawn toward the middle by SPREAD of their abduction's
+  half range), ``pinch`` (thumb and index; the others stretched, not closing),
+  ``power`` (kind power: every flexion joint closes, links are contacts).
+- **Also**: coupled joints from the URDF's mimics; link pairs at most
+  TREE_NEIGHBOURS links apart in the tree that overlap in at least
+  BUILT_IN_SHARE of random configurations are ignored for self-collision
+  (built-in overlaps, :func:`_built_in_overlaps`);
+  ``max_finger_force`` from the URDF's effort limits (the least, over the
+  fingers' flexion joints, of effort / lever arm to the fingertip, at most
+  MAX_FINGER_FORCE; DEFAULT_FINGER_FORCE without effort limits); ``mu``
+  DEFAULT_MU.
+
+Errors (:class:`handplanner.errors.HandDescriptionError`) name the URDF and
+the link or joint: a URDF without two branching chains, a finger whose tip
+has no collision geometry, a continuous or floating joint.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from .errors import HandDescriptionError
+
+#: Joints within this angle [rad] of a finger's last revolute axis flex it.
+FLEXION_ANGLE = math.radians(25.0)
+#: The closing tested for the signs: this share of each flexion joint's range
+#: (a small step: a larger one lets opposed tips pass each other).
+CLOSING_SHARE = 0.1
+#: Values tried per palm or thumb rotation joint (evenly over its range).
+GRID = 5
+#: Share of its range a finger's flexion joints start closed in ``precision``:
+#: the first (the knuckle) PRECURL, the others PRECURL_DISTAL (the DLR Hand
+#: II's written precision4: 0.2 rad of the base joint's 1.85, the medial 0).
+PRECURL = 0.3
+PRECURL_DISTAL = 0.1
+#: ... and the outer fingers drawn toward the middle by this share of their
+#: abduction joint's half range (the written precision4: 0.2 rad of 0.52,
+#: the fingertips 2.5 cm apart instead of 5).
+SPREAD = 0.4
+#: ... when neighbouring fingertips (open preshape) are more than this many
+#: tip radii apart. A threshold between the two hands measured, not a
+#: general rule: the DLR Hand II's are 5.0 radii apart and drawn together
+#: it found the bowl (first valid 59 of 150 candidates, none in 300
+#: without); the Allegro's are 4.6 apart, and drawn together its fingers met
+#: the cube with their phalanges (0 valid in 40 candidates, 13 in 60 without).
+SPREAD_SPACING = 4.8
+#: ... and the index's in ``pinch`` (the written pinch: 0.5 rad).
+PINCH_PRECURL = 0.3
+#: Link pairs at most this many links (with geometry) apart in the
+#: kinematic tree may overlap by construction (:func:`_built_in_overlaps`).
+TREE_NEIGHBOURS = 2
+#: ... when they overlap in this share of OVERLAP_SAMPLES random configurations.
+BUILT_IN_SHARE = 0.5
+OVERLAP_SAMPLES = 200
+DEFAULT_MU = 0.5
+DEFAULT_FINGER_FORCE = 10.0
+MAX_FINGER_FORCE = 30.0
+NAMES = ("index", "middle", "ring", "little")
+
+
+def _err(urdf: Path, msg: str) -> HandDescriptionError:
+    return HandDescriptionError(f"{urdf}: {msg}")
+
+
+def _read_tree(urdf: Path) -> tuple[dict, dict, set[str]]:
+    """Joints ``{name: {type, parent, child, mimic}}``, children
+    ``{link: [joint, ...]}`` and link names, from the URDF's XML."""
+    try:
+        root = ET.parse(urdf).getroot()
+    except ET.ParseError as exc:
+        raise _err(urdf, f"malformed URDF (XML error: {exc})") from exc
+    except OSError as exc:
+        raise _err(urdf, f"cannot read the URDF: {exc}") from exc
+    if root.tag != "robot":
+        raise _err(urdf, f"malformed URDF (root element is <{root.tag}>, not <robot>)")
+    links = {l.get("name") for l in root.findall("link")}
+    joints, children = {}, {l: [] for l in links}
+    for j in root.findall("joint"):
+        name, kind = j.get("name"), j.get("type")
+        p, c = j.find("parent"), j.find("child")
+        if p is None or c is None or p.get("link") not in links or c.get("link") not in links:
+            raise _err(urdf, f"malformed URDF (joint {name!r} has a missing or unknown parent/child link)")
+        if kind == "continuous":
+            raise _err(urdf, f"joint {name!r} is continuous (it has no limits): a hand joint needs a range; "
+                             "make it revolute with <limit lower=... upper=...>, or fixed")
+        if kind not in ("revolute", "prismatic", "fixed"):
+            raise _err(urdf, f"joint {name!r} is of type {kind!r}: a hand has revolute, prismatic and fixed joints only")
+        if kind != "fixed":
+            lim = j.find("limit")
+            if lim is None or lim.get("lower") is None or lim.get("upper") is None:
+                raise _err(urdf, f"joint {name!r} ({kind}) has no <limit lower=... upper=...>")
+        m = j.find("mimic")
+        try:
+            mimic = None if m is None else (m.get("joint"), float(m.get("multiplier", 1.0)), float(m.get("offset", 0.0)))
+        except ValueError:
+            raise _err(urdf, f"joint {name!r}: malformed <mimic> (multiplier and offset must be numbers)") from None
+        joints[name] = {"type": kind, "parent": p.get("link"), "child": c.get("link"), "mimic": mimic}
+        children[p.get("link")].append(name)
+    return joints, children, links
+
+
+def _sphere_fit(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares sphere through points: |p|^2 = 2 c.p + (r^2 - |c|^2)."""
+    A = np.hstack([2.0 * points, np.ones((len(points), 1))])
+    b = np.einsum("ij,ij->i", points, points)
+    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    c = sol[:3]
+    return c, float(math.sqrt(max(sol[3] + c @ c, 0.0)))
+
+
+def _surface_points(geometry, placement) -> np.ndarray | None:
+    """Points on a box's or mesh's surface (in the frame of ``placement``),
+    or None for a shape without a surface this reads."""
+    import coal
+    import trimesh
+
+    if isinstance(geometry, coal.Box):
+        mesh = trimesh.creation.box(extents=2.0 * np.asarray(geometry.halfSide))
+    elif hasattr(geometry, "tri_indices") and getattr(geometry, "num_tris", 0):
+        V = np.array(geometry.vertices(), float).reshape(-1, 3)
+        F = np.array([[t[0], t[1], t[2]] for t in (geometry.tri_indices(i) for i in range(geometry.num_tris))], int)
+        mesh = trimesh.Trimesh(V, F, process=False)
+    else:
+        return None
+    P, _ = trimesh.sample.sample_surface(mesh, 3000, seed=0)
+    P = np.vstack([np.asarray(P, float), np.asarray(mesh.vertices, float)])
+    return P @ placement.rotation.T + placement.translation
+
+
+def _tip_sphere(urdf: Path, link: str, shapes: list, joint_origin: np.ndarray) -> tuple[np.ndarray, float, str]:
+    """The contact sphere (centre in the tip link's frame, radius, source) of
+    a tip link from its collision shapes [(geometry, placement in the link
+    frame)]: a sphere; a capsule's or a cylinder's far end; a sphere fitted
+    to a mesh's or box's cap. ``joint_origin``: the finger's last actuated
+    joint in the link frame (the far end is the one away from it)."""
+    import coal
+
+    spheres = [(g, M) for g, M in shapes if isinstance(g, coal.Sphere)]
+    if spheres:
+        # the sphere farthest from the finger's last joint (a pad sphere over a knuckle sphere)
+        g, M = max(spheres, key=lambda s: np.linalg.norm(s[1].translation - joint_origin))
+        return np.array(M.translation), float(g.radius), "sphere"
+    ends = []
+    for g, M in shapes:
+        if isinstance(g, (coal.Capsule, coal.Cylinder)):
+            r, h = float(g.radius), float(g.halfLength)
+            inset = h if isinstance(g, coal.Capsule) else max(h - r, 0.0)
+            for s in (inset, -inset):
+                ends.append((M.act(np.array([0.0, 0.0, s])), r, type(g).__name__.lower()))
+    if ends:
+        return max(ends, key=lambda e: np.linalg.norm(e[0] - joint_origin))
+    P = [p for p in (_surface_points(g, M) for g, M in shapes) if p is not None]
+    if not P:
+        raise _err(urdf, f"the fingertip link {link!r} has collision geometry of no shape this reads "
+                         f"({[type(g).__name__ for g, _ in shapes]}); give it a sphere, a capsule, a cylinder, a box or a mesh")
+    P = np.vstack(P)
+    a = P.mean(axis=0) - joint_origin
+    if np.linalg.norm(a) < 1e-9:
+        a = np.array([0.0, 0.0, 1.0])
+    a /= np.linalg.norm(a)
+    s = P @ a
+    lateral = P - np.outer(s, a)
+    top = s >= s.max() - 0.3 * (s.max() - s.min())
+    L = lateral[top]
+    # the link's half width: its least half extent across the last link
+    _, _, Vt = np.linalg.svd(L - L.mean(axis=0))
+    extents = [(float(np.max(L @ e)) - float(np.min(L @ e))) / 2.0 for e in Vt[:2]]
+    axis_point = sum(0.5 * (np.max(L @ e) + np.min(L @ e)) * e for e in Vt[:2])
+    width = min(extents)
+    r = width
+    centre = axis_point + (s.max() - r) * a
+    for _ in range(3):
+        cap = P[s >= s.max() - r]
+        if len(cap) < 10:
+            break
+        c_fit, r_fit = _sphere_fit(cap)
+        if r_fit <= width:
+            centre, r = c_fit, r_fit
+        else:  # a flat or blunt end: the widest sphere that fits, touching the far end
+            r = width
+            centre = axis_point + (s.max() - r) * a
+            break
+    return centre, float(r), "fitted to the mesh's cap"
+
+
+class _Kinematics:
+    """Fingertip positions of a Pinocchio model at q (the tip spheres'
+    centres: link frames plus offsets)."""
+
+    def __init__(self, model, tip_frames: list[int], offsets: list[np.ndarray]):
+        import pinocchio as pin
+
+        self.pin, self.model, self.data = pin, model, model.createData()
+        self.frames, self.offsets = tip_frames, offsets
+
+    def tips(self, q: np.ndarray) -> np.ndarray:
+        pin = self.pin
+        pin.forwardKinematics(self.model, self.data, q)
+        return np.array([pin.updateFramePlacement(self.model, self.data, f).act(o)
+                         for f, o in zip(self.frames, self.offsets)])
+
+
+def describe_urdf(urdf_path, package_dirs=None) -> dict:
+    """A hand description (the ``hand.toml`` schema) of the URDF at
+    ``urdf_path``, derived as the module says. The dict's ``urdf`` is the
+    file's name (the description lives beside it); ``derived`` says, per
+    finger, where its tip sphere came from (for the TOML's comments)."""
+    import pinocchio as pin
+
+    urdf = Path(urdf_path).expanduser().resolve()
+    if not urdf.is_file():
+        raise HandDescriptionError(f"URDF file {urdf} does not exist")
+    joints, children, links = _read_tree(urdf)
+    child_of = {v["child"]: j for j, v in joints.items()}
+    roots = sorted(links - set(child_of))
+    if len(roots) != 1:
+        raise _err(urdf, f"the URDF has {len(roots)} root links {roots}; a hand is one tree")
+    actuated = {j for j, v in joints.items() if v["type"] != "fixed" and v["mimic"] is None}
+
+    def path_to(link: str) -> list[str]:  # joints from the root down to link
+        out = []
+        while link in child_of:
+            j = child_of[link]
+            out.append(j)
+            link = joints[j]["parent"]
+        return out[::-1]
+
+    leaves = sorted(l for l in links if not children[l])
+    chains = {l: [j for j in path_to(l) if j in actuated] for l in leaves}
+    chains = {l: c for l, c in chains.items() if c}
+    # a leaf whose actuated joints are a prefix of another's is part of that finger
+    finger_leaves = [l for l, c in chains.items()
+                     if not any(len(c2) > len(c) and c2[:len(c)] == c for l2, c2 in chains.items() if l2 != l)]
+    # leaves with the same actuated joints (a tip and a sensor pad): keep the deepest
+    by_chain = {}
+    for l in finger_leaves:
+        key = tuple(chains[l])
+        if key not in by_chain or len(path_to(l)) > len(path_to(by_chain[key])):
+            by_chain[key] = l
+    finger_leaves = sorted(by_chain.values(), key=lambda l: chains[l])
+    if len(finger_leaves) < 2:
+        raise _err(urdf, f"no branching chain: the URDF's actuated joints form {len(finger_leaves)} chain(s) "
+                         f"from the root link {roots[0]!r} (to {finger_leaves}); a hand needs two or more fingers")
+    # the palm: the deepest link on every finger's path
+    link_paths = []
+    for l in finger_leaves:
+        p = [joints[j]["child"] for j in path_to(l)]
+        link_paths.append([roots[0]] + p)
+    palm = roots[0]
+    for level in zip(*link_paths):
+        if len(set(level)) != 1:
+            break
+        palm = level[0]
+    below = {l: [j for j in chains[l] if j not in path_to(palm)] for l in finger_leaves}
+    count = {}
+    for c in below.values():
+        for j in c:
+            count[j] = count.get(j, 0) + 1
+    palm_joints = sorted({j for j in actuated if j in path_to(palm)} | {j for j, n in count.items() if n > 1})
+    fingers = {l: [j for j in below[l] if count[j] == 1] for l in finger_leaves}
+    sizes = [len(c) for c in fingers.values()]
+    mode = max(set(sizes), key=lambda n: (sizes.count(n), -n))
+    for l, c in fingers.items():
+        if len(c) > mode:
+            palm_joints += c[: len(c) - mode]
+            fingers[l] = c[len(c) - mode:]
+    palm_joints = [j for j in actuated if j in set(palm_joints)]  # URDF order
+    # Pinocchio's model and collision geometry
+    dirs = [str(p) for p in [urdf.parent, *urdf.parents]] + [str(d) for d in (package_dirs or [])]
+    try:
+        model = pin.buildModelFromUrdf(str(urdf), mimic=True)
+        gm = pin.buildGeomFromUrdf(model, str(urdf), pin.GeometryType.COLLISION, None, dirs)
+    except Exception as exc:
+        raise _err(urdf, f"Pinocchio cannot load this URDF: {exc}") from exc
+    qi = {model.names[j]: model.joints[j].idx_q for j in range(1, model.njoints)
+          if model.joints[j].shortname() != "JointModelMimic"}
+    lo, hi = np.array(model.lowerPositionLimit, float), np.array(model.upperPositionLimit, float)
+    q_ref = np.clip(np.zeros(model.nq), lo, hi)
+    shapes_of = {}
+    for go in gm.geometryObjects:
+        fr = model.frames[go.parentFrame]
+        shapes_of.setdefault(fr.name, []).append((go.geometry, fr.placement.inverse() * go.placement))
+    # fingertips
+    tips, derived = {}, {}
+    for l in finger_leaves:
+        last = fingers[l][-1]
+        link = l
+        stop = joints[last]["child"]
+        while link not in shapes_of and link != stop:
+            link = joints[child_of[link]]["parent"]
+        if link not in shapes_of:
+            raise _err(urdf, f"the finger ending at link {l!r} has no collision geometry at its tip (none on "
+                             f"{l!r} or the links up to joint {last!r}); give its last link a <collision>")
+        fid = model.getFrameId(link)
+        # the origin of the joint that carries the tip link, in the link's frame
+        origin = model.frames[fid].placement.inverse().act(np.zeros(3))
+        centre, radius, source = _tip_sphere(urdf, link, shapes_of[link], origin)
+        if not (0.0 < radius < 0.1):
+            raise _err(urdf, f"the fingertip link {link!r} gives a contact sphere of radius {radius:.4g} m "
+                             "(outside (0, 0.1) m); write its tip_radius in a hand.toml")
+        tips[l] = (link, fid, centre, radius)
+        derived[l] = source
+    kin = _Kinematics(model, [tips[l][1] for l in finger_leaves], [tips[l][2] for l in finger_leaves])
+    # world axes at q_ref, flexion joints
+    data = model.createData()
+    pin.forwardKinematics(model, data, q_ref)
+
+    def axis_of(j: str) -> np.ndarray:
+        return _axis(model, data, model.getJointId(j))
+
+    flexion, sign_in_finger, rotation = {}, {}, {}
+    for l, c in fingers.items():
+        revolute = [j for j in c if joints[j]["type"] == "revolute"]
+        ref = axis_of(revolute[-1]) if revolute else None
+        flex, signs = [], {}
+        for j in c:
+            if joints[j]["type"] == "prismatic":
+                flex.append(j)
+                signs[j] = 1
+                continue
+            a = axis_of(j)
+            cos = float(a @ ref) / (np.linalg.norm(a) * np.linalg.norm(ref))
+            if abs(cos) >= math.cos(FLEXION_ANGLE):
+                flex.append(j)
+                signs[j] = 1 if cos > 0 else -1
+        flexion[l], sign_in_finger[l] = flex, signs
+        rotation[l] = [j for j in c if j not in flex]
+    F = len(finger_leaves)
+
+    def configuration(senses, fixed: dict, share: float) -> np.ndarray:
+        """q with every flexion joint at its open limit plus ``share`` of its
+        range in the sense senses[finger] * sign, and ``fixed`` values."""
+        q = q_ref.copy()
+        for j, v in fixed.items():
+            q[qi[j]] = v
+        for s, l in zip(senses, finger_leaves):
+            for j in flexion[l]:
+                i = qi[j]
+                d = s * sign_in_finger[l][j]
+                q[i] = (lo[i] if d > 0 else hi[i]) + d * share * (hi[i] - lo[i])
+        return q
+
+    def grid(js: list[str]) -> list[dict]:
+        axes = [np.linspace(lo[qi[j]], hi[qi[j]], GRID) for j in js]
+        return [dict(zip(js, vals)) for vals in itertools.product(*axes)] if js else [{}]
+
+    def pair_sum(P: np.ndarray) -> float:
+        return float(sum(np.linalg.norm(P[i] - P[k]) for i, k in itertools.combinations(range(len(P)), 2)))
+
+    def travel(l: str) -> float:  # the sense with more travel from q_ref (fingers flex further than they extend)
+        return sum(sign_in_finger[l][j] * ((hi[qi[j]] - q_ref[qi[j]]) - (q_ref[qi[j]] - lo[qi[j]])) for j in flexion[l])
+
+    def from_reference(senses, fixed: dict) -> np.ndarray:
+        """q_ref (with ``fixed``) closed by CLOSING_SHARE of each flexion
+        joint's range in the sense senses[finger] * sign, within the limits."""
+        q = q_ref.copy()
+        for j, v in fixed.items():
+            q[qi[j]] = v
+        for s, l in zip(senses, finger_leaves):
+            for j in flexion[l]:
+                i = qi[j]
+                q[i] = np.clip(q[i] + s * sign_in_finger[l][j] * CLOSING_SHARE * (hi[i] - lo[i]), lo[i], hi[i])
+        return q
+
+    best = None
+    for fixed in grid(palm_joints):
+        q0 = q_ref.copy()
+        for j, v in fixed.items():
+            q0[qi[j]] = v
+        before = pair_sum(kin.tips(q0))
+        for senses in itertools.product((1, -1), repeat=F):
+            gain = before - pair_sum(kin.tips(from_reference(senses, fixed)))
+            tie = sum(s * travel(l) for s, l in zip(senses, finger_leaves))
+            key = (round(gain, 6), tie)
+            if best is None or key > best[0]:
+                best = (key, senses, fixed)
+    _, senses, palm_values = best
+    closing = {j: s * sign_in_finger[l][j] for s, l in zip(senses, finger_leaves) for j in flexion[l]}
+
+    def directions(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        d = kin.tips(q1) - kin.tips(q0)
+        n = np.linalg.norm(d, axis=1, keepdims=True)
+        return d / np.maximum(n, 1e-12)
+
+    q_open = configuration(senses, palm_values, 0.0)
+    v = directions(q_open, configuration(senses, palm_values, 0.1))
+    cos = v @ v.T
+    score = [-(cos[k].sum() - 1.0) for k in range(F)]
+    th = int(np.argmax(score))
+    thumb_leaf = finger_leaves[th]
+    # the thumb's rotation joints and the palm joints: where the thumb and
+    # the fingers close toward each other (the precision start)
+    others = [k for k in range(F) if k != th]
+    best = None
+    def precurled(fixed: dict, more: float = 0.0) -> np.ndarray:
+        """The precision start (thumb open, fingers pre-curled) with
+        ``fixed`` values, every flexion joint closed ``more`` further."""
+        q = configuration(senses, fixed, 0.0)
+        for k, l in enumerate(finger_leaves):
+            for n, j in enumerate(flexion[l]):
+                i = qi[j]
+                part = 0.0 if k == th else (PRECURL if n == 0 else PRECURL_DISTAL)
+                d = senses[k] * sign_in_finger[l][j]
+                q[i] = np.clip((lo[i] if d > 0 else hi[i]) + d * (part + more) * (hi[i] - lo[i]), lo[i], hi[i])
+        return q
+
+    for fixed in grid(palm_joints + rotation[thumb_leaf]):
+        q0 = precurled(fixed)
+        P = kin.tips(q0)
+        v = directions(q0, precurled(fixed, 0.05))
+        u = P[others] - P[th]
+        u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+        opposition = float(np.mean(u @ v[th] - np.einsum("ij,ij->i", u, v[others])))
+        if best is None or opposition > best[0] + 1e-9:
+            best = (opposition, fixed)
+    rotation_values = best[1]
+    # the fingers' rotation (abduction) joints: 0, clipped into their limits
+    for l in finger_leaves:
+        if l != thumb_leaf:
+            for j in rotation[l]:
+                rotation_values.setdefault(j, float(np.clip(0.0, lo[qi[j]], hi[qi[j]])))
+    for j in palm_joints:
+        rotation_values.setdefault(j, float(palm_values.get(j, q_ref[qi[j]])))
+    # names: thumb, then index... from the thumb's side of the line through the bases
+    base = {}
+    pin.forwardKinematics(model, data, configuration(senses, rotation_values, 0.0))
+    for l in finger_leaves:
+        base[l] = np.array(data.oMi[model.getJointId(fingers[l][0])].translation)
+    rest = [l for l in finger_leaves if l != thumb_leaf]
+    B = np.array([base[l] for l in rest])
+    if len(rest) > 1:
+        _, _, Vt = np.linalg.svd(B - B.mean(axis=0))
+        line = Vt[0]
+        if (base[thumb_leaf] - B.mean(axis=0)) @ line < 0:
+            line = -line
+        rest.sort(key=lambda l: -(base[l] @ line))
+    names = {thumb_leaf: "thumb"}
+    for k, l in enumerate(rest):
+        names[l] = NAMES[k] if k < len(NAMES) else f"finger_{k + 1}"
+    ordered = [thumb_leaf] + rest
+    # preshapes
+    def start(share_of: dict, spread: dict | None = None) -> dict:
+        q = configuration(senses, rotation_values, 0.0)
+        for l, share in share_of.items():
+            for k, j in enumerate(flexion[l]):
+                i = qi[j]
+                part = share if k == 0 else min(share, PRECURL_DISTAL)
+                q[i] = (lo[i] if closing[j] > 0 else hi[i]) + closing[j] * part * (hi[i] - lo[i])
+        for j, v in (spread or {}).items():
+            q[qi[j]] = v
+        return {j: float(np.clip(round(q[qi[j]], 6), lo[qi[j]], hi[qi[j]])) for j in sorted(qi, key=qi.get)}
+
+    # the outer fingers drawn together: each abduction joint turned (SPREAD
+    # of its half range) the way that moves its tip toward the fingers' mean
+    q0 = configuration(senses, rotation_values, 0.0)
+    P0 = kin.tips(q0)
+    mean = P0[[k for k in range(F) if k != th]].mean(axis=0)
+    spread = {}
+    side = [k for k in range(F) if k != th]
+    gaps = [min(np.linalg.norm(P0[k] - P0[m]) for m in side if m != k) for k in side] if len(side) > 1 else [0.0]
+    radius = float(np.mean([tips[finger_leaves[k]][3] for k in side]))
+    for k, l in enumerate(finger_leaves):
+        if l == thumb_leaf or not rotation[l] or len(rest) < 3 or np.mean(gaps) <= SPREAD_SPACING * radius:
+            continue
+        j = rotation[l][-1]
+        i = qi[j]
+        away = P0[k] - mean
+        q1 = q0.copy()
+        q1[i] = np.clip(q0[i] + 1e-3, lo[i], hi[i])
+        v = (kin.tips(q1)[k] - P0[k]) / max(q1[i] - q0[i], 1e-12)
+        if np.linalg.norm(away) < 0.25 * np.max(np.linalg.norm(P0[[m for m in range(F) if m != th]] - mean, axis=1)):
+            continue  # a middle finger stays straight
+        spread[j] = float(q0[i] - np.sign(v @ away) * SPREAD * 0.5 * (hi[i] - lo[i]))
+
+    def compact(values: dict) -> dict:
+        return {j: v for j, v in values.items() if abs(v) > 1e-9}
+
+    index = rest[0]
+    all_closing = {j: int(closing[j]) for l in ordered for j in flexion[l]}
+    precision_start = start({l: (0.0 if l == thumb_leaf else PRECURL) for l in ordered}, spread)
+    preshapes = {
+        "open": {"kind": "precision", "start": compact(start({})), "closing": dict(all_closing)},
+        "precision": {"kind": "precision", "start": compact(precision_start), "closing": dict(all_closing)},
+        "pinch": {"kind": "precision", "start": compact(start({index: PINCH_PRECURL})),
+                  "closing": {j: int(closing[j]) for l in (thumb_leaf, index) for j in flexion[l]}},
+        "power": {"kind": "power", "start": compact(start({})), "closing": dict(all_closing)},
+    }
+    def closing_directions(values: dict) -> tuple[np.ndarray, np.ndarray]:
+        """q_ref with ``values``, and its fingertips' unit closing directions."""
+        q = np.array(q_ref)
+        for j, val in values.items():
+            q[qi[j]] = val
+        q_more = q.copy()
+        for j, d in closing.items():
+            q_more[qi[j]] = np.clip(q[qi[j]] + 0.05 * d, lo[qi[j]], hi[qi[j]])
+        return q, directions(q, q_more)
+
+    # approach: the fingertips' closing directions, the fingers straight
+    # (q_ref, the palm and rotation joints as set); the pads: in the precision preshape
+    qp, v = closing_directions(precision_start)
+    _, va = closing_directions(rotation_values)
+    total = va[[k for k in range(F) if k != th]].sum(axis=0)
+    if np.linalg.norm(va.sum(axis=0)) >= 0.5:  # the thumb does not balance the others: they close toward the palm
+        approach = total / np.linalg.norm(total)
+    else:  # the fingers close against each other in balance: along them, from the root
+        c = kin.tips(qp).mean(axis=0)
+        approach = c / max(np.linalg.norm(c), 1e-12)
+    # fingers
+    out_fingers = []
+    pin.forwardKinematics(model, data, qp)
+    for k, l in enumerate(finger_leaves):
+        link, fid, centre, radius = tips[l]
+        M = pin.updateFramePlacement(model, data, fid)
+        pad = M.rotation.T @ v[k]
+        flex = flexion[l]
+        pts = [np.array(data.oMi[model.getJointId(j)].translation) for j in flex] + [M.act(centre)]
+        lengths = [float(np.linalg.norm(b - a)) for a, b in zip(pts[:-1], pts[1:])]
+        if lengths:
+            lengths[-1] += radius
+        f = {"name": names[l], "joints": list(fingers[l]), "tip_frame": link, "tip_radius": round(radius, 6),
+             "pad_direction": [round(float(x), 6) for x in pad / max(np.linalg.norm(pad), 1e-12)]}
+        if np.linalg.norm(centre) > 1e-6:
+            f["tip_offset"] = [round(float(x), 6) for x in centre]
+        if rotation[l]:
+            f["abduction"] = rotation[l][-1]
+        if flex:
+            f["link_lengths"] = [round(x, 6) for x in lengths]
+            f["length_from"] = flex[0]
+        out_fingers.append(f)
+    out_fingers = [out_fingers[finger_leaves.index(l)] for l in ordered]
+    # forces: effort / lever arm to the fingertip, the least over flexion joints
+    effort = np.asarray(model.effortLimit, float)
+    forces = []
+    tip_pos = kin.tips(qp)
+    for k, l in enumerate(finger_leaves):
+        for j in flexion[l]:
+            i, jid = qi[j], model.getJointId(j)
+            if joints[j]["type"] == "revolute" and i < len(effort) and effort[i] > 0 and np.isfinite(effort[i]):
+                lever = np.linalg.norm(np.cross(_axis(model, data, jid), tip_pos[k] - data.oMi[jid].translation))
+                if lever > 1e-3:
+                    forces.append(effort[i] / lever)
+            elif joints[j]["type"] == "prismatic" and i < len(effort) and effort[i] > 0 and np.isfinite(effort[i]):
+                forces.append(effort[i])
+    max_force = float(min(min(forces), MAX_FINGER_FORCE)) if forces else DEFAULT_FINGER_FORCE
+    # built-in overlaps: colliding at neutral and open, near in the tree
+    ignore = _built_in_overlaps(model, gm, lo, hi, joints, child_of)
+    coupled = {j: {"joint": v["mimic"][0], "multiplier": v["mimic"][1], "offset": v["mimic"][2]}
+               for j, v in joints.items() if v["mimic"] is not None}
+    return {
+        "name": urdf.stem,
+        "urdf": urdf.name,
+        "root_frame": roots[0],
+        "approach": [round(float(x), 6) for x in approach],
+        "mu": DEFAULT_MU,
+        "max_finger_force": round(max_force, 3),
+        "thumb": "thumb",
+        "fingers": out_fingers,
+        "coupled": coupled,
+        "self_collision": {"ignore": ignore},
+        "preshapes": preshapes,
+        "derived": {"palm": palm, "palm_joints": palm_joints,
+                    "tips": {names[l]: derived[l] for l in finger_leaves}},
+    }
+
+
+def _axis(model, data, jid: int) -> np.ndarray:
+    """A revolute joint's unit axis in the root frame at data's configuration."""
+    sn = model.joints[jid].shortname()
+    local = {"JointModelRX": [1.0, 0, 0], "JointModelRY": [0, 1.0, 0], "JointModelRZ": [0, 0, 1.0]}.get(sn)
+    if local is None:
+        local = np.asarray(model.joints[jid].extract().axis, float)
+    a = data.oMi[jid].rotation @ np.asarray(local, float)
+    return a / np.linalg.norm(a)
+
+
+def _built_in_overlaps(model, gm, lower: np.ndarray, upper: np.ndarray, joints: dict, child_of: dict
+                       ) -> list[list[str]]:
+    """Link pairs whose collision geometries overlap by construction: at
+    most TREE_NEIGHBOURS links with geometry apart in the tree (an
+    ancestor and a descendant, or siblings), overlapping in at least
+    BUILT_IN_SHARE of OVERLAP_SAMPLES random configurations (seeded). Such
+    links clear each other through housings the collision geometry does not
+    model (the DLR Hand II's palm and thumb_proximal: 70 %); links that meet
+    only in part of their range (the thumb's medial link curled into the
+    palm: 3 links apart) keep their collision check."""
+    import pinocchio as pin
+
+    names = [model.frames[g.parentFrame].name for g in gm.geometryObjects]
+    with_geometry = set(names)
+
+    def up(link: str) -> list[str]:
+        out = [link]
+        while link in child_of:
+            link = joints[child_of[link]]["parent"]
+            out.append(link)
+        return out
+
+    def apart(a: str, b: str) -> int:
+        ua, ub = up(a), up(b)
+        common = next(x for x in ua if x in ub)
+        between = ua[1:ua.index(common) + 1] + ub[1:ub.index(common)]
+        return 1 + sum(1 for x in between if x in with_geometry and x not in (a, b))
+
+    gm = gm.copy()
+    gm.removeAllCollisionPairs()
+    for i, k in itertools.combinations(range(len(names)), 2):
+        if names[i] != names[k] and apart(names[i], names[k]) <= TREE_NEIGHBOURS:
+            gm.addCollisionPair(pin.CollisionPair(i, k))
+    gd = pin.GeometryData(gm)
+    data = model.createData()
+    rng = np.random.default_rng(0)
+    count = {}
+    for _ in range(OVERLAP_SAMPLES):
+        pin.computeCollisions(model, data, gm, gd, rng.uniform(lower, upper), False)
+        for p, r in zip(gm.collisionPairs, gd.collisionResults):
+            if r.isCollision():
+                key = tuple(sorted((names[p.first], names[p.second])))
+                count[key] = count.get(key, 0) + 1
+    return [list(k) for k in sorted(count) if count[k] >= BUILT_IN_SHARE * OVERLAP_SAMPLES]
+
+
+def merge_description(generated: dict, written: dict) -> dict:
+    """``generated`` with the values of a written description laid over it.
+
+    Top-level values are replaced. ``preshapes`` are merged by name (a
+    written preshape replaces the generated one of its name; new names are
+    added). ``fingers``: when every written finger's name is a generated
+    finger's, each patches that finger (its keys replace the generated
+    ones); otherwise the written list replaces the generated one.
+    ``coupled`` and ``self_collision`` are replaced whole.
+    """
+    out = {k: v for k, v in generated.items() if k != "derived"}
+    for key, value in written.items():
+        if key == "preshapes" and isinstance(value, dict):
+            merged = dict(out.get("preshapes", {}))
+            merged.update(value)
+            out["preshapes"] = merged
+        elif key == "fingers" and isinstance(value, list):
+            names = {f["name"] for f in out.get("fingers", [])}
+            if value and all(isinstance(f, dict) and f.get("name") in names for f in value):
+                patch = {f["name"]: f for f in value}
+                out["fingers"] = [{**f, **patch.get(f["name"], {})} for f in out["fingers"]]
+            else:
+                out["fingers"] = value
+        else:
+            out[key] = value
+    return out
+
+
+def _toml_key(key: str) -> str:
+    import json
+    import re
+
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
+
+
+def _toml_value(v) -> str:
+    import json
+
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        x = float(v)
+        if not math.isfinite(x):
+            raise HandDescriptionError(f"description_toml: a value {x} is not finite")
+        return repr(x)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise HandDescriptionError(f"description_toml: cannot write {type(v).__name__} {v!r} as TOML")
+
+
+def description_toml(desc: dict) -> str:
+    """A description dict as ``hand.toml`` text (comments say what was
+    derived; ``tomllib.loads`` of the text gives the dict back without them)."""
+    derived = desc.get("derived", {})
+    lines = [f"# Hand description generated from {desc.get('urdf')} by handplanner.describe",
+             "# (edit and save as hand.toml beside the URDF: what it gives overrides the generated values)."]
+    if derived:
+        lines.append(f"# palm: link {derived.get('palm')!r}; palm joints (set by each preshape, not closing): "
+                     f"{derived.get('palm_joints')}")
+    scalars = [k for k, v in desc.items() if k != "derived" and not isinstance(v, dict)
+               and not (isinstance(v, list) and v and all(isinstance(x, dict) for x in v))]
+    for k in scalars:
+        lines.append(f"{_toml_key(k)} = {_toml_value(desc[k])}")
+    for f in desc.get("fingers", []):
+        lines.append("")
+        lines.append("[[fingers]]" + (f"  # tip sphere: {derived['tips'][f['name']]}"
+                                       if f.get("name") in derived.get("tips", {}) else ""))
+        for k, v in f.items():
+            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
+
+    def table(prefix: str, d: dict) -> None:
+        flat = {k: v for k, v in d.items() if not isinstance(v, dict) or prefix == "coupled"}
+        lines.append("")
+        lines.append(f"[{prefix}]")
+        for k, v in flat.items():
+            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
+        for k, v in d.items():
+            if isinstance(v, dict) and prefix != "coupled":
+                table(f"{prefix}.{_toml_key(k)}", v)
+
+    for k, v in desc.items():
+        if k != "derived" and isinstance(v, dict):
+            table(_toml_key(k), v)
+    return "\n".join(lines) + "\n"
