@@ -58,9 +58,11 @@ How each value is found (q_ref: every joint at 0, clipped into its limits):
 - **Preshapes**: ``open`` (every flexion joint at its open limit),
   ``precision`` (every finger; the fingers pre-curled, the knuckle by
   PRECURL of its range and the others by PRECURL_DISTAL, and with three or
-  more fingers beside the thumb, more than SPREAD_SPACING tip radii apart,
-  the outer ones drawn toward the middle by SPREAD of their abduction's
-  half range), ``pinch`` (thumb and index; the others stretched, not closing),
+  more fingers beside the thumb the outer ones drawn toward the middle by
+  SPREAD (else SPREAD / 2, else not) of their abduction's half range, as
+  far as the fingers keep FINGER_CLEARANCE apart while they close; an
+  abduction joint that twists its finger rather than moving its tip
+  sideways, SIDEWAYS, is not turned), ``pinch`` (thumb and index; the others stretched, not closing),
   ``power`` (kind power: every flexion joint closes, links are contacts).
 - **Also**: coupled joints from the URDF's mimics; link pairs at most
   TREE_NEIGHBOURS links apart in the tree that overlap in at least
@@ -68,8 +70,9 @@ How each value is found (q_ref: every joint at 0, clipped into its limits):
   (built-in overlaps, :func:`_built_in_overlaps`);
   ``max_finger_force`` from the URDF's effort limits (the least, over the
   fingers' flexion joints, of effort / lever arm to the fingertip, at most
-  MAX_FINGER_FORCE; DEFAULT_FINGER_FORCE without effort limits); ``mu``
-  DEFAULT_MU.
+  MAX_FINGER_FORCE; DEFAULT_FINGER_FORCE without effort limits); the
+  ``joint_stiffness`` for which the squeeze (half that force) at the
+  fingers' length deflects a joint SQUEEZE_DEFLECTION; ``mu`` DEFAULT_MU.
 
 Errors (:class:`handplanner.errors.HandDescriptionError`) name the URDF and
 the link or joint: a URDF without two branching chains, a finger whose tip
@@ -103,13 +106,15 @@ PRECURL_DISTAL = 0.1
 #: abduction joint's half range (the written precision4: 0.2 rad of 0.52,
 #: the fingertips 2.5 cm apart instead of 5).
 SPREAD = 0.4
-#: ... when neighbouring fingertips (open preshape) are more than this many
-#: tip radii apart. A threshold between the two hands measured, not a
-#: general rule: the DLR Hand II's are 5.0 radii apart and drawn together
-#: it found the bowl (first valid 59 of 150 candidates, none in 300
-#: without); the Allegro's are 4.6 apart, and drawn together its fingers met
-#: the cube with their phalanges (0 valid in 40 candidates, 13 in 60 without).
-SPREAD_SPACING = 4.8
+#: ... if the fingers (but the thumb) keep this far apart [m] in the start
+#: and closing by 0.2, 0.4, 0.6 rad; else by half of it; else not at all
+#: (the Allegro's 27.5 mm wide phalanges touch each other drawn together).
+FINGER_CLEARANCE = 2e-3
+#: ... and only abduction joints that move the tip sideways, by at least this
+#: share of its distance from the joint per radian (the DLR Hand II's:
+#: 0.98; the Allegro URDF's joint_0.0 turns its finger about its own length:
+#: 0, the pad faces sideways).
+SIDEWAYS = 0.5
 #: ... and the index's in ``pinch`` (the written pinch: 0.5 rad).
 PINCH_PRECURL = 0.3
 #: Link pairs at most this many links (with geometry) apart in the
@@ -121,6 +126,13 @@ OVERLAP_SAMPLES = 200
 DEFAULT_MU = 0.5
 DEFAULT_FINGER_FORCE = 10.0
 MAX_FINGER_FORCE = 30.0
+#: The joint stiffness [N m / rad] of a generated description: the squeeze
+#: (half of max_finger_force) at the fingers' length deflects a joint by this
+#: [rad] (the DLR Hand II: 15 N x 0.155 m / 0.2 = 11.6 N m/rad, its written
+#: estimate 10). With the Hand's default of 5 N m/rad, the generated DLR
+#: Hand II's top 5 grasps held in MuJoCo on 11 of 30 (6 bundled objects),
+#: with 10 on 26 of 30 (the written description: 24 of 30).
+SQUEEZE_DEFLECTION = 0.2
 NAMES = ("index", "middle", "ring", "little")
 
 
@@ -305,8 +317,12 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
             by_chain[key] = l
     finger_leaves = sorted(by_chain.values(), key=lambda l: chains[l])
     if len(finger_leaves) < 2:
+        mimic_only = sorted(l for l in leaves if l not in finger_leaves and any(
+            joints[j]["mimic"] is not None for j in path_to(l)))
+        extra = (f"; the chains to {mimic_only} move by mimic joints only (a finger needs a joint of its own)"
+                 if mimic_only else "")
         raise _err(urdf, f"no branching chain: the URDF's actuated joints form {len(finger_leaves)} chain(s) "
-                         f"from the root link {roots[0]!r} (to {finger_leaves}); a hand needs two or more fingers")
+                         f"from the root link {roots[0]!r} (to {finger_leaves}); a hand needs two or more fingers{extra}")
     # the palm: the deepest link on every finger's path
     link_paths = []
     for l in finger_leaves:
@@ -393,9 +409,10 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
         rotation[l] = [j for j in c if j not in flex]
     F = len(finger_leaves)
 
-    def configuration(senses, fixed: dict, share: float) -> np.ndarray:
-        """q with every flexion joint at its open limit plus ``share`` of its
-        range in the sense senses[finger] * sign, and ``fixed`` values."""
+    def configuration(senses, fixed: dict, share: float, from_open: bool = True) -> np.ndarray:
+        """q with ``fixed`` values and every flexion joint ``share`` of its
+        range in the sense senses[finger] * sign from its open limit (or,
+        ``from_open`` False, from q_ref, within the limits)."""
         q = q_ref.copy()
         for j, v in fixed.items():
             q[qi[j]] = v
@@ -403,7 +420,8 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
             for j in flexion[l]:
                 i = qi[j]
                 d = s * sign_in_finger[l][j]
-                q[i] = (lo[i] if d > 0 else hi[i]) + d * share * (hi[i] - lo[i])
+                base = (lo[i] if d > 0 else hi[i]) if from_open else q[i]
+                q[i] = np.clip(base + d * share * (hi[i] - lo[i]), lo[i], hi[i])
         return q
 
     def grid(js: list[str]) -> list[dict]:
@@ -416,18 +434,6 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
     def travel(l: str) -> float:  # the sense with more travel from q_ref (fingers flex further than they extend)
         return sum(sign_in_finger[l][j] * ((hi[qi[j]] - q_ref[qi[j]]) - (q_ref[qi[j]] - lo[qi[j]])) for j in flexion[l])
 
-    def from_reference(senses, fixed: dict) -> np.ndarray:
-        """q_ref (with ``fixed``) closed by CLOSING_SHARE of each flexion
-        joint's range in the sense senses[finger] * sign, within the limits."""
-        q = q_ref.copy()
-        for j, v in fixed.items():
-            q[qi[j]] = v
-        for s, l in zip(senses, finger_leaves):
-            for j in flexion[l]:
-                i = qi[j]
-                q[i] = np.clip(q[i] + s * sign_in_finger[l][j] * CLOSING_SHARE * (hi[i] - lo[i]), lo[i], hi[i])
-        return q
-
     best = None
     for fixed in grid(palm_joints):
         q0 = q_ref.copy()
@@ -435,7 +441,7 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
             q0[qi[j]] = v
         before = pair_sum(kin.tips(q0))
         for senses in itertools.product((1, -1), repeat=F):
-            gain = before - pair_sum(kin.tips(from_reference(senses, fixed)))
+            gain = before - pair_sum(kin.tips(configuration(senses, fixed, CLOSING_SHARE, from_open=False)))
             tie = sum(s * travel(l) for s, l in zip(senses, finger_leaves))
             key = (round(gain, 6), tie)
             if best is None or key > best[0]:
@@ -516,34 +522,54 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
             q[qi[j]] = v
         return {j: float(np.clip(round(q[qi[j]], 6), lo[qi[j]], hi[qi[j]])) for j in sorted(qi, key=qi.get)}
 
-    # the outer fingers drawn together: each abduction joint turned (SPREAD
-    # of its half range) the way that moves its tip toward the fingers' mean
+    # the outer fingers drawn together: each abduction joint turned the way
+    # that moves its tip toward the fingers' mean, by the largest of SPREAD,
+    # SPREAD / 2 of its half range that keeps the fingers FINGER_CLEARANCE
+    # apart while they close (_finger_clearance)
     q0 = configuration(senses, rotation_values, 0.0)
     P0 = kin.tips(q0)
-    mean = P0[[k for k in range(F) if k != th]].mean(axis=0)
-    spread = {}
     side = [k for k in range(F) if k != th]
-    gaps = [min(np.linalg.norm(P0[k] - P0[m]) for m in side if m != k) for k in side] if len(side) > 1 else [0.0]
-    radius = float(np.mean([tips[finger_leaves[k]][3] for k in side]))
-    for k, l in enumerate(finger_leaves):
-        if l == thumb_leaf or not rotation[l] or len(rest) < 3 or np.mean(gaps) <= SPREAD_SPACING * radius:
-            continue
-        j = rotation[l][-1]
-        i = qi[j]
+    mean = P0[side].mean(axis=0)
+    inward = {}
+    for k in side:
+        l = finger_leaves[k]
         away = P0[k] - mean
+        if not rotation[l] or len(side) < 3 or np.linalg.norm(away) < 0.25 * np.max(np.linalg.norm(P0[side] - mean, axis=1)):
+            continue  # a middle finger stays straight
+        j, i = rotation[l][-1], qi[rotation[l][-1]]
         q1 = q0.copy()
         q1[i] = np.clip(q0[i] + 1e-3, lo[i], hi[i])
         v = (kin.tips(q1)[k] - P0[k]) / max(q1[i] - q0[i], 1e-12)
-        if np.linalg.norm(away) < 0.25 * np.max(np.linalg.norm(P0[[m for m in range(F) if m != th]] - mean, axis=1)):
-            continue  # a middle finger stays straight
-        spread[j] = float(q0[i] - np.sign(v @ away) * SPREAD * 0.5 * (hi[i] - lo[i]))
+        pin.forwardKinematics(model, data, q0)
+        lever = float(np.linalg.norm(P0[k] - data.oMi[model.getJointId(j)].translation))
+        if np.linalg.norm(v) < SIDEWAYS * lever:
+            continue  # it twists the finger about its length (the Allegro URDF's joint_0.0): not turned
+        inward[j] = -float(np.sign(v @ away))
+    precurl = {l: (0.0 if l == thumb_leaf else PRECURL) for l in finger_leaves}
+    spread = {}
+    for share in (SPREAD, 0.5 * SPREAD):
+        trial = {j: float(np.clip(q0[qi[j]] + d * share * 0.5 * (hi[qi[j]] - lo[qi[j]]), lo[qi[j]], hi[qi[j]]))
+                 for j, d in inward.items()}
+        values = start(precurl, trial)
+        q = np.array(q_ref)
+        for jn, val in values.items():
+            q[qi[jn]] = val
+        path = [q]
+        for t in (0.2, 0.4, 0.6):
+            qt = q.copy()
+            for jn, d in closing.items():
+                qt[qi[jn]] = np.clip(q[qi[jn]] + t * d, lo[qi[jn]], hi[qi[jn]])
+            path.append(qt)
+        if inward and _finger_clearance(model, gm, path, [fingers[finger_leaves[k]] for k in side]) >= FINGER_CLEARANCE:
+            spread = trial
+            break
 
     def compact(values: dict) -> dict:
         return {j: v for j, v in values.items() if abs(v) > 1e-9}
 
     index = rest[0]
     all_closing = {j: int(closing[j]) for l in ordered for j in flexion[l]}
-    precision_start = start({l: (0.0 if l == thumb_leaf else PRECURL) for l in ordered}, spread)
+    precision_start = start(precurl, spread)
     preshapes = {
         "open": {"kind": "precision", "start": compact(start({})), "closing": dict(all_closing)},
         "precision": {"kind": "precision", "start": compact(precision_start), "closing": dict(all_closing)},
@@ -608,6 +634,16 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
             elif joints[j]["type"] == "prismatic" and i < len(effort) and effort[i] > 0 and np.isfinite(effort[i]):
                 forces.append(effort[i])
     max_force = float(min(min(forces), MAX_FINGER_FORCE)) if forces else DEFAULT_FINGER_FORCE
+    # joint stiffness: the squeeze (half the finger force) at the finger's
+    # length deflects a joint by SQUEEZE_DEFLECTION
+    reach_ = []
+    for k, l in enumerate(finger_leaves):
+        if flexion[l]:
+            jid = model.getJointId(flexion[l][0])
+            pin.forwardKinematics(model, data, qp)
+            reach_.append(float(np.linalg.norm(tip_pos[k] - data.oMi[jid].translation)))
+    length = float(np.median(reach_)) if reach_ else 0.1
+    stiffness = 0.5 * max_force * length / SQUEEZE_DEFLECTION
     # built-in overlaps: colliding at neutral and open, near in the tree
     ignore = _built_in_overlaps(model, gm, lo, hi, joints, child_of)
     coupled = {j: {"joint": v["mimic"][0], "multiplier": v["mimic"][1], "offset": v["mimic"][2]}
@@ -619,6 +655,7 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
         "approach": [round(float(x), 6) for x in approach],
         "mu": DEFAULT_MU,
         "max_finger_force": round(max_force, 3),
+        "joint_stiffness": round(stiffness, 3),
         "thumb": "thumb",
         "fingers": out_fingers,
         "coupled": coupled,
@@ -637,6 +674,36 @@ def _axis(model, data, jid: int) -> np.ndarray:
         local = np.asarray(model.joints[jid].extract().axis, float)
     a = data.oMi[jid].rotation @ np.asarray(local, float)
     return a / np.linalg.norm(a)
+
+
+def _finger_clearance(model, gm, path: list[np.ndarray], fingers: list[list[str]]) -> float:
+    """The least distance [m] between collision geometries of different
+    fingers (each given by its joints; a geometry belongs to the finger of
+    the nearest of its joints' ancestors) over the configurations ``path``."""
+    import pinocchio as pin
+
+    owner = {model.getJointId(j): k for k, js in enumerate(fingers) for j in js}
+
+    def finger_of(joint: int) -> int:
+        while joint > 0 and joint not in owner:
+            joint = model.parents[joint]
+        return owner.get(joint, -1)
+
+    which = [finger_of(g.parentJoint) for g in gm.geometryObjects]
+    gm = gm.copy()
+    gm.removeAllCollisionPairs()
+    for a, b in itertools.combinations(range(len(which)), 2):
+        if which[a] >= 0 and which[b] >= 0 and which[a] != which[b]:
+            gm.addCollisionPair(pin.CollisionPair(a, b))
+    if not gm.collisionPairs:
+        return math.inf
+    gd = pin.GeometryData(gm)
+    data = model.createData()
+    least = math.inf
+    for q in path:
+        pin.computeDistances(model, data, gm, gd, q)
+        least = min(least, min(r.min_distance for r in gd.distanceResults))
+    return float(least)
 
 
 def _built_in_overlaps(model, gm, lower: np.ndarray, upper: np.ndarray, joints: dict, child_of: dict

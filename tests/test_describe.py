@@ -183,6 +183,45 @@ def test_toml_round_trip_and_a_partial_hand_toml(tmp_path):
     assert [f["name"] for f in merged["fingers"]] == ["left"]  # other names: the written list replaces
 
 
+def test_unseen_left_allegro_loads_mirrored_and_plans():
+    """example-robot-data's left Allegro (no description written for it):
+    the right hand's fingers, thumb and closing signs, its fingertips the
+    right hand's mirrored in the palm's x-z plane at the same joint values,
+    and valid grasps."""
+    right = Hand.from_urdf(ALLEGRO_URDF)
+    left = Hand.from_urdf(ALLEGRO_URDF.with_name("allegro_left_hand.urdf"))
+    assert [(f.name, f.joints, f.tip_radius) for f in left.fingers] == [(f.name, f.joints, f.tip_radius) for f in right.fingers]
+    assert left.preshape("precision").closing == right.preshape("precision").closing
+    q = right.preshape("precision").q()
+    np.testing.assert_allclose(left.fingertip_positions(q) * [1.0, -1.0, 1.0], right.fingertip_positions(q), atol=2e-3)
+    r = plan(GraspObject.load("cube"), left, n=3, time_budget=1000.0, seed=0, max_evaluations=40)
+    assert r.valid >= 1, r.reasons
+
+
+def test_generated_joint_stiffness_and_finger_force():
+    """joint_stiffness: the squeeze (half of max_finger_force) at the median
+    finger length (knuckle to tip centre) deflects a joint by
+    SQUEEZE_DEFLECTION; max_finger_force: the least effort / lever, at most
+    MAX_FINGER_FORCE (the DLR Hand II's 10 N m joints on a 0.155 m finger: 64 N)."""
+    from handplanner.describe import MAX_FINGER_FORCE, SQUEEZE_DEFLECTION
+
+    hand = Hand.from_urdf(DLR_URDF)
+    assert hand.max_finger_force == MAX_FINGER_FORCE
+    q = hand.preshape("precision").q()
+    tips = hand.fingertip_positions(q)
+    lengths = [np.linalg.norm(tips[k] - _joint_origin(hand, q, f.length_from)) for k, f in enumerate(hand.fingers)]
+    expected = 0.5 * hand.max_finger_force * float(np.median(lengths)) / SQUEEZE_DEFLECTION
+    assert all(abs(v - expected) < 1e-2 for v in hand.joint_stiffness.values())
+
+
+def _joint_origin(hand: Hand, q, joint: str) -> np.ndarray:
+    import pinocchio as pin
+
+    data = hand.model.createData()
+    pin.forwardKinematics(hand.model, data, q)
+    return np.array(data.oMi[hand.model.getJointId(joint)].translation)
+
+
 # ------------------------------------------------------------ hands written here
 def test_three_finger_hand_loads_and_plans(tmp_path):
     hand = Hand.from_urdf(three_finger_hand(tmp_path))
