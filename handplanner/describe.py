@@ -26,8 +26,10 @@ How each value is found (q_ref: every joint at 0, clipped into its limits):
   geometry; its contact sphere is the geometry's sphere, a capsule's (or a
   cylinder's, inset by its radius) end farther from the finger's last
   joint, or, for a mesh or a box, a sphere fitted to the surface cap at its
-  farthest point along the last link (radius at most half the link's
-  width). A sphere whose centre is not the link's origin gives the finger a
+  farthest point along the last link, kept when it reaches that point
+  (0.5 mm) with a radius of at most half the link's width (its least width
+  over 36 directions across it) and half its length; else the widest such
+  sphere touching the far end. A sphere whose centre is not the link's origin gives the finger a
   ``tip_offset`` (the centre in the tip link's frame).
 - **Flexion joints** of a finger are its revolute joints whose axis is
   parallel (within FLEXION_ANGLE) to its last revolute joint's, and its
@@ -37,8 +39,9 @@ How each value is found (q_ref: every joint at 0, clipped into its limits):
   (a joint whose axis points the other way gets the other sign). The
   fingers' senses, with the palm joints' values (a grid of GRID values each),
   are the ones for which closing (from q_ref by CLOSING_SHARE of each
-  joint's range, within its limits) brings the fingertips together the
-  most: the largest decrease of the summed pairwise tip distances. Ties (a hand
+  joint's range, at most CLOSING_STEP, within its limits) brings the
+  fingertips together the most: the largest decrease of the summed
+  pairwise tip distances. Ties (a hand
   whose fingers curl in parallel either way) go to the sense with more
   joint travel (fingers flex further than they extend).
 - **Thumb**: the finger whose tip closes against the others' (the most
@@ -55,7 +58,8 @@ How each value is found (q_ref: every joint at 0, clipped into its limits):
   fingers close against each other in balance (their sum with the thumb's
   below 0.5: a parallel gripper), the direction from the root frame's
   origin to the fingertips.
-- **Preshapes**: ``open`` (every flexion joint at its open limit),
+- **Preshapes**: ``open`` (every flexion joint open: at its limit against
+  the closing, a revolute one at most OPEN_BACK back from q_ref),
   ``precision`` (every finger; the fingers pre-curled, the knuckle by
   PRECURL of its range and the others by PRECURL_DISTAL, and with three or
   more fingers beside the thumb the outer ones drawn toward the middle by
@@ -92,9 +96,15 @@ from .errors import HandDescriptionError
 
 #: Joints within this angle [rad] of a finger's last revolute axis flex it.
 FLEXION_ANGLE = math.radians(25.0)
-#: The closing tested for the signs: this share of each flexion joint's range
-#: (a small step: a larger one lets opposed tips pass each other).
+#: The closing tested for the signs: this share of each flexion joint's
+#: range, a revolute joint's at most CLOSING_STEP [rad] (a small step: a
+#: larger one lets opposed tips pass each other).
 CLOSING_SHARE = 0.1
+CLOSING_STEP = 0.1
+#: A revolute flexion joint opens at most this far back from q_ref [rad]
+#: (its limit when nearer: the DLR Hand II's -0.349): a +-pi joint's open
+#: limit would fold the finger back behind the palm.
+OPEN_BACK = 0.35
 #: Values tried per palm or thumb rotation joint (evenly over its range).
 GRID = 5
 #: Share of its range a finger's flexion joints start closed in ``precision``:
@@ -163,17 +173,52 @@ def _read_tree(urdf: Path) -> tuple[dict, dict, set[str]]:
                              "make it revolute with <limit lower=... upper=...>, or fixed")
         if kind not in ("revolute", "prismatic", "fixed"):
             raise _err(urdf, f"joint {name!r} is of type {kind!r}: a hand has revolute, prismatic and fixed joints only")
+        if name in joints:
+            raise _err(urdf, f"malformed URDF (two joints are named {name!r})")
         if kind != "fixed":
             lim = j.find("limit")
             if lim is None or lim.get("lower") is None or lim.get("upper") is None:
                 raise _err(urdf, f"joint {name!r} ({kind}) has no <limit lower=... upper=...>")
+            try:
+                lower, upper = float(lim.get("lower")), float(lim.get("upper"))
+            except ValueError:
+                raise _err(urdf, f"joint {name!r}: its <limit> lower and upper must be numbers") from None
+            if not (math.isfinite(lower) and math.isfinite(upper) and lower <= upper):
+                raise _err(urdf, f"joint {name!r}: limits lower={lower} > upper={upper} (or not finite)")
+            ax = j.find("axis")
+            if ax is not None:
+                try:
+                    axis = np.array([float(v) for v in ax.get("xyz", "1 0 0").split()])
+                except ValueError:
+                    axis = np.zeros(0)
+                if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) < 1e-9:
+                    raise _err(urdf, f"joint {name!r}: <axis xyz={ax.get('xyz')!r}> is not a non-zero 3-vector")
         m = j.find("mimic")
         try:
             mimic = None if m is None else (m.get("joint"), float(m.get("multiplier", 1.0)), float(m.get("offset", 0.0)))
         except ValueError:
             raise _err(urdf, f"joint {name!r}: malformed <mimic> (multiplier and offset must be numbers)") from None
-        joints[name] = {"type": kind, "parent": p.get("link"), "child": c.get("link"), "mimic": mimic}
+        child = c.get("link")
+        other = next((k for k, v in joints.items() if v["child"] == child), None)
+        if other is not None:
+            raise _err(urdf, f"malformed URDF: link {child!r} is the child of joints {other!r} and {name!r}")
+        joints[name] = {"type": kind, "parent": p.get("link"), "child": child, "mimic": mimic}
         children[p.get("link")].append(name)
+    for name, v in joints.items():
+        if v["mimic"] is not None:
+            src = v["mimic"][0]
+            if src == name or src not in joints or joints[src]["type"] == "fixed" or joints[src]["mimic"] is not None:
+                raise _err(urdf, f"mimic joint {name!r} follows {src!r}, which is not another actuated joint of the URDF")
+    # a tree: every link reached once from a root (no loop)
+    child_links = {v["child"] for v in joints.values()}
+    seen, stack = set(), [l for l in links if l not in child_links]
+    while stack:
+        l = stack.pop()
+        seen.add(l)
+        stack += [joints[j]["child"] for j in children[l]]
+    loop = sorted(links - seen)
+    if loop:
+        raise _err(urdf, f"malformed URDF: links {loop} are on a loop of joints (a URDF is a tree)")
     return joints, children, links
 
 
@@ -240,11 +285,24 @@ def _tip_sphere(urdf: Path, link: str, shapes: list, joint_origin: np.ndarray) -
     lateral = P - np.outer(s, a)
     top = s >= s.max() - 0.3 * (s.max() - s.min())
     L = lateral[top]
-    # the link's half width: its least half extent across the last link
-    _, _, Vt = np.linalg.svd(L - L.mean(axis=0))
-    extents = [(float(np.max(L @ e)) - float(np.min(L @ e))) / 2.0 for e in Vt[:2]]
-    axis_point = sum(0.5 * (np.max(L @ e) + np.min(L @ e)) * e for e in Vt[:2])
-    width = min(extents)
+    # the link's half width: its least half extent across the last link, over
+    # 36 directions in the plane normal to a (a square's diagonal is not it)
+    e1 = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    best = None
+    for phi in np.linspace(0.0, math.pi, 36, endpoint=False):
+        e = math.cos(phi) * e1 + math.sin(phi) * e2
+        proj = L @ e
+        half = 0.5 * (float(proj.max()) - float(proj.min()))
+        if best is None or half < best[0]:
+            best = (half, e, 0.5 * (float(proj.max()) + float(proj.min())))
+    width, e, mid = best
+    f = np.cross(a, e)
+    proj = L @ f
+    axis_point = mid * e + 0.5 * (float(proj.max()) + float(proj.min())) * f
+    # ... and at most half the tip link's length along a
+    width = min(width, 0.5 * float(s.max() - s.min()))
     r = width
     centre = axis_point + (s.max() - r) * a
     for _ in range(3):
@@ -252,7 +310,8 @@ def _tip_sphere(urdf: Path, link: str, shapes: list, joint_origin: np.ndarray) -
         if len(cap) < 10:
             break
         c_fit, r_fit = _sphere_fit(cap)
-        if r_fit <= width:
+        # a fitted sphere must fit the link and reach its far end (0.5 mm)
+        if r_fit <= width and abs(float(c_fit @ a) + r_fit - float(s.max())) <= 5e-4:
             centre, r = c_fit, r_fit
         else:  # a flat or blunt end: the widest sphere that fits, touching the far end
             r = width
@@ -346,7 +405,7 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
         if len(c) > mode:
             palm_joints += c[: len(c) - mode]
             fingers[l] = c[len(c) - mode:]
-    palm_joints = [j for j in actuated if j in set(palm_joints)]  # URDF order
+    palm_joints = [j for j in joints if j in set(palm_joints)]  # URDF (XML) order
     # Pinocchio's model and collision geometry
     dirs = [str(p) for p in [urdf.parent, *urdf.parents]] + [str(d) for d in (package_dirs or [])]
     try:
@@ -379,7 +438,9 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
         centre, radius, source = _tip_sphere(urdf, link, shapes_of[link], origin)
         if not (0.0 < radius < 0.1):
             raise _err(urdf, f"the fingertip link {link!r} gives a contact sphere of radius {radius:.4g} m "
-                             "(outside (0, 0.1) m); write its tip_radius in a hand.toml")
+                             "(outside (0, 0.1) m); give the link a sphere of the fingertip's size, or describe "
+                             "the hand in a complete hand.toml (handplanner describe-hand of a similar URDF "
+                             "writes one to start from)")
         tips[l] = (link, fid, centre, radius)
         derived[l] = source
     kin = _Kinematics(model, [tips[l][1] for l in finger_leaves], [tips[l][2] for l in finger_leaves])
@@ -409,10 +470,27 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
         rotation[l] = [j for j in c if j not in flex]
     F = len(finger_leaves)
 
+    def open_of(j: str, d: int) -> float:
+        """Joint j's open value for closing sense d: its limit against the
+        closing, a revolute joint at most OPEN_BACK [rad] back from q_ref."""
+        i = qi[j]
+        limit = lo[i] if d > 0 else hi[i]
+        if joints[j]["type"] != "revolute":
+            return float(limit)
+        return float(np.clip(q_ref[i] - d * OPEN_BACK, lo[i], hi[i]))
+
+    def curled(j: str, d: int, share: float) -> float:
+        """Joint j closed ``share`` of its travel from open_of to the limit."""
+        i = qi[j]
+        start_value = open_of(j, d)
+        travel = (hi[i] - start_value) if d > 0 else (start_value - lo[i])
+        return float(np.clip(start_value + d * share * travel, lo[i], hi[i]))
+
     def configuration(senses, fixed: dict, share: float, from_open: bool = True) -> np.ndarray:
-        """q with ``fixed`` values and every flexion joint ``share`` of its
-        range in the sense senses[finger] * sign from its open limit (or,
-        ``from_open`` False, from q_ref, within the limits)."""
+        """q with ``fixed`` values and every flexion joint in the sense
+        senses[finger] * sign ``share`` of its travel from open (:func:`curled`;
+        or, ``from_open`` False, ``share`` of its range from q_ref, within
+        the limits)."""
         q = q_ref.copy()
         for j, v in fixed.items():
             q[qi[j]] = v
@@ -420,8 +498,13 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
             for j in flexion[l]:
                 i = qi[j]
                 d = s * sign_in_finger[l][j]
-                base = (lo[i] if d > 0 else hi[i]) if from_open else q[i]
-                q[i] = np.clip(base + d * share * (hi[i] - lo[i]), lo[i], hi[i])
+                if from_open:
+                    q[i] = curled(j, d, share)
+                else:  # a small step: share of the range, a revolute joint at most CLOSING_STEP
+                    step = share * (hi[i] - lo[i])
+                    if joints[j]["type"] == "revolute":
+                        step = min(step, CLOSING_STEP)
+                    q[i] = np.clip(q[i] + d * step, lo[i], hi[i])
         return q
 
     def grid(js: list[str]) -> list[dict]:
@@ -434,8 +517,11 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
     def travel(l: str) -> float:  # the sense with more travel from q_ref (fingers flex further than they extend)
         return sum(sign_in_finger[l][j] * ((hi[qi[j]] - q_ref[qi[j]]) - (q_ref[qi[j]] - lo[qi[j]])) for j in flexion[l])
 
+    # joints above the palm move the whole hand rigidly: held at q_ref, not searched
+    wrist = [j for j in palm_joints if j in path_to(palm)]
+    searched = [j for j in palm_joints if j not in wrist]
     best = None
-    for fixed in grid(palm_joints):
+    for fixed in grid(searched):
         q0 = q_ref.copy()
         for j, v in fixed.items():
             q0[qi[j]] = v
@@ -472,11 +558,10 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
             for n, j in enumerate(flexion[l]):
                 i = qi[j]
                 part = 0.0 if k == th else (PRECURL if n == 0 else PRECURL_DISTAL)
-                d = senses[k] * sign_in_finger[l][j]
-                q[i] = np.clip((lo[i] if d > 0 else hi[i]) + d * (part + more) * (hi[i] - lo[i]), lo[i], hi[i])
+                q[i] = curled(j, senses[k] * sign_in_finger[l][j], part + more)
         return q
 
-    for fixed in grid(palm_joints + rotation[thumb_leaf]):
+    for fixed in grid(searched + rotation[thumb_leaf]):
         q0 = precurled(fixed)
         P = kin.tips(q0)
         v = directions(q0, precurled(fixed, 0.05))
@@ -517,7 +602,7 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
             for k, j in enumerate(flexion[l]):
                 i = qi[j]
                 part = share if k == 0 else min(share, PRECURL_DISTAL)
-                q[i] = (lo[i] if closing[j] > 0 else hi[i]) + closing[j] * part * (hi[i] - lo[i])
+                q[i] = curled(j, closing[j], part)
         for j, v in (spread or {}).items():
             q[qi[j]] = v
         return {j: float(np.clip(round(q[qi[j]], 6), lo[qi[j]], hi[qi[j]])) for j in sorted(qi, key=qi.get)}
@@ -644,7 +729,7 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
             reach_.append(float(np.linalg.norm(tip_pos[k] - data.oMi[jid].translation)))
     length = float(np.median(reach_)) if reach_ else 0.1
     stiffness = 0.5 * max_force * length / SQUEEZE_DEFLECTION
-    # built-in overlaps: colliding at neutral and open, near in the tree
+    # built-in overlaps: link pairs near in the tree that overlap in most random configurations
     ignore = _built_in_overlaps(model, gm, lo, hi, joints, child_of)
     coupled = {j: {"joint": v["mimic"][0], "multiplier": v["mimic"][1], "offset": v["mimic"][2]}
                for j, v in joints.items() if v["mimic"] is not None}
@@ -760,6 +845,9 @@ def merge_description(generated: dict, written: dict) -> dict:
     added). ``fingers``: when every written finger's name is a generated
     finger's, each patches that finger (its keys replace the generated
     ones); otherwise the written list replaces the generated one.
+    A patched ``tip_frame`` drops the generated ``tip_offset`` and
+    ``pad_direction``, patched ``joints`` the generated ``abduction``,
+    ``link_lengths`` and ``length_from`` (unless the patch gives them).
     ``coupled`` and ``self_collision`` are replaced whole.
     """
     out = {k: v for k, v in generated.items() if k != "derived"}
@@ -772,7 +860,21 @@ def merge_description(generated: dict, written: dict) -> dict:
             names = {f["name"] for f in out.get("fingers", [])}
             if value and all(isinstance(f, dict) and f.get("name") in names for f in value):
                 patch = {f["name"]: f for f in value}
-                out["fingers"] = [{**f, **patch.get(f["name"], {})} for f in out["fingers"]]
+                merged_fingers = []
+                for f in out["fingers"]:
+                    p = patch.get(f["name"], {})
+                    base = dict(f)
+                    # values derived from a patched tip frame or joint list go with it
+                    if "tip_frame" in p:
+                        for k in ("tip_offset", "pad_direction"):
+                            if k not in p:
+                                base.pop(k, None)
+                    if "joints" in p:
+                        for k in ("abduction", "link_lengths", "length_from"):
+                            if k not in p:
+                                base.pop(k, None)
+                    merged_fingers.append({**base, **p})
+                out["fingers"] = merged_fingers
             else:
                 out["fingers"] = value
         else:
@@ -780,16 +882,27 @@ def merge_description(generated: dict, written: dict) -> dict:
     return out
 
 
+def _toml_string(text: str) -> str:
+    """A TOML basic string: quotes, backslashes and control characters
+    escaped (\\uXXXX), every other character as it is."""
+    out = []
+    for ch in text:
+        if ch in ('"', "\\"):
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
 def _toml_key(key: str) -> str:
-    import json
     import re
 
-    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else _toml_string(key)
 
 
 def _toml_value(v) -> str:
-    import json
-
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, (int, np.integer)):
@@ -800,7 +913,7 @@ def _toml_value(v) -> str:
             raise HandDescriptionError(f"description_toml: a value {x} is not finite")
         return repr(x)
     if isinstance(v, str):
-        return json.dumps(v)
+        return _toml_string(v)
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, dict):

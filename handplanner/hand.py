@@ -45,14 +45,21 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 DESCRIPTION_FILE = "hand.toml"
-#: A description file without one of these keys is partial: the rest is
-#: generated from its URDF (:meth:`Hand.from_urdf`).
-COMPLETE = ("approach", "mu", "max_finger_force", "fingers", "preshapes")
 _LIMIT_TOL = 1e-9
 #: Joint stiffness of the impedance controller of a hand whose description
 #: gives none [N m / rad]: a hand-sized finger joint that deflects 0.2 rad
 #: under 1 N m (a 10 N fingertip force 0.1 m from the joint).
 DEFAULT_JOINT_STIFFNESS = 5.0
+
+
+def _partial(desc: dict) -> bool:
+    """A description is partial (the rest is generated from its URDF,
+    :meth:`Hand.from_urdf`) when it has no preshapes, no fingers, or a
+    finger without its joints or tip_frame; a complete one with a missing or
+    misspelt value is an error, not completed."""
+    fingers = desc.get("fingers")
+    return ("preshapes" not in desc or not isinstance(fingers, list) or not fingers
+            or any(not isinstance(f, dict) or "joints" not in f or "tip_frame" not in f for f in fingers))
 
 
 def robots_dir() -> Path:
@@ -250,7 +257,8 @@ class Hand:
                 except tomllib.TOMLDecodeError as exc:
                     raise HandDescriptionError(f"{beside}: not valid TOML: {exc}") from exc
                 if isinstance(written.get("urdf"), str) and (beside.parent / written["urdf"]).resolve() == path.resolve():
-                    return cls.from_urdf(path, overrides=beside)
+                    # the description of this URDF: complete, or completed from it
+                    return cls.load(beside)
             return cls.from_urdf(path)
         if path.is_dir():
             path = path / DESCRIPTION_FILE
@@ -269,7 +277,7 @@ class Hand:
                 desc = tomllib.load(f)
         except tomllib.TOMLDecodeError as exc:
             raise HandDescriptionError(f"{path}: not valid TOML: {exc}") from exc
-        if not all(k in desc for k in COMPLETE) and isinstance(desc.get("urdf"), str):
+        if _partial(desc) and isinstance(desc.get("urdf"), str):
             # a description of a few values: the rest is generated from its URDF
             return cls.from_urdf(path.parent / desc["urdf"], overrides=path)
         return cls(path.resolve(), desc)
@@ -287,11 +295,13 @@ class Hand:
         if not urdf.is_file():
             raise HandDescriptionError(f"URDF file {urdf} does not exist")
         desc = describe_urdf(urdf)
+        description_path = urdf.resolve()
         if overrides is not None:
             if isinstance(overrides, Mapping):
                 written = dict(overrides)
             else:
-                where = Path(overrides).expanduser().resolve()
+                # the hand reloads from this file (HandRef): Hand.load completes it
+                where = description_path = Path(overrides).expanduser().resolve()
                 try:
                     with open(where, "rb") as f:
                         written = tomllib.load(f)
@@ -302,7 +312,7 @@ class Hand:
             written.pop("urdf", None)  # (the URDF is this one)
             desc = merge_description(desc, written)
         desc["urdf"] = str(urdf.resolve())
-        hand = cls(urdf.resolve(), desc)
+        hand = cls(description_path, desc)
         hand._generated = True
         return hand
 
@@ -831,7 +841,8 @@ class Hand:
             import json
 
             h.update(Path(self.urdf_path).read_bytes())
-            h.update(json.dumps({k: v for k, v in self._desc.items() if k != "urdf"}, sort_keys=True, default=str).encode())
+            h.update(json.dumps({k: v for k, v in self._desc.items() if k not in ("urdf", "derived")},
+                                sort_keys=True, default=str).encode())
             return h.hexdigest()
         for p in (self.description_path, self.urdf_path):
             h.update(Path(p).read_bytes())

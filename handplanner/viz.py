@@ -365,8 +365,8 @@ class GraspViewer:
         generates) in its root frame at a preshape's start (default the
         first): every finger's collision geometry in a colour of its own
         (FINGER_COLORS; the palm grey), each fingertip's contact sphere
-        (translucent) and the approach direction as an arrow from the
-        fingertips' centroid back toward the palm's side."""
+        (translucent) and the approach direction as an arrow that ends at
+        the fingertips' centroid (it starts on the palm's side)."""
         _, g = _meshcat()
         from .closing import finger_geometries
 

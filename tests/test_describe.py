@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import sys
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -329,3 +330,73 @@ def test_cli_plans_with_a_bare_urdf_and_the_grasps_file_reloads_the_hand(tmp_pat
     assert [f.joints for f in hand.fingers] == [f.joints for f in generated.fingers]
     assert hand.description_sha256() == generated.description_sha256()
     assert grasps[0].preshape == "precision"
+
+
+def test_review_cases_wrist_limits_box_tips_and_bad_trees(tmp_path):
+    """A wrist above the palm is a palm joint held at 0; +-pi flexion limits
+    keep the thumb and its sign (the open pose at most OPEN_BACK back); a box
+    tip's sphere is its least half side wide and touches its end; a loop, a
+    link with two parents and inverted limits are errors naming them."""
+    from handplanner.describe import OPEN_BACK
+
+    fingers = (_finger("a", (0.0, 0.025, 0.03), (0, 0, 0)) + _finger("b", (0.0, -0.025, 0.03), (0, 0, 0))
+               + _finger("t", (0.06, 0.0, 0.0), (0, 0, math.pi), ("box", 0.016, 0.012, 0.03)))
+    body = [_link("mount", ("box", 0.02, 0.02, 0.02)),
+            _joint("wrist", "revolute", "mount", "palm", axis=(1, 0, 0), limits=(-1.0, 1.0))] + fingers
+    path = tmp_path / "wrist.urdf"
+    path.write_text('<robot name="wrist">' + _link("palm", ("box", 0.03, 0.08, 0.06)) + "".join(body) + "</robot>")
+    desc = describe_urdf(path)
+    assert desc["derived"]["palm"] == "palm" and desc["derived"]["palm_joints"] == ["wrist"]
+    assert all(p["start"].get("wrist", 0.0) == 0.0 for p in desc["preshapes"].values())
+    hand = Hand.from_urdf(path)
+    thumb = next(f for f in hand.fingers if f.joints[0] == "t_abduction")
+    assert thumb.name == "thumb" and abs(thumb.tip_radius - 0.006) < 1e-4  # half of the 12 mm side
+    far = hand.frame_placement(hand.neutral(), "t_tip").act(np.array([0.0, 0.0, 0.015]))  # the box's end
+    tip = hand.fingertip_positions(hand.neutral())[hand.fingers.index(thumb)]
+    assert abs(np.linalg.norm(far - tip) - thumb.tip_radius) < 1e-4
+    # +-pi flexion limits: the same thumb and signs, the open pose OPEN_BACK back
+    wide = tmp_path / "wide.urdf"
+    wide.write_text(open(three_finger_hand(tmp_path)).read().replace('lower="-0.2" upper="1.5"',
+                                                                    'lower="-3.14159" upper="3.14159"'))
+    h = Hand.from_urdf(wide)
+    assert next(f for f in h.fingers if f.name == "thumb").joints[0] == "t_abduction"
+    assert all(d == 1 for j, d in _closing_signs(h).items())
+    assert h.preshape("open").start["a_flex0"] == pytest.approx(-OPEN_BACK)
+    # bad trees
+    good = open(three_finger_hand(tmp_path)).read()
+    cases = {
+        "two parents": (good.replace('<child link="b_tip"/>', '<child link="a_tip"/>'), r"'a_tip' is the child of joints"),
+        "inverted": (good.replace('<limit lower="-0.2" upper="1.5"', '<limit lower="1.5" upper="-0.2"', 1),
+                     r"joint 'a_flex0': limits lower=1.5 > upper=-0.2"),
+        "mimic": (good.replace('<joint name="b_flex1" type="revolute">', '<joint name="b_flex1" type="revolute">'
+                               '<mimic joint="nope"/>'), r"mimic joint 'b_flex1' follows 'nope'"),
+    }
+    for name, (text, message) in cases.items():
+        bad = tmp_path / f"{name.replace(' ', '_')}.urdf"
+        bad.write_text(text)
+        with pytest.raises(HandDescriptionError, match=message):
+            Hand.from_urdf(bad)
+
+
+def test_partial_and_complete_hand_toml_and_odd_names(tmp_path):
+    """A partial hand.toml under another name reloads from its reference; a
+    complete one with a misspelt key is an error (not completed); a patched
+    tip frame drops the generated tip offset; names with dots, quotes and
+    emoji survive the TOML."""
+    urdf = three_finger_hand(tmp_path)
+    (tmp_path / "sub").mkdir()
+    mine = tmp_path / "sub" / "mine.toml"
+    mine.write_text(f'urdf = "{urdf}"\nmu = 0.7\n')
+    hand = Hand.load(mine)
+    assert hand.mu == 0.7 and hand.ref.load().description_sha256() == hand.description_sha256()
+    text = description_toml(describe_urdf(urdf)).replace("max_finger_force", "max_finger_forc")
+    typo = tmp_path / "typo.toml"
+    typo.write_text(text.replace(f'urdf = "{Path(urdf).name}"', f'urdf = "{urdf}"'))
+    with pytest.raises(HandDescriptionError, match="max_finger_force must be a positive number"):
+        Hand.load(typo)
+    desc = describe_urdf(urdf)
+    desc["fingers"][0]["tip_offset"] = [0.0, 0.0, 0.01]
+    merged = merge_description(desc, {"fingers": [{"name": desc["fingers"][0]["name"], "tip_frame": "t_link1"}]})
+    assert "tip_offset" not in merged["fingers"][0] and "pad_direction" not in merged["fingers"][0]
+    odd = {"name": 'a "quoted" hand.v2 \U0001F91A', "preshapes": {"p.1": {"start": {"joint 1.0": 0.5}}}}
+    assert tomllib.loads(description_toml(odd)) == odd
