@@ -55,11 +55,11 @@ DEFAULT_JOINT_STIFFNESS = 5.0
 def _partial(desc: dict) -> bool:
     """A description is partial (the rest is generated from its URDF,
     :meth:`Hand.from_urdf`) when it has no preshapes, no fingers, or a
-    finger without its joints or tip_frame; a complete one with a missing or
-    misspelt value is an error, not completed."""
+    finger without its joints (a patch of a generated finger); a complete
+    one with a missing or misspelt value is an error, not completed."""
     fingers = desc.get("fingers")
     return ("preshapes" not in desc or not isinstance(fingers, list) or not fingers
-            or any(not isinstance(f, dict) or "joints" not in f or "tip_frame" not in f for f in fingers))
+            or any(not isinstance(f, dict) or "joints" not in f for f in fingers))
 
 
 def robots_dir() -> Path:
