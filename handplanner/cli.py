@@ -159,15 +159,22 @@ def _show_object(obj, args: argparse.Namespace) -> None:
     viewer = viz.GraspViewer(open=args.open)
     try:
         viewer.show_object(obj)
-        if args.html:
-            viewer.save_html(args.html)
-            print(f"wrote {args.html}")
-        if args.png:
-            viz.screenshot(viewer.url(), args.png)
-            print(f"wrote {args.png}")
+        _save_views(viewer, args.html, args.png)
         print(f"meshcat viewer: {viewer.url()}")
     finally:
         viewer.close()
+
+
+def _save_views(viewer, html: str | None, png: str | None, file=None) -> None:
+    """Write a viewer's static page (--html) and screenshot (--png)."""
+    from . import viz
+
+    if html:
+        viewer.save_html(html)
+        print(f"wrote {html}", file=file)
+    if png:
+        viz.screenshot(viewer.url(), png)
+        print(f"wrote {png}", file=file)
 
 
 def _cmd_fig4(args: argparse.Namespace) -> None:
@@ -250,13 +257,14 @@ def _cmd_hands(args: argparse.Namespace) -> None:
 
 
 def _cmd_describe_hand(args: argparse.Namespace) -> None:
+    import contextlib
     from pathlib import Path
 
-    from .describe import describe_urdf, description_toml
+    from .describe import description_toml
     from .hand import Hand
 
-    desc = describe_urdf(args.urdf)
-    text = description_toml(desc)
+    hand = Hand.from_urdf(args.urdf)  # generated once: the TOML and the drawing
+    text = description_toml({**hand.description, "urdf": Path(args.urdf).name})
     if args.out:
         Path(args.out).write_text(text, encoding="utf-8")
         print(f"wrote {args.out}", file=sys.stderr)
@@ -265,19 +273,11 @@ def _cmd_describe_hand(args: argparse.Namespace) -> None:
     if args.html or args.png:
         from . import viz
 
-        import contextlib
-
-        hand = Hand.from_urdf(args.urdf)
         with contextlib.redirect_stdout(sys.stderr):  # (meshcat prints its URL: stdout is the TOML)
             viewer = viz.GraspViewer()
         try:
             viewer.show_hand(hand, args.preshape)
-            if args.html:
-                viewer.save_html(args.html)
-                print(f"wrote {args.html}", file=sys.stderr)
-            if args.png:
-                viz.screenshot(viewer.url(), args.png)
-                print(f"wrote {args.png}", file=sys.stderr)
+            _save_views(viewer, args.html, args.png, file=sys.stderr)
         finally:
             viewer.close()
 

@@ -87,12 +87,12 @@ from __future__ import annotations
 
 import itertools
 import math
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
 from .errors import HandDescriptionError
+from .hand import read_urdf_tree
 
 #: Joints within this angle [rad] of a finger's last revolute axis flex it.
 FLEXION_ANGLE = math.radians(25.0)
@@ -148,78 +148,6 @@ NAMES = ("index", "middle", "ring", "little")
 
 def _err(urdf: Path, msg: str) -> HandDescriptionError:
     return HandDescriptionError(f"{urdf}: {msg}")
-
-
-def _read_tree(urdf: Path) -> tuple[dict, dict, set[str]]:
-    """Joints ``{name: {type, parent, child, mimic}}``, children
-    ``{link: [joint, ...]}`` and link names, from the URDF's XML."""
-    try:
-        root = ET.parse(urdf).getroot()
-    except ET.ParseError as exc:
-        raise _err(urdf, f"malformed URDF (XML error: {exc})") from exc
-    except OSError as exc:
-        raise _err(urdf, f"cannot read the URDF: {exc}") from exc
-    if root.tag != "robot":
-        raise _err(urdf, f"malformed URDF (root element is <{root.tag}>, not <robot>)")
-    links = {l.get("name") for l in root.findall("link")}
-    joints, children = {}, {l: [] for l in links}
-    for j in root.findall("joint"):
-        name, kind = j.get("name"), j.get("type")
-        p, c = j.find("parent"), j.find("child")
-        if p is None or c is None or p.get("link") not in links or c.get("link") not in links:
-            raise _err(urdf, f"malformed URDF (joint {name!r} has a missing or unknown parent/child link)")
-        if kind == "continuous":
-            raise _err(urdf, f"joint {name!r} is continuous (it has no limits): a hand joint needs a range; "
-                             "make it revolute with <limit lower=... upper=...>, or fixed")
-        if kind not in ("revolute", "prismatic", "fixed"):
-            raise _err(urdf, f"joint {name!r} is of type {kind!r}: a hand has revolute, prismatic and fixed joints only")
-        if name in joints:
-            raise _err(urdf, f"malformed URDF (two joints are named {name!r})")
-        if kind != "fixed":
-            lim = j.find("limit")
-            if lim is None or lim.get("lower") is None or lim.get("upper") is None:
-                raise _err(urdf, f"joint {name!r} ({kind}) has no <limit lower=... upper=...>")
-            try:
-                lower, upper = float(lim.get("lower")), float(lim.get("upper"))
-            except ValueError:
-                raise _err(urdf, f"joint {name!r}: its <limit> lower and upper must be numbers") from None
-            if not (math.isfinite(lower) and math.isfinite(upper) and lower <= upper):
-                raise _err(urdf, f"joint {name!r}: limits lower={lower} > upper={upper} (or not finite)")
-            ax = j.find("axis")
-            if ax is not None:
-                try:
-                    axis = np.array([float(v) for v in ax.get("xyz", "1 0 0").split()])
-                except ValueError:
-                    axis = np.zeros(0)
-                if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) < 1e-9:
-                    raise _err(urdf, f"joint {name!r}: <axis xyz={ax.get('xyz')!r}> is not a non-zero 3-vector")
-        m = j.find("mimic")
-        try:
-            mimic = None if m is None else (m.get("joint"), float(m.get("multiplier", 1.0)), float(m.get("offset", 0.0)))
-        except ValueError:
-            raise _err(urdf, f"joint {name!r}: malformed <mimic> (multiplier and offset must be numbers)") from None
-        child = c.get("link")
-        other = next((k for k, v in joints.items() if v["child"] == child), None)
-        if other is not None:
-            raise _err(urdf, f"malformed URDF: link {child!r} is the child of joints {other!r} and {name!r}")
-        joints[name] = {"type": kind, "parent": p.get("link"), "child": child, "mimic": mimic}
-        children[p.get("link")].append(name)
-    for name, v in joints.items():
-        if v["mimic"] is not None:
-            src = v["mimic"][0]
-            if src == name or src not in joints or joints[src]["type"] == "fixed" or joints[src]["mimic"] is not None:
-                raise _err(urdf, f"mimic joint {name!r} follows {src!r}, which is not another actuated joint of the URDF")
-    # a tree: every link reached once from a root (no loop)
-    child_links = {v["child"] for v in joints.values()}
-    seen, stack = set(), [l for l in links if l not in child_links]
-    while stack:
-        l = stack.pop()
-        seen.add(l)
-        stack += [joints[j]["child"] for j in children[l]]
-    loop = sorted(links - seen)
-    if loop:
-        raise _err(urdf, f"malformed URDF: links {loop} are on a loop of joints (a URDF is a tree)")
-    return joints, children, links
 
 
 def _sphere_fit(points: np.ndarray) -> tuple[np.ndarray, float]:
@@ -347,7 +275,7 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
     urdf = Path(urdf_path).expanduser().resolve()
     if not urdf.is_file():
         raise HandDescriptionError(f"URDF file {urdf} does not exist")
-    joints, children, links = _read_tree(urdf)
+    joints, children, links = read_urdf_tree(urdf)
     child_of = {v["child"]: j for j, v in joints.items()}
     roots = sorted(links - set(child_of))
     if len(roots) != 1:
@@ -470,6 +398,13 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
         rotation[l] = [j for j in c if j not in flex]
     F = len(finger_leaves)
 
+    def with_values(values: dict) -> np.ndarray:
+        """q_ref with ``values`` (by joint name)."""
+        q = q_ref.copy()
+        for j, v in values.items():
+            q[qi[j]] = v
+        return q
+
     def open_of(j: str, d: int) -> float:
         """Joint j's open value for closing sense d: its limit against the
         closing, a revolute joint at most OPEN_BACK [rad] back from q_ref."""
@@ -491,9 +426,7 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
         senses[finger] * sign ``share`` of its travel from open (:func:`curled`;
         or, ``from_open`` False, ``share`` of its range from q_ref, within
         the limits)."""
-        q = q_ref.copy()
-        for j, v in fixed.items():
-            q[qi[j]] = v
+        q = with_values(fixed)
         for s, l in zip(senses, finger_leaves):
             for j in flexion[l]:
                 i = qi[j]
@@ -522,10 +455,7 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
     searched = [j for j in palm_joints if j not in wrist]
     best = None
     for fixed in grid(searched):
-        q0 = q_ref.copy()
-        for j, v in fixed.items():
-            q0[qi[j]] = v
-        before = pair_sum(kin.tips(q0))
+        before = pair_sum(kin.tips(with_values(fixed)))
         for senses in itertools.product((1, -1), repeat=F):
             gain = before - pair_sum(kin.tips(configuration(senses, fixed, CLOSING_SHARE, from_open=False)))
             tie = sum(s * travel(l) for s, l in zip(senses, finger_leaves))
@@ -534,6 +464,24 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
                 best = (key, senses, fixed)
     _, senses, palm_values = best
     closing = {j: s * sign_in_finger[l][j] for s, l in zip(senses, finger_leaves) for j in flexion[l]}
+
+    def closed(q: np.ndarray, t: float) -> np.ndarray:
+        """q with every flexion joint closed by t [rad] more, within its limits."""
+        q = q.copy()
+        for j, d in closing.items():
+            q[qi[j]] = np.clip(q[qi[j]] + t * d, lo[qi[j]], hi[qi[j]])
+        return q
+
+    def posture(fixed: dict, share_of: dict, more: float = 0.0) -> np.ndarray:
+        """``fixed`` values, every flexion joint open (:func:`open_of`) but
+        those of the fingers in ``share_of``: each finger's knuckle closed that
+        share of its travel, its other joints at most PRECURL_DISTAL, all
+        ``more`` further."""
+        q = configuration(senses, fixed, 0.0)
+        for l, share in share_of.items():
+            for n, j in enumerate(flexion[l]):
+                q[qi[j]] = curled(j, closing[j], (share if n == 0 else min(share, PRECURL_DISTAL)) + more)
+        return q
 
     def directions(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
         d = kin.tips(q1) - kin.tips(q0)
@@ -549,22 +497,12 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
     # the thumb's rotation joints and the palm joints: where the thumb and
     # the fingers close toward each other (the precision start)
     others = [k for k in range(F) if k != th]
+    precurl = {l: (0.0 if l == thumb_leaf else PRECURL) for l in finger_leaves}  # the precision start
     best = None
-    def precurled(fixed: dict, more: float = 0.0) -> np.ndarray:
-        """The precision start (thumb open, fingers pre-curled) with
-        ``fixed`` values, every flexion joint closed ``more`` further."""
-        q = configuration(senses, fixed, 0.0)
-        for k, l in enumerate(finger_leaves):
-            for n, j in enumerate(flexion[l]):
-                i = qi[j]
-                part = 0.0 if k == th else (PRECURL if n == 0 else PRECURL_DISTAL)
-                q[i] = curled(j, senses[k] * sign_in_finger[l][j], part + more)
-        return q
-
     for fixed in grid(searched + rotation[thumb_leaf]):
-        q0 = precurled(fixed)
+        q0 = posture(fixed, precurl)
         P = kin.tips(q0)
-        v = directions(q0, precurled(fixed, 0.05))
+        v = directions(q0, posture(fixed, precurl, 0.05))
         u = P[others] - P[th]
         u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
         opposition = float(np.mean(u @ v[th] - np.einsum("ij,ij->i", u, v[others])))
@@ -597,14 +535,8 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
     ordered = [thumb_leaf] + rest
     # preshapes
     def start(share_of: dict, spread: dict | None = None) -> dict:
-        q = configuration(senses, rotation_values, 0.0)
-        for l, share in share_of.items():
-            for k, j in enumerate(flexion[l]):
-                i = qi[j]
-                part = share if k == 0 else min(share, PRECURL_DISTAL)
-                q[i] = curled(j, closing[j], part)
-        for j, v in (spread or {}).items():
-            q[qi[j]] = v
+        """A preshape's start values: :func:`posture`, the ``spread`` values set."""
+        q = posture({**rotation_values, **(spread or {})}, share_of)
         return {j: float(np.clip(round(q[qi[j]], 6), lo[qi[j]], hi[qi[j]])) for j in sorted(qi, key=qi.get)}
 
     # the outer fingers drawn together: each abduction joint turned the way
@@ -616,6 +548,7 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
     side = [k for k in range(F) if k != th]
     mean = P0[side].mean(axis=0)
     inward = {}
+    pin.forwardKinematics(model, data, q0)
     for k in side:
         l = finger_leaves[k]
         away = P0[k] - mean
@@ -625,26 +558,16 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
         q1 = q0.copy()
         q1[i] = np.clip(q0[i] + 1e-3, lo[i], hi[i])
         v = (kin.tips(q1)[k] - P0[k]) / max(q1[i] - q0[i], 1e-12)
-        pin.forwardKinematics(model, data, q0)
         lever = float(np.linalg.norm(P0[k] - data.oMi[model.getJointId(j)].translation))
         if np.linalg.norm(v) < SIDEWAYS * lever:
             continue  # it twists the finger about its length (the Allegro URDF's joint_0.0): not turned
         inward[j] = -float(np.sign(v @ away))
-    precurl = {l: (0.0 if l == thumb_leaf else PRECURL) for l in finger_leaves}
     spread = {}
     for share in (SPREAD, 0.5 * SPREAD):
         trial = {j: float(np.clip(q0[qi[j]] + d * share * 0.5 * (hi[qi[j]] - lo[qi[j]]), lo[qi[j]], hi[qi[j]]))
                  for j, d in inward.items()}
-        values = start(precurl, trial)
-        q = np.array(q_ref)
-        for jn, val in values.items():
-            q[qi[jn]] = val
-        path = [q]
-        for t in (0.2, 0.4, 0.6):
-            qt = q.copy()
-            for jn, d in closing.items():
-                qt[qi[jn]] = np.clip(q[qi[jn]] + t * d, lo[qi[jn]], hi[qi[jn]])
-            path.append(qt)
+        q = with_values(start(precurl, trial))
+        path = [q] + [closed(q, t) for t in (0.2, 0.4, 0.6)]
         if inward and _finger_clearance(model, gm, path, [fingers[finger_leaves[k]] for k in side]) >= FINGER_CLEARANCE:
             spread = trial
             break
@@ -664,13 +587,8 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
     }
     def closing_directions(values: dict) -> tuple[np.ndarray, np.ndarray]:
         """q_ref with ``values``, and its fingertips' unit closing directions."""
-        q = np.array(q_ref)
-        for j, val in values.items():
-            q[qi[j]] = val
-        q_more = q.copy()
-        for j, d in closing.items():
-            q_more[qi[j]] = np.clip(q[qi[j]] + 0.05 * d, lo[qi[j]], hi[qi[j]])
-        return q, directions(q, q_more)
+        q = with_values(values)
+        return q, directions(q, closed(q, 0.05))
 
     # approach: the fingertips' closing directions, the fingers straight
     # (q_ref, the palm and rotation joints as set); the pads: in the precision preshape
@@ -712,22 +630,20 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
     for k, l in enumerate(finger_leaves):
         for j in flexion[l]:
             i, jid = qi[j], model.getJointId(j)
-            if joints[j]["type"] == "revolute" and i < len(effort) and effort[i] > 0 and np.isfinite(effort[i]):
-                lever = np.linalg.norm(np.cross(_axis(model, data, jid), tip_pos[k] - data.oMi[jid].translation))
-                if lever > 1e-3:
-                    forces.append(effort[i] / lever)
-            elif joints[j]["type"] == "prismatic" and i < len(effort) and effort[i] > 0 and np.isfinite(effort[i]):
+            if not (i < len(effort) and effort[i] > 0 and np.isfinite(effort[i])):
+                continue
+            if joints[j]["type"] == "prismatic":
                 forces.append(effort[i])
+                continue
+            lever = np.linalg.norm(np.cross(_axis(model, data, jid), tip_pos[k] - data.oMi[jid].translation))
+            if lever > 1e-3:
+                forces.append(effort[i] / lever)
     max_force = float(min(min(forces), MAX_FINGER_FORCE)) if forces else DEFAULT_FINGER_FORCE
     # joint stiffness: the squeeze (half the finger force) at the finger's
     # length deflects a joint by SQUEEZE_DEFLECTION
-    reach_ = []
-    for k, l in enumerate(finger_leaves):
-        if flexion[l]:
-            jid = model.getJointId(flexion[l][0])
-            pin.forwardKinematics(model, data, qp)
-            reach_.append(float(np.linalg.norm(tip_pos[k] - data.oMi[jid].translation)))
-    length = float(np.median(reach_)) if reach_ else 0.1
+    finger_lengths = [float(np.linalg.norm(tip_pos[k] - data.oMi[model.getJointId(flexion[l][0])].translation))
+                      for k, l in enumerate(finger_leaves) if flexion[l]]  # (data: at qp)
+    length = float(np.median(finger_lengths)) if finger_lengths else 0.1
     stiffness = 0.5 * max_force * length / SQUEEZE_DEFLECTION
     # built-in overlaps: link pairs near in the tree that overlap in most random configurations
     ignore = _built_in_overlaps(model, gm, lo, hi, joints, child_of)

@@ -52,6 +52,17 @@ _LIMIT_TOL = 1e-9
 DEFAULT_JOINT_STIFFNESS = 5.0
 
 
+def _read_description(path: Path) -> dict:
+    """A hand description file's TOML, with errors that name the file."""
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except OSError as exc:
+        raise HandDescriptionError(f"{path}: cannot read the hand description: {exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise HandDescriptionError(f"{path}: not valid TOML: {exc}") from exc
+
+
 def _partial(desc: dict) -> bool:
     """A description is partial (the rest is generated from its URDF,
     :meth:`Hand.from_urdf`) when it has no preshapes, no fingers, or a
@@ -195,7 +206,9 @@ class Hand:
         self._desc = desc
         self.name: str = str(desc.get("name", description_path.parent.name))
         self.urdf_path, self._package_dirs = self._resolve_urdf(desc)
-        self._links, self._mimics, self._all_links = _parse_urdf(self.urdf_path)
+        tree, _, self._all_links = read_urdf_tree(self.urdf_path)
+        self._links = {j: (v["parent"], v["child"]) for j, v in tree.items()}
+        self._mimics = {j: v["mimic"] for j, v in tree.items() if v["mimic"] is not None}
         try:
             self.model: pin.Model = pin.buildModelFromUrdf(str(self.urdf_path), mimic=True)
         except Exception as exc:  # Pinocchio raises RuntimeError/ValueError on bad URDF
@@ -250,36 +263,27 @@ class Hand:
         path = Path(text).expanduser()
         if path.suffix.lower() == ".urdf":
             beside = path.parent / DESCRIPTION_FILE
-            if beside.is_file():
-                try:
-                    with open(beside, "rb") as f:
-                        written = tomllib.load(f)
-                except tomllib.TOMLDecodeError as exc:
-                    raise HandDescriptionError(f"{beside}: not valid TOML: {exc}") from exc
-                if isinstance(written.get("urdf"), str) and (beside.parent / written["urdf"]).resolve() == path.resolve():
-                    # the description of this URDF: complete, or completed from it
-                    return cls.load(beside)
-            return cls.from_urdf(path)
-        if path.is_dir():
-            path = path / DESCRIPTION_FILE
-        elif not path.exists() and os.sep not in text and "/" not in text and not text.endswith(".toml"):
-            candidate = robots_dir() / text / DESCRIPTION_FILE
-            if not candidate.is_file():
-                raise HandDescriptionError(
-                    f"unknown hand {text!r}: known hands are {known_hands()} (subfolders of {robots_dir()} "
-                    f"with a {DESCRIPTION_FILE}); or pass a path to a description file"
-                )
-            path = candidate
-        if not path.is_file():
-            raise HandDescriptionError(f"hand description file {path} does not exist")
-        try:
-            with open(path, "rb") as f:
-                desc = tomllib.load(f)
-        except tomllib.TOMLDecodeError as exc:
-            raise HandDescriptionError(f"{path}: not valid TOML: {exc}") from exc
+            written = _read_description(beside) if beside.is_file() else {}
+            if not (isinstance(written.get("urdf"), str) and (beside.parent / written["urdf"]).resolve() == path.resolve()):
+                return cls.from_urdf(path)
+            path, desc = beside, written  # the description of this URDF: complete, or completed from it
+        else:
+            if path.is_dir():
+                path = path / DESCRIPTION_FILE
+            elif not path.exists() and os.sep not in text and "/" not in text and not text.endswith(".toml"):
+                candidate = robots_dir() / text / DESCRIPTION_FILE
+                if not candidate.is_file():
+                    raise HandDescriptionError(
+                        f"unknown hand {text!r}: known hands are {known_hands()} (subfolders of {robots_dir()} "
+                        f"with a {DESCRIPTION_FILE}); or pass a path to a description file"
+                    )
+                path = candidate
+            if not path.is_file():
+                raise HandDescriptionError(f"hand description file {path} does not exist")
+            desc = _read_description(path)
         if _partial(desc) and isinstance(desc.get("urdf"), str):
             # a description of a few values: the rest is generated from its URDF
-            return cls.from_urdf(path.parent / desc["urdf"], overrides=path)
+            return cls._generated_from(path.parent / desc["urdf"], desc, path.resolve())
         return cls(path.resolve(), desc)
 
     @classmethod
@@ -288,28 +292,26 @@ class Hand:
         (:func:`handplanner.describe.describe_urdf`: fingers, tips, thumb,
         approach, closing directions, preshapes), and ``overrides`` (a
         description dict, or the path of a hand.toml) is laid over it
-        (:func:`handplanner.describe.merge_description`: what it gives wins)."""
+        (:func:`handplanner.describe.merge_description`: what it gives wins).
+        With overrides from a file, that file is the hand's description
+        path (its :class:`HandRef` reloads it); dict overrides are not on
+        disk, so such a hand's reference refuses to load."""
+        urdf = Path(urdf_path).expanduser()
+        if overrides is None or isinstance(overrides, Mapping):
+            return cls._generated_from(urdf, None if overrides is None else dict(overrides), urdf.resolve())
+        where = Path(overrides).expanduser().resolve()
+        return cls._generated_from(urdf, _read_description(where), where)
+
+    @classmethod
+    def _generated_from(cls, urdf: Path, written: dict | None, description_path: Path) -> "Hand":
+        """The generated description of ``urdf`` with ``written`` laid over it."""
         from handplanner.describe import describe_urdf, merge_description
 
-        urdf = Path(urdf_path).expanduser()
         if not urdf.is_file():
             raise HandDescriptionError(f"URDF file {urdf} does not exist")
         desc = describe_urdf(urdf)
-        description_path = urdf.resolve()
-        if overrides is not None:
-            if isinstance(overrides, Mapping):
-                written = dict(overrides)
-            else:
-                # the hand reloads from this file (HandRef): Hand.load completes it
-                where = description_path = Path(overrides).expanduser().resolve()
-                try:
-                    with open(where, "rb") as f:
-                        written = tomllib.load(f)
-                except OSError as exc:
-                    raise HandDescriptionError(f"{where}: cannot read the hand description: {exc}") from exc
-                except tomllib.TOMLDecodeError as exc:
-                    raise HandDescriptionError(f"{where}: not valid TOML: {exc}") from exc
-            written.pop("urdf", None)  # (the URDF is this one)
+        if written is not None:
+            written = {k: v for k, v in written.items() if k != "urdf"}  # (the URDF is this one)
             desc = merge_description(desc, written)
         desc["urdf"] = str(urdf.resolve())
         hand = cls(description_path, desc)
@@ -467,6 +469,15 @@ class Hand:
         placement = fr.placement * pin.SE3(np.eye(3), np.asarray(f.tip_offset, float))
         return self.model.addFrame(pin.Frame(f"{f.name}_tip_centre", fr.parentJoint, fid, placement,
                                              pin.FrameType.OP_FRAME))
+
+    @property
+    def description(self) -> dict:
+        """The description this hand was built from (hand.toml schema; for a
+        hand from :meth:`from_urdf`, the generated one with its overrides, and
+        ``derived``: where the palm and tips came from). A copy."""
+        import copy
+
+        return copy.deepcopy(self._desc)
 
     @property
     def tip_frame_ids(self) -> tuple[int, ...]:
@@ -857,28 +868,81 @@ class Hand:
         return f"Hand({self.name!r}, {len(self.fingers)} fingers, {len(self.joint_names)} joints)"
 
 
-def _parse_urdf(urdf: Path):
-    """Joint tree ``{joint: (parent_link, child_link)}``, mimic joints
-    ``{joint: (followed_joint, multiplier, offset)}`` and link names, read from the URDF XML
-    with errors that name the file (Pinocchio's would not)."""
+def _urdf_error(urdf: Path, msg: str) -> HandDescriptionError:
+    return HandDescriptionError(f"{urdf}: {msg}")
+
+
+def read_urdf_tree(urdf: Path) -> tuple[dict, dict, set[str]]:
+    """Joints ``{name: {type, parent, child, mimic}}`` (mimic: None or
+    (followed joint, multiplier, offset)), children ``{link: [joint, ...]}``
+    and link names, read from the URDF's XML with errors that name the file
+    and the joint or link (Pinocchio's would not): a tree of revolute,
+    prismatic and fixed joints, each actuated one with finite limits and a
+    non-zero axis, mimics of actuated joints."""
     try:
         root = ET.parse(urdf).getroot()
     except ET.ParseError as exc:
-        raise HandDescriptionError(f"{urdf}: malformed URDF (XML error: {exc})") from exc
+        raise _urdf_error(urdf, f"malformed URDF (XML error: {exc})") from exc
+    except OSError as exc:
+        raise _urdf_error(urdf, f"cannot read the URDF: {exc}") from exc
     if root.tag != "robot":
-        raise HandDescriptionError(f"{urdf}: malformed URDF (root element is <{root.tag}>, not <robot>)")
+        raise _urdf_error(urdf, f"malformed URDF (root element is <{root.tag}>, not <robot>)")
     links = {l.get("name") for l in root.findall("link")}
-    joints, mimics = {}, {}
+    joints, children = {}, {l: [] for l in links}
     for j in root.findall("joint"):
-        name = j.get("name")
+        name, kind = j.get("name"), j.get("type")
         p, c = j.find("parent"), j.find("child")
         if p is None or c is None or p.get("link") not in links or c.get("link") not in links:
-            raise HandDescriptionError(f"{urdf}: malformed URDF (joint {name!r} has a missing or unknown parent/child link)")
-        joints[name] = (p.get("link"), c.get("link"))
+            raise _urdf_error(urdf, f"malformed URDF (joint {name!r} has a missing or unknown parent/child link)")
+        if kind == "continuous":
+            raise _urdf_error(urdf, f"joint {name!r} is continuous (it has no limits): a hand joint needs a range; "
+                                    "make it revolute with <limit lower=... upper=...>, or fixed")
+        if kind not in ("revolute", "prismatic", "fixed"):
+            raise _urdf_error(urdf, f"joint {name!r} is of type {kind!r}: a hand has revolute, prismatic and fixed joints only")
+        if name in joints:
+            raise _urdf_error(urdf, f"malformed URDF (two joints are named {name!r})")
         m = j.find("mimic")
-        if m is not None:
-            mimics[name] = (m.get("joint"), float(m.get("multiplier", 1.0)), float(m.get("offset", 0.0)))
-    for name, (src, _m, _o) in mimics.items():
-        if src not in joints:
-            raise HandDescriptionError(f"{urdf}: mimic joint {name!r} follows unknown joint {src!r}")
-    return joints, mimics, links
+        if kind != "fixed" and m is None:  # (a mimic's range follows its joint's)
+            lim = j.find("limit")
+            if lim is None or lim.get("lower") is None or lim.get("upper") is None:
+                raise _urdf_error(urdf, f"joint {name!r} ({kind}) has no <limit lower=... upper=...>")
+            try:
+                lower, upper = float(lim.get("lower")), float(lim.get("upper"))
+            except ValueError:
+                raise _urdf_error(urdf, f"joint {name!r}: its <limit> lower and upper must be numbers") from None
+            if not (math.isfinite(lower) and math.isfinite(upper) and lower <= upper):
+                raise _urdf_error(urdf, f"joint {name!r}: limits lower={lower} > upper={upper} (or not finite)")
+            ax = j.find("axis")
+            if ax is not None:
+                try:
+                    axis = np.array([float(v) for v in ax.get("xyz", "1 0 0").split()])
+                except ValueError:
+                    axis = np.zeros(0)
+                if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) < 1e-9:
+                    raise _urdf_error(urdf, f"joint {name!r}: <axis xyz={ax.get('xyz')!r}> is not a non-zero 3-vector")
+        try:
+            mimic = None if m is None else (m.get("joint"), float(m.get("multiplier", 1.0)), float(m.get("offset", 0.0)))
+        except ValueError:
+            raise _urdf_error(urdf, f"joint {name!r}: malformed <mimic> (multiplier and offset must be numbers)") from None
+        child = c.get("link")
+        other = next((k for k, v in joints.items() if v["child"] == child), None)
+        if other is not None:
+            raise _urdf_error(urdf, f"malformed URDF: link {child!r} is the child of joints {other!r} and {name!r}")
+        joints[name] = {"type": kind, "parent": p.get("link"), "child": child, "mimic": mimic}
+        children[p.get("link")].append(name)
+    for name, v in joints.items():
+        if v["mimic"] is not None:
+            src = v["mimic"][0]
+            if src == name or src not in joints or joints[src]["type"] == "fixed" or joints[src]["mimic"] is not None:
+                raise _urdf_error(urdf, f"mimic joint {name!r} follows {src!r}, which is not another actuated joint of the URDF")
+    # a tree: every link reached once from a root (no loop)
+    child_links = {v["child"] for v in joints.values()}
+    seen, stack = set(), [l for l in links if l not in child_links]
+    while stack:
+        l = stack.pop()
+        seen.add(l)
+        stack += [joints[j]["child"] for j in children[l]]
+    loop = sorted(links - seen)
+    if loop:
+        raise _urdf_error(urdf, f"malformed URDF: links {loop} are on a loop of joints (a URDF is a tree)")
+    return joints, children, links
