@@ -47,7 +47,8 @@ How each value is found (q_ref: every joint at 0, clipped into its limits):
 - **Thumb**: the finger whose tip closes against the others' (the most
   negative summed cosine between its closing direction and theirs). Its
   rotation joints and the palm joints are then set (GRID values each) for
-  the best opposition in the precision preshape's start: the mean over
+  the best opposition in the precision preshape's start (within
+  OPPOSITION_TIE of the best, the values nearest q_ref): the mean over
   the fingers k of u_k . v_thumb - u_k . v_k, u_k the unit vector from the
   thumb's tip to finger k's and v the tips' closing directions (2: thumb
   and finger close straight at each other).
@@ -107,6 +108,11 @@ CLOSING_STEP = 0.1
 OPEN_BACK = 0.35
 #: Values tried per palm or thumb rotation joint (evenly over its range).
 GRID = 5
+#: Oppositions within this share of the best are a tie, broken toward q_ref
+#: (the DLR Hand II's thumb_abduction: -0.26 rad scored 1.6888, 0 scored
+#: 1.6885; at -0.26 the generated hand's top 5 grasps held in MuJoCo on 43
+#: of 50 on 10 unseen generated objects, 47 of 50 written, where 0 is set).
+OPPOSITION_TIE = 0.01
 #: Share of its range a finger's flexion joints start closed in ``precision``:
 #: the first (the knuckle) PRECURL, the others PRECURL_DISTAL (the DLR Hand
 #: II's written precision4: 0.2 rad of the base joint's 1.85, the medial 0).
@@ -498,17 +504,20 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
     # the fingers close toward each other (the precision start)
     others = [k for k in range(F) if k != th]
     precurl = {l: (0.0 if l == thumb_leaf else PRECURL) for l in finger_leaves}  # the precision start
-    best = None
+    scored = []
     for fixed in grid(searched + rotation[thumb_leaf]):
         q0 = posture(fixed, precurl)
         P = kin.tips(q0)
         v = directions(q0, posture(fixed, precurl, 0.05))
         u = P[others] - P[th]
         u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
-        opposition = float(np.mean(u @ v[th] - np.einsum("ij,ij->i", u, v[others])))
-        if best is None or opposition > best[0] + 1e-9:
-            best = (opposition, fixed)
-    rotation_values = best[1]
+        scored.append((float(np.mean(u @ v[th] - np.einsum("ij,ij->i", u, v[others]))), fixed))
+    # within OPPOSITION_TIE of the best is a tie, broken toward q_ref (the
+    # joints' neutral: a thumb abduction is not turned for nothing)
+    top = max(o for o, _ in scored)
+    ties = [fixed for o, fixed in scored if o >= top - OPPOSITION_TIE * abs(top)]
+    rotation_values = dict(min(ties, key=lambda f: sum(abs(v - q_ref[qi[j]]) / max(hi[qi[j]] - lo[qi[j]], 1e-12)
+                                                       for j, v in f.items())))
     # the fingers' rotation (abduction) joints: 0, clipped into their limits
     for l in finger_leaves:
         if l != thumb_leaf:
