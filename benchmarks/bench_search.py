@@ -55,13 +55,13 @@ def objects(args) -> list[tuple[str, GraspObject]]:
 def run_candidates(hand, obj, budget: int, proposals: bool) -> dict:
     r = plan(obj, hand, n=1000, time_budget=10_000.0, seed=0, max_evaluations=budget, proposals=proposals)
     return {"first_valid": r.first_valid, "valid": r.valid, "distinct": len(r), "evaluated": r.evaluated,
-            "elapsed": r.elapsed, "reasons": r.reasons, "starts": r.starts}
+            "elapsed": r.elapsed, "reasons": r.reasons, "starts": r.starts, "slides": r.slides}
 
 
 def run_time(hand, obj, seconds: float, top: int) -> dict:
     r = plan(obj, hand, n=1000, time_budget=seconds, seed=0)
     out = {"distinct": len(r), "valid": r.valid, "evaluated": r.evaluated, "elapsed": r.elapsed,
-           "first_valid": r.first_valid, "time_to_first": r.time_to_first}
+           "first_valid": r.first_valid, "time_to_first": r.time_to_first, "slides": r.slides}
     if top and len(r):
         from handplanner.simulate import simulate
 

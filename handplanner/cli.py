@@ -97,7 +97,10 @@ def _print_search(result) -> None:
           f"{1e3 * result.elapsed / n:.1f} ms per candidate; first valid: {first}")
     for kind, (count, valid) in result.starts.items():
         rate = f"{100 * valid / count:.1f} % valid" if count else "-"
-        print(f"  {kind} starts: {count} ({rate}); the rest are hill-climb steps")
+        print(f"  {kind} starts: {count} ({rate}); the rest are hill-climb steps and slides")
+    count, valid = result.slides
+    rate = f"{100 * valid / count:.1f} % valid" if count else "-"
+    print(f"  slides of fragile contacts off their edges: {count} ({rate})")
     for name, (count, valid) in result.preshape_starts.items():
         rate = f"{100 * valid / count:.1f} % valid" if count else "-"
         print(f"  preshape {name}: {count} starts ({rate})")

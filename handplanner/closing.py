@@ -114,10 +114,20 @@ def contact_spread(obj, centres: np.ndarray, normals: np.ndarray, shift: float, 
     direction changes abruptly with a millimetre of error, where the
     friction cone (atan(mu), 27 deg for mu = 0.5) is what holds the object.
     """
+    angles, _ = spread_directions(obj, centres, normals, shift, directions)
+    return angles.max(axis=1) if len(angles) else np.zeros(0)
+
+
+def spread_directions(obj, centres: np.ndarray, normals: np.ndarray, shift: float,
+                      directions: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """The angles of :func:`contact_spread` per shift direction: (n, k)
+    angles [rad] between each normal n_i and the shifted sphere's n_ik, and
+    the (n, k, 3) unit tangent directions t_k of the shifts (evenly spaced
+    around n_i)."""
     c = np.asarray(centres, float).reshape(-1, 3)
     n = np.asarray(normals, float).reshape(-1, 3)
     if len(c) == 0:
-        return np.zeros(0)
+        return np.zeros((0, directions)), np.zeros((0, directions, 3))
     e1, e2 = tangent_basis(n)
     ang = 2.0 * np.pi * np.arange(directions) / directions
     t = np.cos(ang)[None, :, None] * e1[:, None, :] + np.sin(ang)[None, :, None] * e2[:, None, :]
@@ -125,7 +135,54 @@ def contact_spread(obj, centres: np.ndarray, normals: np.ndarray, shift: float, 
     closest, surface_normals, sd = obj.closest_points(q)
     m = contact_normals(q, closest, sd, surface_normals).reshape(len(c), directions, 3)
     cosines = np.clip(np.einsum("ikj,ij->ik", m, n), -1.0, 1.0)
-    return np.arccos(cosines.min(axis=1))
+    return np.arccos(cosines), t
+
+
+def slide_off_edges(obj, centres: np.ndarray, normals: np.ndarray, radii: np.ndarray, shift: float,
+                    max_spread: float, directions: int = 8, steps: tuple[float, ...] = (1.0, 1.75, 2.5)
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fingertip spheres moved off the edges they rest on.
+
+    A contact is fragile when its spread (:func:`contact_spread`, over
+    ``directions`` tangents t_k, each shift ``shift`` [m]) exceeds
+    ``max_spread`` [rad]. A fragile sphere moves away from where its normal
+    turns: along u = -sum_k a_k t_k, a_k the angle the shift t_k turns the
+    normal by, projected onto the tangent plane; it is tried ``steps`` x
+    ``shift`` along u and put back onto the surface (centre p + r n', p the
+    closest surface point, n' the contact normal there), and the first
+    trial whose own spread is within ``max_spread`` is kept. Contacts that
+    are not fragile stay.
+
+    Args:
+        obj: a :class:`handplanner.GraspObject` (closest points, object frame).
+        centres: (n, 3) sphere centres [m], touching the surface.
+        normals: (n, 3) their contact normals (outward, unit).
+        radii: (n,) sphere radii [m].
+
+    Returns:
+        (n, 3) centres, (n, 3) normals, and (n,) bool: True where the
+        contact is robust (it was, or its slide found a spot that is);
+        False where no step did (that sphere is returned unmoved).
+    """
+    c = np.asarray(centres, float).reshape(-1, 3).copy()
+    n = np.asarray(normals, float).reshape(-1, 3).copy()
+    r = np.broadcast_to(np.asarray(radii, float), (len(c),))
+    angles, t = spread_directions(obj, c, n, shift, directions)
+    ok = angles.max(axis=1) <= max_spread if len(c) else np.zeros(0, bool)
+    for i in np.flatnonzero(~ok):
+        u = -(angles[i] @ t[i])
+        u -= (u @ n[i]) * n[i]
+        if np.linalg.norm(u) < 1e-9:
+            continue
+        trial = c[i] + np.outer(np.asarray(steps, float) * shift, u / np.linalg.norm(u))
+        p, pn, sd = obj.closest_points(trial)
+        n_new = contact_normals(trial, p, sd, pn)
+        moved = p + r[i] * n_new
+        good = contact_spread(obj, moved, n_new, shift, min(directions, 4)) <= max_spread
+        if good.any():
+            k = int(np.argmax(good))
+            c[i], n[i], ok[i] = moved[k], n_new[k], True
+    return c, n, ok
 
 
 def _link_contact(distance, obj, q: np.ndarray, transform_hand_to_object: pin.SE3,
@@ -252,6 +309,8 @@ def close_fingers(
     resolution: float = TOUCH_TOLERANCE,
     distance=None,
     use_links: bool = False,
+    wrap: int = 0,
+    resting: frozenset = frozenset(),
 ) -> Closure:
     """Close every finger of ``preshape`` until its tip touches ``obj``.
 
@@ -265,6 +324,14 @@ def close_fingers(
         distance: optional :class:`handplanner.distance.HandObjectDistance` of this
             hand and object; with it a finger also stops when another of its
             links (a phalanx) touches first, reported in ``link_contacts``.
+        use_links: a power grasp's closing: links that touch are contacts.
+        wrap: with ``use_links``, up to this many further stages in which
+            the joints beyond a touching phalanx keep closing (the finger
+            wraps around the object, as GraspIt!'s auto-grasp): the joints
+            proximal to the link that touched hold, the finger's closing
+            joints distal to it close on from there (:func:`_wrap_stage`).
+        resting: link names already resting on the object (a wrap's earlier
+            stage), which do not stop their finger.
     """
     fingers = [f for f in hand.fingers if any(preshape.closing[j] for j in f.joints)]
     names = [f.name for f in hand.fingers]
@@ -275,6 +342,7 @@ def close_fingers(
     if distance is not None:
         geom_finger, geom_tip, geom_tip_side = finger_geometries(hand)
         links = distance.geometry_links
+        resting_geometry = np.isin(np.asarray(links), list(resting))
     nf = len(names)
 
     def events_at(t_by_finger: dict[str, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -285,7 +353,7 @@ def close_fingers(
         link = np.full(nf, np.inf)
         if distance is not None:
             d = distance.compute(q, transform_hand_to_object, max_distance=0.004)
-            for i in np.flatnonzero(~geom_tip & (geom_finger >= 0)):
+            for i in np.flatnonzero(~geom_tip & (geom_finger >= 0) & ~resting_geometry):
                 link[geom_finger[i]] = min(link[geom_finger[i]], d[i])
         return sd - radii, link, q
 
@@ -351,7 +419,7 @@ def close_fingers(
                 if gaps[k] > resolution:
                     tip_link[names[k]] = int(i)
                 gaps[k] = min(gaps[k], resolution)
-            elif not geom_tip[i]:
+            elif not geom_tip[i] and not resting_geometry[i]:
                 link_contacts[names[k]] = links[i]  # a phalanx touched first
     for col, n in enumerate(names):
         if n in moving and gaps[col] < -MAX_TIP_GAP:
@@ -375,7 +443,7 @@ def close_fingers(
                 labels.append(n)
             points.append(c)
             normals_list.append(nr)
-    if use_links and distance is not None and link_contacts:
+    if use_links and distance is not None and (link_contacts or resting):
         gm = hand.collision_model
         gdata = pin.GeometryData(gm)
         pin.updateGeometryPlacements(hand.model, hand.data, gm, gdata, q)
@@ -409,7 +477,7 @@ def close_fingers(
         normals = np.asarray(normals_list)
         normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
         contacts = Contacts(np.asarray(points), normals, mu, labels=labels)
-    return Closure(
+    closure = Closure(
         q=q,
         t=t_final,
         touching=touching,
@@ -417,6 +485,72 @@ def close_fingers(
         gaps={n: float(gaps[col]) for col, n in enumerate(names)},
         link_contacts=link_contacts,
         tip_links={n: links[i] for n, i in tip_link.items()},
+    )
+    if wrap > 0 and use_links and distance is not None and contacts is not None and not link_contacts:
+        return _wrap_stage(hand, obj, preshape, transform_hand_to_object, mu, resolution, distance, closure, wrap)
+    return closure
+
+
+def _wrap_stage(hand: Hand, obj, preshape: Preshape, transform_hand_to_object: pin.SE3, mu: float,
+                resolution: float, distance, closure: Closure, wrap: int) -> Closure:
+    """One more stage of a wrapping (power) closing: every finger whose
+    phalanx (not its fingertip) touches holds the joints from its root to
+    that link; its closing joints beyond the link close on (a preshape
+    started at ``closure.q`` that closes only those), recursively up to
+    ``wrap`` stages. The contacts are those of the last stage: each link
+    that touches there (it re-finds those of the stages before) and the
+    fingertips that touch, the earlier stages' fingertip contacts kept."""
+    model = hand.model
+    names = [f.name for f in hand.fingers]
+    gm = hand.collision_model
+    geom_finger, _, _ = finger_geometries(hand)
+    by_link = {hand.geometry_links[i]: (gm.geometryObjects[i].parentJoint, int(geom_finger[i]))
+               for i in range(len(gm.geometryObjects))}
+    held: set[str] = set()
+    wrapped: set[int] = set()  # fingers with a phalanx on the object
+    for label in closure.contacts.labels:
+        if label in names or label not in by_link or by_link[label][1] < 0:  # a fingertip's or the palm's
+            continue
+        j, k = by_link[label]
+        if label == closure.tip_links.get(names[k]):  # the link carrying the tip: the finger is done
+            continue
+        while j > 0:  # the joints that move this link hold
+            held.add(model.names[j])
+            j = model.parents[j]
+        wrapped.add(k)
+    closing = {j: 0 for j in hand.joint_names}
+    for k in wrapped:
+        for j in hand.fingers[k].joints:
+            if j not in held:
+                closing[j] = preshape.closing[j]
+    if not any(closing.values()):
+        return closure
+    start = hand.joint_values(closure.q)
+    ps = Preshape(name=preshape.name, start=start, closing=closing, hand=hand, kind=preshape.kind)
+    resting = frozenset(lab for lab in closure.contacts.labels if lab in by_link)
+    nxt = close_fingers(hand, obj, ps, transform_hand_to_object, mu, resolution, distance, use_links=True,
+                        wrap=wrap - 1, resting=resting)
+    if nxt.link_contacts:  # a link too deep: the wrap stops before it
+        return closure
+    moving = {f.name for f in hand.fingers if any(closing[j] for j in f.joints)}
+    c0, c1 = closure.contacts, nxt.contacts
+    keep = [i for i, lab in enumerate(c0.labels) if (lab in names or lab in closure.tip_links.values())
+            and (lab if lab in names else next(n for n, v in closure.tip_links.items() if v == lab)) not in moving]
+    if c1 is None:
+        return closure
+    have = set(c1.labels)
+    keep = [i for i in keep if c0.labels[i] not in have]
+    points = np.vstack([c1.positions, c0.positions[keep]])
+    normals = np.vstack([c1.normals, c0.normals[keep]])
+    labels = list(c1.labels) + [c0.labels[i] for i in keep]
+    return Closure(
+        q=nxt.q,
+        t=closure.t,
+        touching=tuple(dict.fromkeys(list(nxt.touching) + [c0.labels[i] for i in keep])),
+        contacts=Contacts(points, normals, mu, labels=labels),
+        gaps={n: min(closure.gaps[n], nxt.gaps[n]) for n in names},
+        link_contacts={},
+        tip_links={**{n: v for n, v in closure.tip_links.items() if n not in moving}, **nxt.tip_links},
     )
 
 

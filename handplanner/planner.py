@@ -14,7 +14,10 @@ closure).
 Search: multi-start local search. Random starts (the cheap global phase)
 feed a pool; the best pool members are refined by a hill climb with
 shrinking steps in the same posture space, so that fingertips slide over the
-surface toward higher QM_BF. Chosen over simulated annealing because each
+surface toward higher QM_BF. A candidate that is force closure but rests a
+fingertip on an edge ("fragile") is slid: its fragile fingertips are moved
+over the surface off the edge and reached by inverse kinematics
+(:meth:`_Problem.slide`), up to SLIDES times. Chosen over simulated annealing because each
 candidate costs a full finger closing (~2-4 ms): restarts spread that budget
 over the object, where one annealing chain stays in one basin (see
 benchmarks/bench_planner.py). Deterministic for a given seed under the
@@ -32,7 +35,7 @@ import numpy as np
 import pinocchio as pin
 
 from .closing import (close_fingers, closing_range, contact_normals, contact_spread, finger_geometries, hand_pose,
-                      link_spheres, _rotation_between)
+                      link_spheres, slide_off_edges, _rotation_between)
 from .contacts import Contacts
 from .errors import InputError
 from .forces import disturbance_wrenches, optimise_forces
@@ -147,6 +150,16 @@ SPHERE_GAP_EXACT = 0.02
 #: falls back to a random posture (which on the bundled and generated
 #: objects gave no valid grasp in 600 starts, README); and the first step
 #: of a hill climb from a proposal.
+#: The slide of fragile contacts (:meth:`_Problem.slide`): shift directions
+#: probed around each normal, the steps tried (multiples of FRAGILE_SHIFT),
+#: and how many slides follow one another from one candidate.
+SLIDE_DIRECTIONS = 8
+SLIDE_STEPS = (1.0, 1.75, 2.5)
+SLIDES = 2
+#: A power preshape's closing wraps: the joints beyond a phalanx that
+#: touches close on, in up to this many further stages
+#: (:func:`handplanner.closing.close_fingers`).
+WRAP_STAGES = 2
 ARMS = ("proposal", "random")
 PROPOSAL_PRIOR = 4.0
 PROPOSAL_ATTEMPTS = 3
@@ -180,6 +193,8 @@ class Candidate:
     valid: bool
     reason: str
     grasp: Grasp | None = None
+    closure: object | None = None  # a fragile candidate's Closure (for :meth:`_Problem.slide`)
+    pose: pin.SE3 | None = None  # ... and its hand pose
 
 
 class PlanResult(list):
@@ -204,6 +219,9 @@ class PlanResult(list):
         starts: per kind of search start ("proposal": contact-first,
             "random": a random posture), [starts, valid grasps among them].
         preshape_starts: the same per preshape searched.
+        slides: [candidates from slides (:meth:`_Problem.slide`: a
+            fragile candidate's fingertips moved off its edges), valid
+            grasps among them].
         message: why the list is empty, when it is.
         simulation_time: with ``simulate``: seconds spent replaying
             grasps in MuJoCo (after the search's clock), else 0.
@@ -220,6 +238,7 @@ class PlanResult(list):
         self.first_valid: int | None = None
         self.starts: dict[str, list[int]] = {a: [0, 0] for a in ARMS}
         self.preshape_starts: dict[str, list[int]] = {}
+        self.slides = [0, 0]
         self.message = ""
         self.simulation_time = 0.0
 
@@ -487,16 +506,67 @@ class _Problem:
             predicted = qm_bf(Contacts(pts, nrm, self.mu), self.ows, tol=1e-2)
             if not predicted.force_closure or predicted.lower < PROPOSAL_MIN_QUALITY:
                 continue
-            # the start: the fingers open by PROPOSAL_OPENING, less where
-            # opening brings a link onto the object (a thumb inside a bowl
-            # un-curls into its wall) or into another finger
-            T = sol.transform_hand_to_object
-            for share in PROPOSAL_OPENING_SHARES:
-                x = self._posture_of(name, T, q, share * PROPOSAL_OPENING)
-                start = self.preshape_for(name, x).q()
-                if not hand.self_collision(start) and np.min(self.distance.compute(start, T, max_distance=0.005)) > 0.0:
-                    return x
+            x = self._start(name, sol.transform_hand_to_object, q)
+            if x is not None:
+                return x
         return None
+
+    def _start(self, name: str, T: pin.SE3, q: np.ndarray) -> np.ndarray | None:
+        """The posture whose fingers close onto configuration q at pose T:
+        open by PROPOSAL_OPENING, less where opening brings a link onto the
+        object (a thumb inside a bowl un-curls into its wall) or into
+        another finger; None when no opening of PROPOSAL_OPENING_SHARES is
+        clear."""
+        for share in PROPOSAL_OPENING_SHARES:
+            x = self._posture_of(name, T, q, share * PROPOSAL_OPENING)
+            start = self.preshape_for(name, x).q()
+            if not self.hand.self_collision(start) and np.min(self.distance.compute(start, T, max_distance=0.005)) > 0.0:
+                return x
+        return None
+
+    def slide(self, c: Candidate) -> np.ndarray | None:
+        """A posture whose fragile fingertip contacts are slid off the edge,
+        or None: the local refinement of a candidate rejected as fragile
+        (force closure, but a fingertip on an edge, vertex or rim).
+
+        The fragile contacts (spread > MAX_CONTACT_SPREAD under a
+        FRAGILE_SHIFT error) move away from where their normals turn, to the
+        first spot of SLIDE_STEPS that passes
+        (:func:`handplanner.closing.slide_off_edges`); the other touching
+        fingertips keep their sphere centres as targets.
+        :func:`handplanner.reach.reach` moves the pose and the touching
+        fingers' joints (not the abductions) there, the moved fingers' last
+        links aimed into the surface (PROPOSAL_AIM); the links must stay
+        clear and free of self-collision, and the fingers start open
+        (:meth:`_start`) and close as any candidate does: the contacts are
+        where that closing finds them."""
+        closure, T = c.closure, c.pose
+        if closure is None or closure.contacts is None:
+            return None
+        hand, obj = self.hand, self.obj
+        names = [f.name for f in hand.fingers]
+        con = closure.contacts
+        rows = [i for i, lab in enumerate(con.labels) if lab in names and lab not in closure.tip_links]
+        if len(rows) != len(con.labels):  # a link's contact: not a fingertip sphere to slide
+            return None
+        ks = [names.index(con.labels[i]) for i in rows]
+        centres = hand.fingertip_positions(closure.q, T)[ks]
+        moved, normals, ok = slide_off_edges(obj, centres, con.normals[rows],
+                                             [hand.fingers[k].tip_radius for k in ks], FRAGILE_SHIFT,
+                                             MAX_CONTACT_SPREAD, SLIDE_DIRECTIONS, SLIDE_STEPS)
+        if not ok.all():
+            return None
+        targets = {hand.fingers[k].name: moved[j] for j, k in enumerate(ks)}
+        aims = {hand.fingers[k].name: self._aim(closure.q, T, hand.fingers[k].name, normals[j])
+                for j, k in enumerate(ks) if np.linalg.norm(moved[j] - centres[j]) > 1e-9}
+        free = [j for k in ks for j in hand.fingers[k].joints if j not in self.abduction]
+        sol = reach(hand, targets, closure.q, T, free, aims=aims)
+        if sol.residual > PROPOSAL_TOLERANCE or hand.self_collision(sol.q):
+            return None
+        _, gaps = self._body_gaps(sol.q, sol.transform_hand_to_object)
+        if np.min(gaps) <= PRECISION_CLEARANCE:
+            return None
+        return self._start(c.preshape, sol.transform_hand_to_object, sol.q)
 
     def _contact_set(self, rng, name, chords, ts, tips, points, partners) -> dict | None:
         """Step 1 of :meth:`propose` for one random chord: the predicted
@@ -786,7 +856,8 @@ class _Problem:
         if np.min(d0) <= 0.0:
             return Candidate(x, name, -10.0 + float(np.min(d0)), False, "preshape collides")
         power = self.preshapes[name].kind == "power"
-        closure = close_fingers(hand, obj, ps, T, self.mu, distance=self.distance, use_links=power)
+        closure = close_fingers(hand, obj, ps, T, self.mu, distance=self.distance, use_links=power,
+                                wrap=WRAP_STAGES if power else 0)
         if closure.link_contacts:
             # precision preshapes hold with fingertips only; power ones reject too-deep links
             return Candidate(x, name, -4.5 - 0.1 * len(closure.link_contacts), False, "phalanx or palm contact")
@@ -821,7 +892,8 @@ class _Problem:
             return Candidate(x, name, -3.5 - 0.25 * opposed, False, "thumb does not oppose the fingers")
         spread = self.spread(closure, T)
         if spread > MAX_CONTACT_SPREAD:  # steer toward robust contacts
-            return Candidate(x, name, -1.5 + 0.5 * MAX_CONTACT_SPREAD / spread, False, "fragile contact (edge or rim)")
+            return Candidate(x, name, -1.5 + 0.5 * MAX_CONTACT_SPREAD / spread, False, "fragile contact (edge or rim)",
+                             closure=closure, pose=T)
         execution = self.execution(closure, ps, T)
         if isinstance(execution, tuple):  # force closure the hand cannot realise
             # steer toward grasps that need less: the share of the needed
@@ -1207,6 +1279,26 @@ def plan(
                     break
         return chosen
 
+    def slid(c: Candidate) -> Candidate:
+        """c recorded, then slid off its edges while it is fragile (up to
+        SLIDES times, each slide a candidate): the best of them."""
+        record(c)
+        best = c
+        for _ in range(SLIDES):
+            if c.closure is None or out_of_time():
+                break
+            x = problem.slide(c)
+            if x is None:
+                break
+            c = problem.evaluate(c.preshape, x)
+            record(c)
+            result.slides[0] += 1
+            result.slides[1] += int(c.valid)
+            if c.score > best.score:
+                best = c
+        best.closure = best.pose = None
+        return best
+
     names = list(preshapes)
 
     if strategy == "anneal":
@@ -1247,8 +1339,7 @@ def plan(
                     arms[(name, arm)][1] += 1  # no proposal reached: a failure of the arm
                 arm = "random"
                 x = problem.random_posture(rng, directions, name)
-            c = problem.evaluate(name, x)
-            record(c)
+            c = slid(problem.evaluate(name, x))
             arms[(name, arm)][0] += _reward(c)
             arms[(name, arm)][1] += 1
             result.starts[arm][0] += 1
@@ -1269,10 +1360,10 @@ def plan(
             current = c
             while step > 0.05 and not out_of_time():
                 trial = problem.evaluate(current.preshape, problem.perturb(current.x, rng, step))
-                record(trial)
                 if trial.score > current.score:
-                    current = trial
+                    current = slid(trial)
                 else:
+                    record(trial)
                     step *= 0.7
         if progress is not None:
             progress(

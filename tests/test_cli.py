@@ -52,6 +52,8 @@ def test_plan_verbose_accounts_for_every_candidate(capsys):
     # the same starts, split by preshape (the two asked for)
     by_preshape = {k: int(v) for k, v in re.findall(r"preshape (\w+): (\d+) starts", out)}
     assert set(by_preshape) == {"precision4", "open"} and sum(by_preshape.values()) == sum(starts.values())
+    slides = re.search(r"slides of fragile contacts off their edges: (\d+)", out)
+    assert slides and sum(starts.values()) + int(slides.group(1)) <= evaluated
 
 
 def test_tws_command_prints_the_spaces_extent_and_writes_it(tmp_path, capsys):

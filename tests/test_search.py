@@ -476,3 +476,125 @@ def test_closing_contacts_on_an_edge_predict_the_spheres_normal(dlr):
     assert np.degrees(np.arccos(np.clip(nrm[0] @ expected, -1, 1))) < np.degrees(bound / r) + 0.1
     pseudo = -(u + v) / np.sqrt(2.0)  # the edge's pseudo-normal, 45 deg from each face
     assert np.degrees(np.arccos(expected @ pseudo)) > 3 * (np.degrees(bound / r) + 0.1)
+
+
+def test_slide_off_edges_moves_an_edge_contact_onto_the_face():
+    """closing.slide_off_edges on a 4 cm box: a fingertip sphere (r = 10.5
+    mm) on the top face 1 mm from an edge is fragile (a 4 mm shift over the
+    edge turns its normal by atan(3 / 10.5) = 16 deg > 15 deg). It slides
+    straight away from that edge, stays on the top face (normal +z, centre r
+    above it), and ends at least shift - r tan(15 deg) = 1.19 mm from the
+    edge, where a 4 mm shift turns its normal by at most 15 deg; a sphere at
+    the face's centre stays."""
+    from handplanner.closing import contact_spread, slide_off_edges
+
+    obj = GraspObject(trimesh.creation.box(extents=(0.04, 0.04, 0.04)), name="box")
+    r, shift, limit = 0.0105, 4e-3, math.radians(15.0)
+    centres = np.array([[0.019, 0.003, 0.02 + r], [0.0, 0.0, 0.02 + r]])
+    normals = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    before = contact_spread(obj, centres, normals, shift, 8)
+    assert before[0] > limit and before[1] < 1e-6
+    moved, n, ok = slide_off_edges(obj, centres, normals, [r, r], shift, limit)
+    assert ok.all()
+    np.testing.assert_allclose(moved[1], centres[1], atol=1e-12)
+    np.testing.assert_allclose(n, normals, atol=1e-6)
+    np.testing.assert_allclose(moved[:, 2], 0.02 + r, atol=1e-6)
+    assert abs(moved[0, 1] - centres[0, 1]) < 1e-6  # away from the x edge, not along it
+    assert 0.02 - moved[0, 0] >= shift - r * math.tan(limit) - 1e-6
+    assert moved[0, 0] < centres[0, 0]
+    assert contact_spread(obj, moved, n, shift, 8)[0] <= limit + 1e-9
+
+
+def test_slide_off_edges_moves_a_corner_contact_away_from_both_edges():
+    """The same box, the sphere on the top face 1 mm from two edges (the
+    corner at x = y = 2 cm): it slides away from both, onto the top face,
+    at least 1.19 mm (shift - r tan 15 deg) from each edge."""
+    from handplanner.closing import contact_spread, slide_off_edges
+
+    obj = GraspObject(trimesh.creation.box(extents=(0.04, 0.04, 0.04)), name="box")
+    r, shift, limit = 0.0105, 4e-3, math.radians(15.0)
+    c = np.array([[0.019, 0.019, 0.02 + r]])
+    n0 = np.array([[0.0, 0.0, 1.0]])
+    assert contact_spread(obj, c, n0, shift, 8)[0] > limit
+    moved, n, ok = slide_off_edges(obj, c, n0, [r], shift, limit)
+    assert ok[0]
+    np.testing.assert_allclose(n[0], [0.0, 0.0, 1.0], atol=1e-6)
+    assert abs(moved[0, 2] - (0.02 + r)) < 1e-6
+    assert np.all(0.02 - moved[0, :2] >= shift - r * math.tan(limit) - 1e-6)
+    assert contact_spread(obj, moved, n, shift, 8)[0] <= limit + 1e-9
+
+
+def test_slides_turn_fragile_candidates_into_valid_grasps(dlr, monkeypatch):
+    """The slide (_Problem.slide) on two small generated objects of unseen
+    seeds within 150 candidates: more valid grasps than without it
+    (SLIDES = 0), every one passing the independent checks, and the
+    candidates still counted once each."""
+    import handplanner.planner as planner
+
+    valid = {}
+    for slides in (0, planner.SLIDES):
+        monkeypatch.setattr(planner, "SLIDES", slides)
+        valid[slides] = 0
+        for seed in (5008, 5009):
+            obj = irregular(seed, size=(0.05, 0.07))
+            res = plan(obj, dlr, n=3, time_budget=1e9, seed=0, max_evaluations=150)
+            assert res.valid + sum(res.reasons.values()) == res.evaluated == 150
+            valid[slides] += res.valid
+            if slides:
+                assert res.slides[0] > 0
+                for g in res:
+                    recheck(g, dlr, obj)
+                    recheck_execution(g, dlr, obj)
+            else:
+                assert res.slides == [0, 0]
+    assert valid[planner.SLIDES] > valid[0], valid
+
+
+def test_a_power_closing_wraps_the_fingers_beyond_a_touching_phalanx(dlr):
+    """close_fingers(use_links=True, wrap=2) on the bundled cylinder, from
+    power postures where a phalanx touches before its fingertip: the joints
+    that move the touching link keep their values, the finger's joints
+    beyond it close on (in their closing sense, to a further contact),
+    the contacts of the first stage are kept, and every contact lies on the
+    surface (trimesh) and no link goes more than 1 mm deep."""
+    from handplanner.closing import close_fingers
+    from handplanner.planner import _Problem
+
+    obj = GraspObject.load("cylinder")
+    problem = _Problem(obj, dlr, 0.5, ["power"])
+    ps = problem.preshapes["power"]
+    rng = np.random.default_rng(3)
+    directions = np.vstack([problem.axes.T, -problem.axes.T])
+    names = [f.name for f in dlr.fingers]
+    wrapped = 0
+    for _ in range(60):
+        T = problem.pose("power", problem.random_posture(rng, directions, "power"))
+        one = close_fingers(dlr, obj, ps, T, 0.5, distance=problem.distance, use_links=True)
+        if one.contacts is None or one.link_contacts:
+            continue
+        links = [lab for lab in one.contacts.labels if lab not in names and lab != "palm"
+                 and lab not in one.tip_links.values()]
+        if not links:
+            continue
+        two = close_fingers(dlr, obj, ps, T, 0.5, distance=problem.distance, use_links=True, wrap=2)
+        assert set(one.contacts.labels) <= set(two.contacts.labels)
+        closing = np.array([ps.closing[j] for j in dlr.joint_names], float)
+        dq = (two.q - one.q)[[dlr.joint_index(j) for j in dlr.joint_names]] * closing
+        assert dq.min() >= -1e-9  # nothing opens
+        for lab in links:  # the joints moving a touching link hold
+            j = dlr.model.frames[dlr.model.getFrameId(lab)].parentJoint
+            while j > 0:
+                name = dlr.model.names[j]
+                if name in dlr.joint_names:
+                    assert abs(two.q[dlr.joint_index(name)] - one.q[dlr.joint_index(name)]) < 1e-12, (lab, name)
+                j = dlr.model.parents[j]
+        if dq.max() > 1e-3:
+            wrapped += 1
+            assert len(two.contacts.labels) > len(one.contacts.labels)
+        _, dist, _ = trimesh.proximity.closest_point(obj.mesh, two.contacts.positions)
+        assert dist.max() <= 1e-3
+        # no link goes deeper than 1 mm that was not as deep before (the
+        # palm of a random posture may start there)
+        d1, d2 = problem.distance.compute(one.q, T), problem.distance.compute(two.q, T)
+        assert np.all(d2 >= np.minimum(d1, -1e-3) - 1e-9)
+    assert wrapped >= 3, wrapped
