@@ -23,6 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from .contacts import Contacts
+from .errors import InputError
 from .hand import Hand, Preshape
 
 #: Grid steps along the closing motion before bisection.
@@ -139,19 +140,22 @@ def spread_directions(obj, centres: np.ndarray, normals: np.ndarray, shift: floa
 
 
 def slide_off_edges(obj, centres: np.ndarray, normals: np.ndarray, radii: np.ndarray, shift: float,
-                    max_spread: float, directions: int = 8, steps: tuple[float, ...] = (1.0, 1.75, 2.5)
+                    max_spread: float, directions: int = 8, steps: tuple[float, ...] = (1.0, 1.75, 2.5),
+                    test_directions: int = 4, target_spread: float | None = None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fingertip spheres moved off the edges they rest on.
 
     A contact is fragile when its spread (:func:`contact_spread`, over
-    ``directions`` tangents t_k, each shift ``shift`` [m]) exceeds
-    ``max_spread`` [rad]. A fragile sphere moves away from where its normal
-    turns: along u = -sum_k a_k t_k, a_k the angle the shift t_k turns the
+    ``test_directions`` tangents, each shift ``shift`` [m]: the planner's
+    test) exceeds ``max_spread`` [rad]. A fragile sphere moves away from
+    where its normal turns: along u = -sum_k a_k t_k over ``directions``
+    tangents t_k, a_k the angle the shift t_k turns the
     normal by, projected onto the tangent plane; it is tried ``steps`` x
     ``shift`` along u and put back onto the surface (centre p + r n', p the
     closest surface point, n' the contact normal there), and the first
-    trial whose own spread is within ``max_spread`` is kept. Contacts that
-    are not fragile stay.
+    trial whose own spread is within ``target_spread`` (default
+    ``max_spread``; less keeps a margin from the edge) is kept, else the
+    first within ``max_spread``. Contacts that are not fragile stay.
 
     Args:
         obj: a :class:`handplanner.GraspObject` (closest points, object frame).
@@ -166,9 +170,13 @@ def slide_off_edges(obj, centres: np.ndarray, normals: np.ndarray, radii: np.nda
     """
     c = np.asarray(centres, float).reshape(-1, 3).copy()
     n = np.asarray(normals, float).reshape(-1, 3).copy()
-    r = np.broadcast_to(np.asarray(radii, float), (len(c),))
+    if int(directions) < 1 or int(test_directions) < 1:
+        raise InputError(f"slide_off_edges: directions ({directions}) and test_directions "
+                         f"({test_directions}) must be at least 1")
+    r = np.broadcast_to(np.asarray(radii, float).reshape(-1) if np.ndim(radii) else float(radii), (len(c),))
+    ok = contact_spread(obj, c, n, shift, test_directions) <= max_spread
+    target = max_spread if target_spread is None else float(target_spread)
     angles, t = spread_directions(obj, c, n, shift, directions)
-    ok = angles.max(axis=1) <= max_spread if len(c) else np.zeros(0, bool)
     for i in np.flatnonzero(~ok):
         u = -(angles[i] @ t[i])
         u -= (u @ n[i]) * n[i]
@@ -178,9 +186,11 @@ def slide_off_edges(obj, centres: np.ndarray, normals: np.ndarray, radii: np.nda
         p, pn, sd = obj.closest_points(trial)
         n_new = contact_normals(trial, p, sd, pn)
         moved = p + r[i] * n_new
-        good = contact_spread(obj, moved, n_new, shift, min(directions, 4)) <= max_spread
+        spread = contact_spread(obj, moved, n_new, shift, test_directions)
+        good = spread <= max_spread
         if good.any():
-            k = int(np.argmax(good))
+            # the first step within the target (a margin from the edge), else the first that passes
+            k = int(np.argmax(spread <= target)) if np.any(spread <= target) else int(np.argmax(good))
             c[i], n[i], ok[i] = moved[k], n_new[k], True
     return c, n, ok
 
@@ -506,13 +516,16 @@ def _wrap_stage(hand: Hand, obj, preshape: Preshape, transform_hand_to_object: p
     geom_finger, _, _ = finger_geometries(hand)
     by_link = {hand.geometry_links[i]: (gm.geometryObjects[i].parentJoint, int(geom_finger[i]))
                for i in range(len(gm.geometryObjects))}
+    labels = set(closure.contacts.labels)
+    # a finger whose fingertip (its sphere, or the link carrying it) touches is done
+    done = {k for k, n in enumerate(names) if n in labels or closure.tip_links.get(n) in labels}
     held: set[str] = set()
     wrapped: set[int] = set()  # fingers with a phalanx on the object
     for label in closure.contacts.labels:
         if label in names or label not in by_link or by_link[label][1] < 0:  # a fingertip's or the palm's
             continue
         j, k = by_link[label]
-        if label == closure.tip_links.get(names[k]):  # the link carrying the tip: the finger is done
+        if k in done:
             continue
         while j > 0:  # the joints that move this link hold
             held.add(model.names[j])
@@ -527,7 +540,9 @@ def _wrap_stage(hand: Hand, obj, preshape: Preshape, transform_hand_to_object: p
         return closure
     start = hand.joint_values(closure.q)
     ps = Preshape(name=preshape.name, start=start, closing=closing, hand=hand, kind=preshape.kind)
-    resting = frozenset(lab for lab in closure.contacts.labels if lab in by_link)
+    # the links on the object that stay put (not a fingertip's link: its finger does not move)
+    resting = frozenset(lab for lab in closure.contacts.labels
+                        if lab in by_link and lab not in closure.tip_links.values())
     nxt = close_fingers(hand, obj, ps, transform_hand_to_object, mu, resolution, distance, use_links=True,
                         wrap=wrap - 1, resting=resting)
     if nxt.link_contacts:  # a link too deep: the wrap stops before it
@@ -548,7 +563,7 @@ def _wrap_stage(hand: Hand, obj, preshape: Preshape, transform_hand_to_object: p
         t=closure.t,
         touching=tuple(dict.fromkeys(list(nxt.touching) + [c0.labels[i] for i in keep])),
         contacts=Contacts(points, normals, mu, labels=labels),
-        gaps={n: min(closure.gaps[n], nxt.gaps[n]) for n in names},
+        gaps={n: nxt.gaps[n] if n in moving else closure.gaps[n] for n in names},
         link_contacts={},
         tip_links={**{n: v for n, v in closure.tip_links.items() if n not in moving}, **nxt.tip_links},
     )

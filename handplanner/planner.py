@@ -152,10 +152,16 @@ SPHERE_GAP_EXACT = 0.02
 #: of a hill climb from a proposal.
 #: The slide of fragile contacts (:meth:`_Problem.slide`): shift directions
 #: probed around each normal, the steps tried (multiples of FRAGILE_SHIFT),
-#: and how many slides follow one another from one candidate.
+#: how many slides follow one another from one candidate, and the spread
+#: (share of MAX_CONTACT_SPREAD) a slid contact aims for: the first step
+#: within it, else the first within MAX_CONTACT_SPREAD. A slide that only
+#: just passes leaves the fingertip a millimetre from the edge: on the
+#: screwdriver and the box such grasps ranked high and failed in MuJoCo
+#: (top 5 at seeds 0-2: 13/30 held, 19/30 with the margin, 24/30 without slides).
 SLIDE_DIRECTIONS = 8
 SLIDE_STEPS = (1.0, 1.75, 2.5)
 SLIDES = 2
+SLIDE_TARGET = 0.5
 #: A power preshape's closing wraps: the joints beyond a phalanx that
 #: touches close on, in up to this many further stages
 #: (:func:`handplanner.closing.close_fingers`).
@@ -531,8 +537,8 @@ class _Problem:
 
         The fragile contacts (spread > MAX_CONTACT_SPREAD under a
         FRAGILE_SHIFT error) move away from where their normals turn, to the
-        first spot of SLIDE_STEPS that passes
-        (:func:`handplanner.closing.slide_off_edges`); the other touching
+        first spot of SLIDE_STEPS within SLIDE_TARGET of the limit, else the
+        first that passes (:func:`handplanner.closing.slide_off_edges`); the other touching
         fingertips keep their sphere centres as targets.
         :func:`handplanner.reach.reach` moves the pose and the touching
         fingers' joints (not the abductions) there, the moved fingers' last
@@ -553,7 +559,8 @@ class _Problem:
         centres = hand.fingertip_positions(closure.q, T)[ks]
         moved, normals, ok = slide_off_edges(obj, centres, con.normals[rows],
                                              [hand.fingers[k].tip_radius for k in ks], FRAGILE_SHIFT,
-                                             MAX_CONTACT_SPREAD, SLIDE_DIRECTIONS, SLIDE_STEPS)
+                                             MAX_CONTACT_SPREAD, SLIDE_DIRECTIONS, SLIDE_STEPS,
+                                             target_spread=SLIDE_TARGET * MAX_CONTACT_SPREAD)
         if not ok.all():
             return None
         targets = {hand.fingers[k].name: moved[j] for j, k in enumerate(ks)}
@@ -1292,6 +1299,8 @@ def plan(
                 break
             c = problem.evaluate(c.preshape, x)
             record(c)
+            if c.valid:
+                c.grasp.stats["slid"] = True
             result.slides[0] += 1
             result.slides[1] += int(c.valid)
             if c.score > best.score:
@@ -1339,13 +1348,15 @@ def plan(
                     arms[(name, arm)][1] += 1  # no proposal reached: a failure of the arm
                 arm = "random"
                 x = problem.random_posture(rng, directions, name)
-            c = slid(problem.evaluate(name, x))
+            start = problem.evaluate(name, x)
+            result.starts[arm][0] += 1
+            result.starts[arm][1] += int(start.valid)
+            result.preshape_starts[name][0] += 1
+            result.preshape_starts[name][1] += int(start.valid)
+            # the arm earns what the start gives with its slides
+            c = slid(start)
             arms[(name, arm)][0] += _reward(c)
             arms[(name, arm)][1] += 1
-            result.starts[arm][0] += 1
-            result.starts[arm][1] += int(c.valid)
-            result.preshape_starts[name][0] += 1
-            result.preshape_starts[name][1] += int(c.valid)
             batch.append(c)
         pool.extend(batch)
         pool.sort(key=lambda c: -c.score)

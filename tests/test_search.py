@@ -550,47 +550,62 @@ def test_slides_turn_fragile_candidates_into_valid_grasps(dlr, monkeypatch):
     assert valid[planner.SLIDES] > valid[0], valid
 
 
-def test_a_power_closing_wraps_the_fingers_beyond_a_touching_phalanx(dlr):
+@pytest.mark.parametrize("hand_name, seed", [("dlr_hand_ii", 3), ("allegro_right", 11)])
+def test_a_power_closing_wraps_the_fingers_beyond_a_touching_phalanx(dlr, hand_name, seed):
     """close_fingers(use_links=True, wrap=2) on the bundled cylinder, from
     power postures where a phalanx touches before its fingertip: the joints
     that move the touching link keep their values, the finger's joints
     beyond it close on (in their closing sense, to a further contact),
     the contacts of the first stage are kept, and every contact lies on the
-    surface (trimesh) and no link goes more than 1 mm deep."""
+    surface (trimesh) and no link goes more than 1 mm deep; the wrap counts
+    no finger twice (its sphere and the link carrying it, the Allegro's
+    distal box, both as contacts, where the first stage had one)."""
     from handplanner.closing import close_fingers
     from handplanner.planner import _Problem
 
+    hand = dlr if hand_name == "dlr_hand_ii" else Hand.load(hand_name)
     obj = GraspObject.load("cylinder")
-    problem = _Problem(obj, dlr, 0.5, ["power"])
+    problem = _Problem(obj, hand, 0.5, ["power"])
     ps = problem.preshapes["power"]
-    rng = np.random.default_rng(3)
+    from handplanner.closing import finger_geometries
+
+    geom_finger, geom_tip, geom_tip_side = finger_geometries(hand)
+    # per finger, the links that carry its fingertip sphere (the Allegro's distal box)
+    tip_links = {f.name: {hand.geometry_links[i] for i in np.flatnonzero((geom_finger == k) & geom_tip_side & ~geom_tip)}
+                 for k, f in enumerate(hand.fingers)}
+    rng = np.random.default_rng(seed)
     directions = np.vstack([problem.axes.T, -problem.axes.T])
-    names = [f.name for f in dlr.fingers]
+    names = [f.name for f in hand.fingers]
     wrapped = 0
     for _ in range(60):
         T = problem.pose("power", problem.random_posture(rng, directions, "power"))
-        one = close_fingers(dlr, obj, ps, T, 0.5, distance=problem.distance, use_links=True)
+        one = close_fingers(hand, obj, ps, T, 0.5, distance=problem.distance, use_links=True)
         if one.contacts is None or one.link_contacts:
             continue
         links = [lab for lab in one.contacts.labels if lab not in names and lab != "palm"
                  and lab not in one.tip_links.values()]
         if not links:
             continue
-        two = close_fingers(dlr, obj, ps, T, 0.5, distance=problem.distance, use_links=True, wrap=2)
+        two = close_fingers(hand, obj, ps, T, 0.5, distance=problem.distance, use_links=True, wrap=2)
         assert set(one.contacts.labels) <= set(two.contacts.labels)
-        closing = np.array([ps.closing[j] for j in dlr.joint_names], float)
-        dq = (two.q - one.q)[[dlr.joint_index(j) for j in dlr.joint_names]] * closing
+        closing = np.array([ps.closing[j] for j in hand.joint_names], float)
+        dq = (two.q - one.q)[[hand.joint_index(j) for j in hand.joint_names]] * closing
         assert dq.min() >= -1e-9  # nothing opens
         for lab in links:  # the joints moving a touching link hold
-            j = dlr.model.frames[dlr.model.getFrameId(lab)].parentJoint
+            j = hand.model.frames[hand.model.getFrameId(lab)].parentJoint
             while j > 0:
-                name = dlr.model.names[j]
-                if name in dlr.joint_names:
-                    assert abs(two.q[dlr.joint_index(name)] - one.q[dlr.joint_index(name)]) < 1e-12, (lab, name)
-                j = dlr.model.parents[j]
+                name = hand.model.names[j]
+                if name in hand.joint_names:
+                    assert abs(two.q[hand.joint_index(name)] - one.q[hand.joint_index(name)]) < 1e-12, (lab, name)
+                j = hand.model.parents[j]
         if dq.max() > 1e-3:
             wrapped += 1
             assert len(two.contacts.labels) > len(one.contacts.labels)
+        def doubled(closure):  # fingers whose sphere and the link carrying it are both contacts
+            return {f for f, carriers in tip_links.items()
+                    if f in closure.contacts.labels and carriers & set(closure.contacts.labels)}
+
+        assert doubled(two) <= doubled(one), (two.contacts.labels, one.contacts.labels)
         _, dist, _ = trimesh.proximity.closest_point(obj.mesh, two.contacts.positions)
         assert dist.max() <= 1e-3
         # no link goes deeper than 1 mm that was not as deep before (the
