@@ -176,9 +176,10 @@ def slide_off_edges(obj, centres: np.ndarray, normals: np.ndarray, radii: np.nda
     r = np.broadcast_to(np.asarray(radii, float).reshape(-1) if np.ndim(radii) else float(radii), (len(c),))
     ok = contact_spread(obj, c, n, shift, test_directions) <= max_spread
     target = max_spread if target_spread is None else float(target_spread)
-    angles, t = spread_directions(obj, c, n, shift, directions)
-    for i in np.flatnonzero(~ok):
-        u = -(angles[i] @ t[i])
+    fragile = np.flatnonzero(~ok)
+    angles, t = spread_directions(obj, c[fragile], n[fragile], shift, directions)
+    for row, i in enumerate(fragile):
+        u = -(angles[row] @ t[row])
         u -= (u @ n[i]) * n[i]
         if np.linalg.norm(u) < 1e-9:
             continue
@@ -497,28 +498,29 @@ def close_fingers(
         tip_links={n: links[i] for n, i in tip_link.items()},
     )
     if wrap > 0 and use_links and distance is not None and contacts is not None and not link_contacts:
-        return _wrap_stage(hand, obj, preshape, transform_hand_to_object, mu, resolution, distance, closure, wrap)
+        return _wrap_stage(hand, obj, preshape, transform_hand_to_object, mu, resolution, distance, closure, wrap,
+                           geom_finger)
     return closure
 
 
 def _wrap_stage(hand: Hand, obj, preshape: Preshape, transform_hand_to_object: pin.SE3, mu: float,
-                resolution: float, distance, closure: Closure, wrap: int) -> Closure:
+                resolution: float, distance, closure: Closure, wrap: int, geom_finger: np.ndarray) -> Closure:
     """One more stage of a wrapping (power) closing: every finger whose
     phalanx (not its fingertip) touches holds the joints from its root to
     that link; its closing joints beyond the link close on (a preshape
     started at ``closure.q`` that closes only those), recursively up to
     ``wrap`` stages. The contacts are those of the last stage: each link
     that touches there (it re-finds those of the stages before) and the
-    fingertips that touch, the earlier stages' fingertip contacts kept."""
+    fingertips that touch, the earlier stages' fingertip contacts kept.
+    ``geom_finger``: each collision geometry's finger (:func:`finger_geometries`)."""
     model = hand.model
     names = [f.name for f in hand.fingers]
     gm = hand.collision_model
-    geom_finger, _, _ = finger_geometries(hand)
     by_link = {hand.geometry_links[i]: (gm.geometryObjects[i].parentJoint, int(geom_finger[i]))
                for i in range(len(gm.geometryObjects))}
-    labels = set(closure.contacts.labels)
+    on_object = set(closure.contacts.labels)
     # a finger whose fingertip (its sphere, or the link carrying it) touches is done
-    done = {k for k, n in enumerate(names) if n in labels or closure.tip_links.get(n) in labels}
+    done = {k for k, n in enumerate(names) if n in on_object or closure.tip_links.get(n) in on_object}
     held: set[str] = set()
     wrapped: set[int] = set()  # fingers with a phalanx on the object
     for label in closure.contacts.labels:
@@ -547,14 +549,15 @@ def _wrap_stage(hand: Hand, obj, preshape: Preshape, transform_hand_to_object: p
                         wrap=wrap - 1, resting=resting)
     if nxt.link_contacts:  # a link too deep: the wrap stops before it
         return closure
-    moving = {f.name for f in hand.fingers if any(closing[j] for j in f.joints)}
     c0, c1 = closure.contacts, nxt.contacts
-    keep = [i for i, lab in enumerate(c0.labels) if (lab in names or lab in closure.tip_links.values())
-            and (lab if lab in names else next(n for n, v in closure.tip_links.items() if v == lab)) not in moving]
     if c1 is None:
         return closure
+    moving = {f.name for f in hand.fingers if any(closing[j] for j in f.joints)}
+    # the earlier fingertip contacts (a sphere's, or its link's) of fingers that did not move
+    tip_finger = {**{n: n for n in names}, **{v: n for n, v in closure.tip_links.items()}}
     have = set(c1.labels)
-    keep = [i for i in keep if c0.labels[i] not in have]
+    keep = [i for i, lab in enumerate(c0.labels)
+            if lab in tip_finger and tip_finger[lab] not in moving and lab not in have]
     points = np.vstack([c1.positions, c0.positions[keep]])
     normals = np.vstack([c1.normals, c0.normals[keep]])
     labels = list(c1.labels) + [c0.labels[i] for i in keep]
