@@ -293,6 +293,7 @@ class _Problem:
         self.thumb_links = {hand.geometry_links[i] for i in np.flatnonzero(self.geom_finger == k)} if k is not None else set()
         self.q_index = np.array([hand.joint_index(j) for j in hand.joint_names])
         self.chords = None  # contact-first proposals: prepare_proposals()
+        self._prepare_bodies()
 
     # posture vector: [d (3), roll, x offset (3), depth, aperture, abduction offsets (n_fingers),
     #                  start offsets (one per joint, hand.joint_names)]
@@ -305,6 +306,23 @@ class _Problem:
         aperture = self.centres[name][2] + 0.15 * rng.normal()
         abd = rng.normal(size=len(self.hand.fingers)) * 0.15
         return np.concatenate([d, [roll], offset, [depth, aperture], abd, np.zeros(len(self.hand.joint_names))])
+
+    def _prepare_bodies(self) -> None:
+        """The spheres (:func:`handplanner.closing.link_spheres`) of every
+        link that must stay off the object (all but the fingertips and the
+        links carrying them), for :meth:`_body_gaps` (the proposals and the
+        slides)."""
+        gm = self.hand.collision_model
+        self._gdata = pin.GeometryData(gm)
+        body = self._body = [i for i in range(len(gm.geometryObjects)) if not self.geom_tip[i]
+                             and not self.geom_tip_side[i]]
+        self._spheres = {i: link_spheres(gm.geometryObjects[i]) for i in body}
+        self._radii = np.concatenate([self._spheres[i][1] for i in body])
+        # each body geometry's rows among the spheres, and every sphere's
+        # centre in its geometry's frame
+        ends = np.cumsum([len(self._spheres[i][1]) for i in body])
+        self._sphere_rows = {i: slice(e - len(self._spheres[i][1]), e) for i, e in zip(body, ends)}
+        self._sphere_local = np.vstack([self._spheres[i][0] for i in body])
 
     def warm_up(self) -> None:
         """Run every compiled kernel of a search once, so that numba compiles
@@ -340,17 +358,7 @@ class _Problem:
         r = max(f.tip_radius for f in hand.fingers)
         self.tables = {}
         widest = {}  # per preshape: the widest thumb-partner span, open
-        gm = hand.collision_model
-        gdata = self._gdata = pin.GeometryData(gm)
-        body = self._body = [i for i in range(len(gm.geometryObjects)) if not self.geom_tip[i]
-                             and not self.geom_tip_side[i]]
-        self._spheres = {i: link_spheres(gm.geometryObjects[i]) for i in body}
-        self._radii = np.concatenate([self._spheres[i][1] for i in body])
-        # each body geometry's rows among the spheres, and every sphere's
-        # centre in its geometry's frame
-        ends = np.cumsum([len(self._spheres[i][1]) for i in body])
-        self._sphere_rows = {i: slice(e - len(self._spheres[i][1]), e) for i, e in zip(body, ends)}
-        self._sphere_local = np.vstack([self._spheres[i][0] for i in body])
+        gm, gdata, body = hand.collision_model, self._gdata, self._body
         for name, ps in self.preshapes.items():
             if ps.kind == "power":  # a power grasp wraps its links around the object: no tip targets
                 continue
@@ -395,12 +403,15 @@ class _Problem:
            c_2 = p_2 + r n_2 (the spheres touching there; the closest
            approach when the chord is narrower). The hand is turned so
            that the thumb-to-partner segment at t* lies along the chord,
-           and rolled about it to the angle (of PROPOSAL_ROLLS) whose links
-           keep the most clearance from the object (link spheres,
-           :func:`handplanner.closing.link_spheres`; an overlap of up to
-           PROPOSAL_OVERLAP tip radii is left to step 3). The partner's
+           and rolled about it (PROPOSAL_ROLLS angles). The partner's
            neighbours predict their contacts where their tips project onto
-           the surface along the chord (within PROPOSAL_REACH).
+           the surface along the chord (within PROPOSAL_REACH, facing the
+           thumb). Of the angles whose links overlap the object by at most
+           PROPOSAL_OVERLAP tip radii (link spheres,
+           :func:`handplanner.closing.link_spheres`; the overlap is left
+           to step 3), the one with the most neighbour contacts is taken,
+           then the one with the most clearance: on a small object the
+           fingers' row must lie along it, or only thumb and partner touch.
         2. Choice: of the first PROPOSAL_CHOICES predicted contact sets
            that are force closure, the one of best QM_BF; sets of two
            predicted contacts (no neighbour found) come after those (two
@@ -608,20 +619,30 @@ class _Problem:
         gaps = self._sphere_gaps(np.vstack([points[s] @ R.T + p for R, p in zip(rotations, shifts)]),
                                  np.tile(self._radii, PROPOSAL_ROLLS))
         clearance = np.min(gaps.reshape(PROPOSAL_ROLLS, -1), axis=1)
-        best = int(np.argmax(clearance))
-        if clearance[best] <= -PROPOSAL_OVERLAP * r:  # (the inverse kinematics moves the links: checked after it)
+        fits = clearance > -PROPOSAL_OVERLAP * r  # (the inverse kinematics moves the links: checked after it)
+        if not fits.any():
             return None
+        # the neighbours' predicted contacts at every roll: each neighbour's
+        # tip moved as the partner's is onto c2, projected onto the surface
+        # along the chord (within PROPOSAL_REACH, facing the thumb)
+        others = [m for m in partners if m != k]
+        if others:
+            nominal = np.array([R @ (tips[s, others] - tips[s, k]).T for R in rotations]).transpose(0, 2, 1) + c2
+            hit, dist_m, h, nh = self.obj.ray_cast((nominal + PROPOSAL_REACH * a).reshape(-1, 3), -a)
+            ok = (hit & (dist_m < 2 * PROPOSAL_REACH) & (np.nan_to_num(nh @ a) > PROPOSAL_NEIGHBOUR_COSINE))
+            ok = ok.reshape(PROPOSAL_ROLLS, len(others))
+        else:
+            ok = np.zeros((PROPOSAL_ROLLS, 0), bool)
+        # the roll: the most neighbour contacts (a small object's fingers
+        # must lie along it), then the most clearance
+        best = max(np.flatnonzero(fits), key=lambda b: (int(ok[b].sum()), clearance[b]))
         pose = pin.SE3(rotations[best], shifts[best])
         pts, nrm = [chords.start[i], chords.end[i]], [chords.start_normals[i], chords.end_normals[i]]
         neighbours = []
-        for m in partners:
-            if m == k:
-                continue
-            nominal = pose.act(tips[s, m]) + (c2 - pose.act(tips[s, k]))
-            hit, dist_m, h, nh = self.obj.ray_cast((nominal + PROPOSAL_REACH * a)[None], -a)
-            if hit[0] and dist_m[0] < 2 * PROPOSAL_REACH and float(nh[0] @ a) > PROPOSAL_NEIGHBOUR_COSINE:
-                pts.append(h[0])
-                nrm.append(nh[0])
+        for j, m in enumerate(others):
+            if ok[best, j]:
+                pts.append(h[best * len(others) + j])
+                nrm.append(nh[best * len(others) + j])
                 neighbours.append(m)
         return {"points": np.array(pts), "normals": np.array(nrm), "partner": k, "neighbours": neighbours,
                 "c1": c1, "c2": c2, "q0": self.preshapes[name].q_at(float(ts[s])), "pose": pose}

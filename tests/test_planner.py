@@ -8,7 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import trimesh
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, QhullError
 
 from handplanner import Hand, GraspObject, InputError
 from handplanner.closing import close_fingers, finger_geometries, hand_pose
@@ -133,8 +133,17 @@ def recheck(grasp: Grasp, hand: Hand, obj: GraspObject):
         for th in np.linspace(0, 2 * np.pi, 32, endpoint=False):
             f = np.cos(al) * a + np.sin(al) * (np.cos(th) * e1 + np.sin(th) * e2)
             wrenches.append(np.concatenate([f, np.cross(p - r, f) / L]))
-    hull = ConvexHull(np.array(wrenches))
-    assert np.min(-hull.equations[:, -1]) > 0
+    margin = 0.0
+    try:
+        hull = ConvexHull(np.array(wrenches))
+    except QhullError:
+        # degenerate input (parallel normals at collinear contacts, e.g. three
+        # fingertips along a cylinder's side): qhull's joggle (QJ, ~1e-11
+        # relative) gives a simplicial hull of the same body; the origin
+        # must then be inside by more than the joggle
+        hull = ConvexHull(np.array(wrenches), qhull_options="QJ")
+        margin = 1e-8
+    assert np.min(-hull.equations[:, -1]) > margin
 
 
 def recheck_execution(grasp: Grasp, hand: Hand, obj: GraspObject):

@@ -613,3 +613,66 @@ def test_a_power_closing_wraps_the_fingers_beyond_a_touching_phalanx(dlr, hand_n
         d1, d2 = problem.distance.compute(one.q, T), problem.distance.compute(two.q, T)
         assert np.all(d2 >= np.minimum(d1, -1e-3) - 1e-9)
     assert wrapped >= 3, wrapped
+
+
+def test_plan_without_proposals_slides_its_candidates(dlr):
+    """plan(proposals=False), the random-posture search alone, still slides
+    fragile candidates off their edges (the link spheres a slide checks were
+    prepared only with the proposals: it raised AttributeError on the first
+    slide), and counts every candidate once."""
+    res = plan(GraspObject.load("box"), dlr, n=3, time_budget=1e9, seed=0, max_evaluations=150, proposals=False)
+    assert res.starts["proposal"] == [0, 0]
+    assert res.slides[0] > 0
+    assert res.valid + sum(res.reasons.values()) == res.evaluated == 150
+
+
+
+def test_proposals_roll_the_fingers_along_a_small_object(dlr):
+    """On a 6 x 2.5 x 2.5 cm bar, a chord across its 2.5 cm width with the
+    middle finger as the thumb's partner: the index and ring fingertips,
+    21-26 mm to either side of the middle's, land on the bar only when the
+    fingers' row lies along its 6 cm axis. _contact_set rolls the hand
+    there: at least one neighbour contact is predicted (at least one side
+    is within the bar wherever along it the chord is), on the partner's
+    face, as far across the chord from the partner's sphere as the
+    fingertips are apart. (Rolled for
+    clearance alone, as before, 28 of these 79 chords had none.)"""
+    from handplanner.planner import _Problem
+
+    obj = GraspObject.from_mesh(trimesh.creation.box((0.06, 0.025, 0.025)), name="bar")
+    problem = _Problem(obj, dlr, 0.5, ["precision4"])
+    problem.prepare_proposals(0)
+    ts, tips, points, partners = problem.tables["precision4"]
+    middle = [f.name for f in dlr.fingers].index("middle")
+    # each neighbour's offset from the middle fingertip across the
+    # thumb-middle line, along the closing (the fingers converge as they close)
+    th = problem.thumb_index
+    axis = tips[:, middle] - tips[:, th]
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    across = []
+    for m in partners:
+        if m != middle:
+            off = tips[:, m] - tips[:, middle]
+            across.append(np.linalg.norm(off - np.sum(off * axis, axis=1)[:, None] * axis, axis=1))
+    lo, hi = float(np.min(across)), float(np.max(across))
+    rng = np.random.default_rng(0)
+    counted = with_neighbour = 0
+    for _ in range(400):
+        c = problem._contact_set(rng, "precision4", problem.chords, ts, tips, points, partners)
+        if c is None or c["partner"] != middle:
+            continue
+        p1, p2 = c["points"][:2]
+        a = (c["c2"] - c["c1"]) / np.linalg.norm(c["c2"] - c["c1"])  # the chord between the sphere centres
+        if abs(a[0]) > 0.2 or abs(p2[0]) > 0.02:  # across the width, the partner's contact within 2 cm of the middle
+            continue
+        counted += 1
+        with_neighbour += bool(c["neighbours"])
+        face = np.argmax(np.abs(c["normals"][1]))
+        for p, n in zip(c["points"][2:], c["normals"][2:]):
+            assert np.argmax(np.abs(n)) == face and np.sign(n[face]) == np.sign(c["normals"][1][face])
+            # moved as the partner's tip was: as far from it across the chord
+            # as the fingertips are across the thumb-middle line
+            d = (p - c["c2"]) - ((p - c["c2"]) @ a) * a  # from the partner's sphere centre
+            assert lo - 1e-3 <= np.linalg.norm(d) <= hi + 1e-3, (np.linalg.norm(d), lo, hi)
+    assert counted >= 10, counted
+    assert with_neighbour == counted, (with_neighbour, counted)
