@@ -317,12 +317,13 @@ class _Problem:
         body = self._body = [i for i in range(len(gm.geometryObjects)) if not self.geom_tip[i]
                              and not self.geom_tip_side[i]]
         self._spheres = {i: link_spheres(gm.geometryObjects[i]) for i in body}
-        self._radii = np.concatenate([self._spheres[i][1] for i in body])
+        # (a hand whose only geometry is its fingertips has none)
+        self._radii = np.concatenate([np.zeros(0)] + [self._spheres[i][1] for i in body])
         # each body geometry's rows among the spheres, and every sphere's
         # centre in its geometry's frame
         ends = np.cumsum([len(self._spheres[i][1]) for i in body])
         self._sphere_rows = {i: slice(e - len(self._spheres[i][1]), e) for i, e in zip(body, ends)}
-        self._sphere_local = np.vstack([self._spheres[i][0] for i in body])
+        self._sphere_local = np.vstack([np.zeros((0, 3))] + [self._spheres[i][0] for i in body])
 
     def warm_up(self) -> None:
         """Run every compiled kernel of a search once, so that numba compiles
@@ -371,8 +372,8 @@ class _Problem:
             points = []
             for t in ts:
                 pin.updateGeometryPlacements(hand.model, hand.data, gm, gdata, ps.q_at(float(t)))
-                points.append(np.vstack([(self._spheres[i][0] @ gdata.oMg[i].rotation.T + gdata.oMg[i].translation)
-                                         for i in body]))
+                points.append(np.vstack([np.zeros((0, 3))] + [
+                    self._spheres[i][0] @ gdata.oMg[i].rotation.T + gdata.oMg[i].translation for i in body]))
             self.tables[name] = (ts, tips, np.array(points), partners)
             widest[name] = float(np.max(np.linalg.norm(tips[0, partners] - tips[0, self.thumb_index], axis=1)))
         if not self.tables:
@@ -500,7 +501,7 @@ class _Problem:
             T = sol.transform_hand_to_object
             centres, gaps = self._body_gaps(q, T)
             for _ in range(PROPOSAL_PUSHES):
-                if np.min(gaps) > PRECISION_CLEARANCE:
+                if np.min(gaps, initial=np.inf) > PRECISION_CLEARANCE:
                     break
                 # a link (not a fingertip) on the object: reach again from
                 # here, the links pushed off it (PROPOSAL_LINK_MARGIN)
@@ -509,7 +510,7 @@ class _Problem:
                     break
                 q, T = curl(sol.q), sol.transform_hand_to_object
                 centres, gaps = self._body_gaps(q, T)
-            if sol.residual > PROPOSAL_TOLERANCE or hand.self_collision(q) or np.min(gaps) <= PRECISION_CLEARANCE:
+            if sol.residual > PROPOSAL_TOLERANCE or hand.self_collision(q) or np.min(gaps, initial=np.inf) <= PRECISION_CLEARANCE:
                 continue
             # the contacts this configuration predicts: thumb and partner at
             # their targets, and every other closing finger where its tip
@@ -582,7 +583,7 @@ class _Problem:
         if sol.residual > PROPOSAL_TOLERANCE or hand.self_collision(sol.q):
             return None
         _, gaps = self._body_gaps(sol.q, sol.transform_hand_to_object)
-        if np.min(gaps) <= PRECISION_CLEARANCE:
+        if np.min(gaps, initial=np.inf) <= PRECISION_CLEARANCE:
             return None
         return self._start(c.preshape, sol.transform_hand_to_object, sol.q)
 
@@ -618,7 +619,7 @@ class _Problem:
         shifts = [0.5 * (c1 + c2) - R @ mid_h for R in rotations]
         gaps = self._sphere_gaps(np.vstack([points[s] @ R.T + p for R, p in zip(rotations, shifts)]),
                                  np.tile(self._radii, PROPOSAL_ROLLS))
-        clearance = np.min(gaps.reshape(PROPOSAL_ROLLS, -1), axis=1)
+        clearance = np.min(gaps.reshape(PROPOSAL_ROLLS, -1), axis=1, initial=np.inf)
         fits = clearance > -PROPOSAL_OVERLAP * r  # (the inverse kinematics moves the links: checked after it)
         if not fits.any():
             return None
@@ -725,8 +726,8 @@ class _Problem:
         hand = self.hand
         gm = hand.collision_model
         pin.updateGeometryPlacements(hand.model, hand.data, gm, self._gdata, q)
-        centres = np.vstack([self._spheres[i][0] @ M.rotation.T + M.translation
-                             for i, M in ((i, T * self._gdata.oMg[i]) for i in self._body)])
+        centres = np.vstack([np.zeros((0, 3))] + [self._spheres[i][0] @ M.rotation.T + M.translation
+                                                  for i, M in ((i, T * self._gdata.oMg[i]) for i in self._body)])
         return centres, self._sphere_gaps(centres, self._radii)
 
     def _link_goals(self, centres: np.ndarray, gaps: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray]]:

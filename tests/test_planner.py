@@ -133,16 +133,20 @@ def recheck(grasp: Grasp, hand: Hand, obj: GraspObject):
         for th in np.linspace(0, 2 * np.pi, 32, endpoint=False):
             f = np.cos(al) * a + np.sin(al) * (np.cos(th) * e1 + np.sin(th) * e2)
             wrenches.append(np.concatenate([f, np.cross(p - r, f) / L]))
+    wrenches = np.array(wrenches)
     margin = 0.0
     try:
-        hull = ConvexHull(np.array(wrenches))
+        hull = ConvexHull(wrenches)
     except QhullError:
-        # degenerate input (parallel normals at collinear contacts, e.g. three
-        # fingertips along a cylinder's side): qhull's joggle (QJ, ~1e-11
-        # relative) gives a simplicial hull of the same body; the origin
-        # must then be inside by more than the joggle
-        hull = ConvexHull(np.array(wrenches), qhull_options="QJ")
-        margin = 1e-8
+        # input qhull's exact arithmetic cannot resolve (three of four
+        # fingertips along a cylinder's side line, their normals parallel):
+        # the wrenches must span the 6-D space (contacts in a subspace are
+        # never force closure), and then qhull's joggle (QJ, which perturbs
+        # the input by up to about 1e-7 here) gives a simplicial hull of
+        # nearly the same body, the origin inside it by more than the joggle
+        assert np.linalg.matrix_rank(wrenches, tol=1e-9) == 6
+        hull = ConvexHull(wrenches, qhull_options="QJ")
+        margin = 1e-5
     assert np.min(-hull.equations[:, -1]) > margin
 
 

@@ -668,11 +668,37 @@ def test_proposals_roll_the_fingers_along_a_small_object(dlr):
         counted += 1
         with_neighbour += bool(c["neighbours"])
         face = np.argmax(np.abs(c["normals"][1]))
+        sides = []
         for p, n in zip(c["points"][2:], c["normals"][2:]):
             assert np.argmax(np.abs(n)) == face and np.sign(n[face]) == np.sign(c["normals"][1][face])
             # moved as the partner's tip was: as far from it across the chord
             # as the fingertips are across the thumb-middle line
             d = (p - c["c2"]) - ((p - c["c2"]) @ a) * a  # from the partner's sphere centre
             assert lo - 1e-3 <= np.linalg.norm(d) <= hi + 1e-3, (np.linalg.norm(d), lo, hi)
+            sides.append(d)
+        if len(sides) == 2:  # index and ring: on either side of the middle finger
+            assert sides[0] @ sides[1] < 0
     assert counted >= 10, counted
     assert with_neighbour == counted, (with_neighbour, counted)
+
+
+def test_a_hand_with_fingertip_geometry_only_plans_with_and_without_proposals(tmp_path):
+    """A URDF hand whose only collision geometry is its fingertip spheres
+    (no link may stay off the object: the proposals' and slides' link
+    spheres are none) plans with and without proposals, every candidate
+    counted once, every grasp passing the independent checks. (The sphere
+    tables raised ValueError on such a hand.)"""
+    import test_describe as T
+
+    body = (T._finger("a", (0.0, 0.025, 0.03), (0, 0, 0), links=False)
+            + T._finger("b", (0.0, -0.025, 0.03), (0, 0, 0), links=False)
+            + T._finger("t", (0.06, 0.0, 0.0), (0, 0, math.pi), links=False))
+    path = tmp_path / "tipsonly.urdf"
+    path.write_text('<robot name="tipsonly">' + T._link("palm") + "".join(body) + "</robot>")
+    hand = Hand.from_urdf(path)
+    obj = GraspObject.load("cylinder", scale=0.6)
+    for proposals in (False, True):
+        res = plan(obj, hand, n=3, time_budget=1e9, seed=0, max_evaluations=20, proposals=proposals)
+        assert res.valid + sum(res.reasons.values()) == res.evaluated == 20
+        for g in res:
+            recheck(g, hand, obj)
