@@ -359,7 +359,6 @@ class _Problem:
         r = max(f.tip_radius for f in hand.fingers)
         self.tables = {}
         widest = {}  # per preshape: the widest thumb-partner span, open
-        gm, gdata, body = hand.collision_model, self._gdata, self._body
         for name, ps in self.preshapes.items():
             if ps.kind == "power":  # a power grasp wraps its links around the object: no tip targets
                 continue
@@ -369,11 +368,7 @@ class _Problem:
                 continue
             ts = np.linspace(0.0, closing_range(hand, ps), 41)
             tips = np.array([hand.fingertip_positions(ps.q_at(float(t))) for t in ts])
-            points = []
-            for t in ts:
-                pin.updateGeometryPlacements(hand.model, hand.data, gm, gdata, ps.q_at(float(t)))
-                points.append(np.vstack([np.zeros((0, 3))] + [
-                    self._spheres[i][0] @ gdata.oMg[i].rotation.T + gdata.oMg[i].translation for i in body]))
+            points = [self._body_centres(ps.q_at(float(t)), pin.SE3.Identity()) for t in ts]
             self.tables[name] = (ts, tips, np.array(points), partners)
             widest[name] = float(np.max(np.linalg.norm(tips[0, partners] - tips[0, self.thumb_index], axis=1)))
         if not self.tables:
@@ -718,16 +713,21 @@ class _Problem:
         t /= np.linalg.norm(t)
         return math.cos(PROPOSAL_AIM) * inward + math.sin(PROPOSAL_AIM) * t
 
-    def _body_gaps(self, q: np.ndarray, T: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
-        """Centres (object frame) and gaps [m] (:meth:`_sphere_gaps`) of the
-        spheres of the links that must stay off the object (all but the
-        fingertips and their links) at q, pose T; their least gap is the
-        links' clearance."""
+    def _body_centres(self, q: np.ndarray, T: pin.SE3) -> np.ndarray:
+        """(m, 3) centres (frame of T: the object's, or the hand's for the
+        identity) of the spheres of the links that must stay off the object
+        (all but the fingertips and their links) at q; (0, 3) for a hand
+        that has none."""
         hand = self.hand
-        gm = hand.collision_model
-        pin.updateGeometryPlacements(hand.model, hand.data, gm, self._gdata, q)
-        centres = np.vstack([np.zeros((0, 3))] + [self._spheres[i][0] @ M.rotation.T + M.translation
-                                                  for i, M in ((i, T * self._gdata.oMg[i]) for i in self._body)])
+        pin.updateGeometryPlacements(hand.model, hand.data, hand.collision_model, self._gdata, q)
+        return np.vstack([np.zeros((0, 3))] + [self._spheres[i][0] @ M.rotation.T + M.translation
+                                               for i, M in ((i, T * self._gdata.oMg[i]) for i in self._body)])
+
+    def _body_gaps(self, q: np.ndarray, T: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (object frame, :meth:`_body_centres`) and gaps [m]
+        (:meth:`_sphere_gaps`) of the link spheres at q, pose T; their least
+        gap is the links' clearance."""
+        centres = self._body_centres(q, T)
         return centres, self._sphere_gaps(centres, self._radii)
 
     def _link_goals(self, centres: np.ndarray, gaps: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray]]:
