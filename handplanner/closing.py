@@ -4,8 +4,9 @@ From a hand pose relative to the object and a preshape, every finger moves
 along the preshape's closing motion q(t) = clip(start + t * closing) until
 its fingertip sphere touches the object surface (the signed distance from
 the sphere's centre to the surface equals the tip radius, found on a grid of
-t and refined by bisection to ``resolution`` of fingertip travel) or a joint
-limit stops it (such a finger is left at its preshape, out of the way). A
+t, between grid steps by conservative advancement where the sphere may
+graze a corner (:func:`_first_touch`), and refined by bisection to
+``resolution`` of fingertip travel) or a joint limit stops it (such a finger is left at its preshape, out of the way). A
 touching fingertip's contact is the closest surface point
 to its sphere's centre; its normal is the direction from that point to the
 centre (:func:`contact_normals`): the face normal on a face, the touching
@@ -28,6 +29,12 @@ from .hand import Hand, Preshape
 
 #: Grid steps along the closing motion before bisection.
 GRID_STEPS = 24
+#: A fingertip that passes a corner between two grid steps is found by
+#: halving the interval up to GRAZE_DEPTH times (1/32 of a step: a few
+#: tenths of a millimetre of travel), the path taken GRAZE_ARC times as
+#: long as its chord (:func:`_first_touch`).
+GRAZE_DEPTH = 5
+GRAZE_ARC = 1.1
 #: Contact tolerance: a fingertip touches when its gap is at most this [m].
 TOUCH_TOLERANCE = 2e-4
 #: A fingertip more than this deep inside the object is a failed closing
@@ -311,6 +318,34 @@ def closing_range(hand: Hand, preshape: Preshape) -> float:
     return t_max
 
 
+def _first_touch(tip, resolution: float, a: float, b: float, g_a: float, g_b: float,
+                 c_a: np.ndarray, c_b: np.ndarray, depth: int = 0) -> tuple[float, float] | None:
+    """Where a fingertip first touches between two closing steps a < b that
+    are both clear (gaps g_a, g_b > resolution, tip centres c_a, c_b), as a
+    bracket (clear, touching) of t, or None when it stays clear.
+
+    Conservative advancement: the signed distance is 1-Lipschitz in the
+    centre, so over a path of length s the gap stays above (g_a + g_b - s) / 2;
+    an interval where that bound can fall to the resolution is halved
+    (left half first), up to GRAZE_DEPTH times. The path length is the
+    chord |c_b - c_a| times GRAZE_ARC (a step turns the joints by a few
+    hundredths of a radian: the arc is within a fraction of a percent of its
+    chord). ``tip(t)`` gives the fingertip's gap and centre with this
+    finger at t (the tip only: its links are checked on the grid and at the
+    end, as before)."""
+    s = GRAZE_ARC * float(np.linalg.norm(c_b - c_a))
+    if 0.5 * (g_a + g_b - s) > resolution or depth >= GRAZE_DEPTH:
+        return None
+    m = 0.5 * (a + b)
+    g, c = tip(m)
+    if g <= resolution:
+        return a, m
+    left = _first_touch(tip, resolution, a, m, g_a, g, c_a, c, depth + 1)
+    if left is not None:
+        return left
+    return _first_touch(tip, resolution, m, b, g, g_b, c, c_b, depth + 1)
+
+
 def close_fingers(
     hand: Hand,
     obj,
@@ -356,8 +391,9 @@ def close_fingers(
         resting_geometry = np.isin(np.asarray(links), list(resting))
     nf = len(names)
 
-    def events_at(t_by_finger: dict[str, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Tip gaps, and per finger the least distance of its other links."""
+    def events_at(t_by_finger: dict[str, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Tip gaps, per finger the least distance of its other links, q and
+        the tip centres (object frame)."""
         q = preshape.q_at(t_by_finger)
         tips = hand.fingertip_positions(q) @ R.T + p
         _, _, sd = obj.closest_points(tips)
@@ -366,18 +402,22 @@ def close_fingers(
             d = distance.compute(q, transform_hand_to_object, max_distance=0.004)
             for i in np.flatnonzero(~geom_tip & (geom_finger >= 0) & ~resting_geometry):
                 link[geom_finger[i]] = min(link[geom_finger[i]], d[i])
-        return sd - radii, link, q
+        return sd - radii, link, q, tips
 
     def gaps_at(t_by_finger: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
-        g, link, q = events_at(t_by_finger)
+        g, link, q, _ = events_at(t_by_finger)
         # a finger whose phalanx touches stops as if its tip had
         return np.where(link <= 0.0, np.minimum(g, resolution), g), q
 
     # grid: all fingers advance together (one FK per step)
     ts = np.linspace(0.0, t_max, GRID_STEPS + 1)
     grid = np.empty((len(ts), len(names)))
+    tip_grid = np.empty((len(ts), len(names)))
+    centres = np.empty((len(ts), len(names), 3))
     for k, t in enumerate(ts):
-        grid[k], _ = gaps_at({n: t for n in names})
+        g, link, _, centres[k] = events_at({n: t for n in names})
+        tip_grid[k] = g
+        grid[k] = np.where(link <= 0.0, np.minimum(g, resolution), g)
     t_final = {n: 0.0 for n in names}
     lo = {n: 0.0 for n in names}
     hi = {n: None for n in names}
@@ -386,14 +426,30 @@ def close_fingers(
         if n not in moving:
             continue
         hit = np.flatnonzero(grid[:, col] <= resolution)
-        if hit.size == 0:
-            # it closed to its joint limits without touching: leave it open, out
-            # of the way of the others, as a planner would lift a free finger
-            t_final[n] = 0.0
-        elif hit[0] == 0:
+        if hit.size and hit[0] == 0:
             t_final[n] = 0.0  # already touching (or inside) at the preshape
+            continue
+        # a tip that grazes a corner between two grid steps (up to a
+        # centimetre of travel apart) touches there first (the interval
+        # that ends touching is the bisection's)
+        last = hit[0] - 1 if hit.size else len(ts) - 1
+        def tip(t: float, n: str = n, col: int = col) -> tuple[float, np.ndarray]:
+            c = hand.fingertip_positions(preshape.q_at({n: t}))[col] @ R.T + p
+            return float(obj.closest_points(c[None])[2][0]) - radii[col], c
+
+        for k in range(last):
+            graze = _first_touch(tip, resolution, float(ts[k]), float(ts[k + 1]),
+                                 tip_grid[k, col], tip_grid[k + 1, col], centres[k, col], centres[k + 1, col])
+            if graze is not None:
+                lo[n], hi[n] = graze
+                break
         else:
-            lo[n], hi[n] = float(ts[hit[0] - 1]), float(ts[hit[0]])
+            if hit.size == 0:
+                # it closed to its joint limits without touching: leave it open, out
+                # of the way of the others, as a planner would lift a free finger
+                t_final[n] = 0.0
+            else:
+                lo[n], hi[n] = float(ts[hit[0] - 1]), float(ts[hit[0]])
     # bisection, all bracketed fingers at once: lo has a gap, hi touches
     active = [n for n in names if hi[n] is not None]
     for _ in range(30):
@@ -412,7 +468,7 @@ def close_fingers(
     for n in names:
         if hi[n] is not None:
             t_final[n] = hi[n]
-    gaps, link_d, q = events_at(t_final)
+    gaps, link_d, q, _ = events_at(t_final)
     link_contacts: dict[str, str] = {}
     tip_link: dict[str, int] = {}
     d = None

@@ -370,6 +370,44 @@ def test_closing_stops_each_fingertip_on_the_surface(hands):
             assert abs(np.linalg.norm(centre - obj.center_of_mass) - (R + f.tip_radius)) <= 1.5e-3
 
 
+def test_closing_finds_a_corner_the_grid_steps_over(hands, monkeypatch):
+    """A plate 1 mm thick, its face 10 mm beside the index fingertip's path
+    (its sphere: 10.5 mm), half-way between two of the closing's grid
+    steps (about 12 mm of travel apart): the sphere touches it over about
+    7 mm of travel, where no grid step lands. The closing stops the index where a fine sweep of
+    the same motion (4,000 steps, independent of the closing's search)
+    first touches the cube; the grid alone would pass through it."""
+    import handplanner.closing as C
+
+    hand = hands["dlr_hand_ii"]
+    ps = hand.preshape("precision4")
+    index = [f.name for f in hand.fingers].index("index")
+    r = hand.fingers[index].tip_radius
+    t_max = C.closing_range(hand, ps)
+    ts = np.linspace(0.0, t_max, C.GRID_STEPS + 1)
+    k = 8  # between grid steps 8 and 9
+    t_star = 0.5 * (ts[k] + ts[k + 1])
+    tip = lambda t: hand.fingertip_positions(ps.q_at({"index": t}))[index]
+    velocity = (tip(t_star + 1e-4) - tip(t_star - 1e-4)) / 2e-4
+    side = np.cross(velocity, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    along = velocity / np.linalg.norm(velocity)
+    frame = np.eye(4)
+    frame[:3, :3] = np.column_stack([along, side, np.cross(along, side)])
+    # a plate 1 mm thick along the path, 6 mm wide, its face 10 mm beside the path
+    frame[:3, 3] = tip(t_star) + (r - 0.0005 + 0.003) * side
+    obj = GraspObject.from_mesh(trimesh.creation.box([0.001, 0.006, 0.006], transform=frame), name="plate")
+    fine = np.linspace(ts[k], ts[k + 1], 4001)
+    gaps = obj.signed_distance(np.array([tip(t) for t in fine])) - r
+    assert gaps[0] > 1e-3 and gaps[-1] > 1e-3 and gaps.min() < -4e-4  # grazes it between the steps only
+    first = fine[np.argmax(gaps <= C.TOUCH_TOLERANCE)]
+    closure = close_fingers(hand, obj, ps, pin.SE3.Identity(), 0.5)
+    assert "index" in closure.touching
+    assert closure.t["index"] == pytest.approx(first, abs=2e-3)
+    monkeypatch.setattr(C, "GRAZE_DEPTH", 0)  # the grid and bisection alone: it passes through
+    assert "index" not in close_fingers(hand, obj, ps, pin.SE3.Identity(), 0.5).touching
+
+
 def test_bad_planning_input_is_refused(hands):
     with pytest.raises(InputError, match="time_budget"):
         plan("cube", hands["dlr_hand_ii"], time_budget=0)
