@@ -105,7 +105,11 @@ def test_a_free_object_follows_newton(hand, cylinder, grasps):
     shifted = GraspObject.from_mesh(mesh, name="shifted", density=400.0)
     assert np.linalg.norm(shifted.center_of_mass) > 0.02
     scene = sim.Scene(hand, shifted)
-    g = copy.deepcopy(grasps[0])
+    # grasps[1]: with grasps[0] of the ninth pass's closing (thumb_base_flex
+    # 0.03 rad from its lower limit) the hand alone, 0.5 m from the object,
+    # goes unstable in MuJoCo at 0.82 s (QACC at the first hand joint): an
+    # open finding of the simulation (README), not of this free body's law
+    g = copy.deepcopy(grasps[1])
     T = g.transform_hand_to_object
     g.transform_hand_to_object = pin.SE3(T.rotation, T.translation + 0.5 * np.array([0.0, 0.0, 1.0]))
     run = sim._Runner(scene, g, None, False)
