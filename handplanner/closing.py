@@ -6,7 +6,8 @@ its fingertip sphere touches the object surface (the signed distance from
 the sphere's centre to the surface equals the tip radius, found on a grid of
 t, between grid steps by conservative advancement where the sphere may
 graze a corner (:func:`_first_touch`), and refined by bisection to
-``resolution`` of fingertip travel) or a joint limit stops it (such a finger is left at its preshape, out of the way). A
+``resolution`` of fingertip travel) or a joint limit stops it (such a
+finger is left at its preshape, out of the way). A
 touching fingertip's contact is the closest surface point
 to its sphere's centre; its normal is the direction from that point to the
 centre (:func:`contact_normals`): the face normal on a face, the touching
@@ -404,10 +405,14 @@ def close_fingers(
                 link[geom_finger[i]] = min(link[geom_finger[i]], d[i])
         return sd - radii, link, q, tips
 
+    def stops(g: np.ndarray, link: np.ndarray) -> np.ndarray:
+        """The gaps that stop the fingers: a finger whose phalanx touches
+        stops as if its tip had."""
+        return np.where(link <= 0.0, np.minimum(g, resolution), g)
+
     def gaps_at(t_by_finger: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
         g, link, q, _ = events_at(t_by_finger)
-        # a finger whose phalanx touches stops as if its tip had
-        return np.where(link <= 0.0, np.minimum(g, resolution), g), q
+        return stops(g, link), q
 
     # grid: all fingers advance together (one FK per step)
     ts = np.linspace(0.0, t_max, GRID_STEPS + 1)
@@ -416,8 +421,7 @@ def close_fingers(
     centres = np.empty((len(ts), len(names), 3))
     for k, t in enumerate(ts):
         g, link, _, centres[k] = events_at({n: t for n in names})
-        tip_grid[k] = g
-        grid[k] = np.where(link <= 0.0, np.minimum(g, resolution), g)
+        tip_grid[k], grid[k] = g, stops(g, link)
     t_final = {n: 0.0 for n in names}
     lo = {n: 0.0 for n in names}
     hi = {n: None for n in names}

@@ -374,9 +374,10 @@ def test_closing_finds_a_corner_the_grid_steps_over(hands, monkeypatch):
     """A plate 1 mm thick, its face 10 mm beside the index fingertip's path
     (its sphere: 10.5 mm), half-way between two of the closing's grid
     steps (about 12 mm of travel apart): the sphere touches it over about
-    7 mm of travel, where no grid step lands. The closing stops the index where a fine sweep of
-    the same motion (4,000 steps, independent of the closing's search)
-    first touches the cube; the grid alone would pass through it."""
+    7 mm of travel, where no grid step lands. The closing stops the index
+    where a fine sweep of the same motion (4,000 steps, independent of the
+    closing's search) first touches the plate; the grid alone would pass
+    through it."""
     import handplanner.closing as C
 
     hand = hands["dlr_hand_ii"]
