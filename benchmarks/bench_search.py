@@ -100,7 +100,7 @@ def tables(rows: list[dict]) -> None:
                 med = np.median(f)
                 p90 = np.percentile(f, 90)
                 fmt = lambda v: f"{v:.0f}" if np.isfinite(v) else "none"
-                name = "contact-first + random" if kind == "candidates" else "random postures (before)"
+                name = "contact-first + walks + random" if kind == "candidates" else "random postures (before)"
                 print(f"| {s} | {name} | {len(rs)} | {found} ({found / len(rs):.0%}) | {fmt(med)} | {fmt(p90)} | "
                       f"{fmt(np.max(f))} | {valid / ev:.3f} | {1e3 * el / ev:.1f} | {valid / el * 3600:,.0f} |")
         print()

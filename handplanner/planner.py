@@ -17,7 +17,12 @@ shrinking steps in the same posture space, so that fingertips slide over the
 surface toward higher QM_BF. A candidate that is force closure but rests a
 fingertip on an edge ("fragile") is slid: its fragile fingertips are moved
 over the surface off the edge and reached by inverse kinematics
-(:meth:`_Problem.slide`), up to SLIDES times. Chosen over simulated annealing because each
+(:meth:`_Problem.slide`), up to SLIDES times. Once a preshape has a valid
+grasp, walks join the starts (:meth:`_Problem.walk`): one fingertip of a
+valid grasp found moves over the surface to a robust spot a step away,
+toward higher predicted QM_BF, reached by inverse kinematics with the other
+fingertips held (on a small object a posture perturbation loses the
+contacts; the walk keeps them). Chosen over simulated annealing because each
 candidate costs a full finger closing (~2-4 ms): restarts spread that budget
 over the object, where one annealing chain stays in one basin (see
 benchmarks/bench_planner.py). Deterministic for a given seed under the
@@ -166,7 +171,20 @@ SLIDE_TARGET = 0.5
 #: touches close on, in up to this many further stages
 #: (:func:`handplanner.closing.close_fingers`).
 WRAP_STAGES = 2
-ARMS = ("proposal", "random")
+#: Walks (:meth:`_Problem.walk`): one fingertip of a valid grasp moved over
+#: the surface to a robust spot WALK_STEP [m] away (least and largest
+#: distance between the sphere centres) whose normal is within WALK_TURN of
+#: the contact's; of WALK_CHOICES random such spots, the one of best
+#: predicted QM_BF with the other contacts held. The spots
+#: (:meth:`_Problem._robust_spots`): WALK_SAMPLES surface samples where a
+#: fingertip sphere touches the surface there alone and its normal turns by
+#: at most MAX_CONTACT_SPREAD under a FRAGILE_SHIFT error; the spots within
+#: SLIDE_TARGET of that are tried first, as a slide's are.
+WALK_SAMPLES = 4096
+WALK_STEP = (0.008, 0.03)
+WALK_CHOICES = 32
+WALK_TURN = math.radians(90.0)
+ARMS = ("proposal", "random", "walk")
 PROPOSAL_PRIOR = 4.0
 PROPOSAL_ATTEMPTS = 3
 PROPOSAL_STEP = 0.3
@@ -223,7 +241,9 @@ class PlanResult(list):
         first_valid: the candidate (1-based count) that gave the first
             valid grasp, or None.
         starts: per kind of search start ("proposal": contact-first,
-            "random": a random posture), [starts, valid grasps among them].
+            "random": a random posture, "walk": a fingertip of a valid
+            grasp found moved over the surface, :meth:`_Problem.walk`),
+            [starts, valid grasps among them].
         preshape_starts: the same per preshape searched.
         slides: [candidates from slides (:meth:`_Problem.slide`: a
             fragile candidate's fingertips moved off its edges), valid
@@ -293,6 +313,7 @@ class _Problem:
         self.thumb_links = {hand.geometry_links[i] for i in np.flatnonzero(self.geom_finger == k)} if k is not None else set()
         self.q_index = np.array([hand.joint_index(j) for j in hand.joint_names])
         self.chords = None  # contact-first proposals: prepare_proposals()
+        self.spots = None  # walks' robust fingertip spots: prepare_proposals()
         self._prepare_bodies()
 
     # posture vector: [d (3), roll, x offset (3), depth, aperture, abduction offsets (n_fingers),
@@ -354,9 +375,10 @@ class _Problem:
         links carrying them) at each step."""
         hand = self.hand
         self.chords = None
+        r = max(f.tip_radius for f in hand.fingers)
+        self.spots = self._robust_spots(r, seed)
         if self.thumb_index is None:
             return
-        r = max(f.tip_radius for f in hand.fingers)
         self.tables = {}
         widest = {}  # per preshape: the widest thumb-partner span, open
         for name, ps in self.preshapes.items():
@@ -573,14 +595,106 @@ class _Problem:
         targets = {hand.fingers[k].name: moved[j] for j, k in enumerate(ks)}
         aims = {hand.fingers[k].name: self._aim(closure.q, T, hand.fingers[k].name, normals[j])
                 for j, k in enumerate(ks) if np.linalg.norm(moved[j] - centres[j]) > 1e-9}
-        free = [j for k in ks for j in hand.fingers[k].joints if j not in self.abduction]
-        sol = reach(hand, targets, closure.q, T, free, aims=aims)
+        return self._reach_start(c.preshape, targets, closure.q, T, ks, aims)
+
+    def _robust_spots(self, r: float, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Where a fingertip sphere of radius r can rest robustly: WALK_SAMPLES
+        surface points p (outward normal n) whose sphere centre c = p + r n
+        is r from the surface (the sphere touches there and nowhere closer:
+        not in a concave corner) and whose contact normal turns by at most
+        MAX_CONTACT_SPREAD under a FRAGILE_SHIFT error
+        (:func:`handplanner.closing.contact_spread`). Returns the centres,
+        points and normals, (k, 3) each, object frame, and the spreads
+        (k,) [rad]."""
+        p, n = self.obj.sample_surface(WALK_SAMPLES, seed=np.random.default_rng(seed))
+        c = p + r * n
+        _, _, sd = self.obj.closest_points(c)
+        keep = sd >= r - 1e-4
+        c, p, n = c[keep], p[keep], n[keep]
+        spread = contact_spread(self.obj, c, n, FRAGILE_SHIFT)
+        keep = spread <= MAX_CONTACT_SPREAD
+        return c[keep], p[keep], n[keep], spread[keep]
+
+    def walk(self, g: Grasp, rng: np.random.Generator) -> np.ndarray | None:
+        """A posture one fingertip step away from valid grasp g, or None: the
+        local refinement that moves fingertips over the surface toward
+        higher QM_BF (a posture perturbation of a small object's grasp
+        loses its contacts).
+
+        One of g's fingertip contacts (at random) moves to a robust spot
+        (:meth:`_robust_spots`) WALK_STEP away, facing within WALK_TURN of
+        its normal, clear of the other fingertips: of WALK_CHOICES random
+        such spots, the one whose contact set (the others held) has the best
+        predicted QM_BF, which must be force closure with QM_BF >=
+        MIN_QUALITY; the spots whose spread is within SLIDE_TARGET of
+        MAX_CONTACT_SPREAD first, the others when none of those serves (a
+        spot that only just passes leaves the fingertip by an edge).
+        :func:`handplanner.reach.reach` moves the pose and the touching
+        fingers' joints (not the abductions) so that the other tips stay
+        and the moved one reaches the spot, its last link aimed into the
+        surface; the links must stay clear and free of self-collision, and
+        the fingers start open (:meth:`_start`) and close as any candidate
+        does."""
+        if self.spots is None or not len(self.spots[0]):
+            return None
+        hand = self.hand
+        names = [f.name for f in hand.fingers]
+        con = g.contacts
+        if any(lab not in names for lab in con.labels):  # a link's contact: no sphere to move
+            return None
+        ks = [names.index(lab) for lab in con.labels]
+        q = hand.configuration(g.joint_values)
+        T = g.transform_hand_to_object
+        centres = hand.fingertip_positions(q, T)[ks]
+        j = int(rng.integers(len(ks)))
+        C, P, N, S = self.spots
+        r = hand.fingers[ks[j]].tip_radius
+        dist = np.linalg.norm(C - centres[j], axis=1)
+        ok = (dist >= WALK_STEP[0]) & (dist <= WALK_STEP[1]) & (N @ con.normals[j] >= math.cos(WALK_TURN))
+        others = np.delete(centres, j, axis=0)
+        if len(others):
+            gap = np.min(np.linalg.norm(C[:, None] - others[None], axis=2), axis=1)
+            ok &= gap >= 2 * r + 1e-3
+        # the smooth spots first, then the others
+        best = None
+        for smooth in (S <= SLIDE_TARGET * MAX_CONTACT_SPREAD, S > SLIDE_TARGET * MAX_CONTACT_SPREAD):
+            rows = np.flatnonzero(ok & smooth)
+            if not len(rows):
+                continue
+            rows = rng.choice(rows, min(WALK_CHOICES, len(rows)), replace=False)
+            best_q = MIN_QUALITY
+            for i in rows:
+                pts, nrm = con.positions.copy(), con.normals.copy()
+                pts[j], nrm[j] = P[i], N[i]
+                predicted = qm_bf(Contacts(pts, nrm, self.mu), self.ows, tol=1e-2)
+                if predicted.force_closure and predicted.lower >= best_q:
+                    best, best_q = int(i), predicted.lower
+            if best is not None:
+                break
+        if best is None:
+            return None
+        targets = {names[k]: centres[m] for m, k in enumerate(ks)}
+        targets[names[ks[j]]] = C[best]
+        aims = {names[ks[j]]: self._aim(q, T, names[ks[j]], N[best])}
+        return self._reach_start(g.preshape, targets, q, T, ks, aims)
+
+    def _reach_start(self, preshape: str, targets: dict, q: np.ndarray, T: pin.SE3, ks: list[int],
+                     aims: dict) -> np.ndarray | None:
+        """The start of a slide or a walk: :func:`handplanner.reach.reach`
+        from configuration q at pose T moves the pose and the joints of
+        fingers ks (not the abductions) so that their tip centres reach
+        ``targets`` (object frame [m]) with ``aims``; None when it misses by
+        more than PROPOSAL_TOLERANCE, collides with itself or brings a link
+        within PRECISION_CLEARANCE of the object."""
+        hand = self.hand
+        free = [jn for k in ks for jn in hand.fingers[k].joints if jn not in self.abduction]
+        sol = reach(hand, targets, q, T, free, aims=aims)
         if sol.residual > PROPOSAL_TOLERANCE or hand.self_collision(sol.q):
             return None
         _, gaps = self._body_gaps(sol.q, sol.transform_hand_to_object)
         if np.min(gaps, initial=np.inf) <= PRECISION_CLEARANCE:
             return None
-        return self._start(c.preshape, sol.transform_hand_to_object, sol.q)
+        return self._start(preshape, sol.transform_hand_to_object, sol.q)
 
     def _contact_set(self, rng, name, chords, ts, tips, points, partners) -> dict | None:
         """Step 1 of :meth:`propose` for one random chord: the predicted
@@ -1132,6 +1246,36 @@ def _reward(c: Candidate) -> float:
     return 1.0 if c.valid else (0.5 if c.score >= -2.0 else 0.0)
 
 
+class _DistinctSet:
+    """Grasps distinct from one another (:func:`_distinct`), tested against
+    all at once: palm positions, orientations and joint values as arrays."""
+
+    def __init__(self, hand: Hand) -> None:
+        self.joints = list(hand.joint_values(hand.neutral()))
+        self.t = np.zeros((0, 3))
+        self.R = np.zeros((0, 3, 3))
+        self.q = np.zeros((0, len(self.joints)))
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def add(self, g: Grasp) -> bool:
+        """Add g if it is distinct from every grasp in the set; whether it was."""
+        T = g.transform_hand_to_object
+        q = np.array([g.joint_values.get(j, 0.0) for j in self.joints])
+        if len(self.t):
+            near = np.linalg.norm(self.t - T.translation, axis=1) < MIN_TRANSLATION
+            # angle(Ra^T Rb) < MIN_ROTATION  <=>  trace(Ra^T Rb) > 1 + 2 cos(MIN_ROTATION)
+            near &= np.einsum("ij,kij->k", T.rotation, self.R) > 1.0 + 2.0 * math.cos(MIN_ROTATION)
+            near &= np.max(np.abs(self.q - q), axis=1, initial=0.0) < MIN_JOINT_DISTANCE
+            if near.any():
+                return False
+        self.t = np.vstack([self.t, T.translation[None]])
+        self.R = np.concatenate([self.R, T.rotation[None]])
+        self.q = np.vstack([self.q, q[None]])
+        return True
+
+
 def _distinct(g: Grasp, others: list[Grasp]) -> bool:
     for o in others:
         dt = np.linalg.norm(g.transform_hand_to_object.translation - o.transform_hand_to_object.translation)
@@ -1180,7 +1324,9 @@ def plan(
             preshape of rank r joins the search after r * PRESHAPE_JOIN
             (200) candidates; then the starts are shared between preshapes
             and kinds of start by Thompson sampling over their yield (the
-            first preshape's proposals carry the largest prior).
+            first preshape's proposals carry the largest prior); walks
+            from a preshape's valid grasps join once it has one, and earn
+            a valid grasp's reward only for a distinct one.
         progress: called after every batch with a dict (evaluated, valid, best, elapsed).
         simulate: re-rank in physics: the best ``SIMULATE_POOL * n``
             distinct grasps are replayed in MuJoCo
@@ -1278,6 +1424,8 @@ def plan(
 
     pool: list[Candidate] = []
     found: list[Grasp] = []
+    kinds = _DistinctSet(hand)  # the valid grasps distinct from all before them ...
+    sources: dict[str, list[Grasp]] = {}  # ... per preshape: where walks start
     evaluated = 0
     budget = max_evaluations if max_evaluations is not None else 10**9
 
@@ -1297,6 +1445,8 @@ def plan(
                 result.first_valid = evaluated
             c.grasp.stats = {"evaluation": evaluated, "time": time.perf_counter() - t0}
             found.append(c.grasp)
+            if kinds.add(c.grasp):
+                sources.setdefault(c.preshape, []).append(c.grasp)
 
     def select(k: int = int(n)) -> list[Grasp]:
         """The best ``k`` distinct grasps, greedily by quality."""
@@ -1346,6 +1496,8 @@ def plan(
         if proposals:
             arms[(name, "proposal")] = [PROPOSAL_PRIOR / 2**r] * 2
         arms[(name, "random")] = [0.0, 0.0]
+        if proposals:
+            arms[(name, "walk")] = [0.0, 0.0]
         result.preshape_starts[name] = [0, 0]
     keys = list(arms)
     rank = {name: r for r, name in enumerate(names)}
@@ -1357,17 +1509,21 @@ def plan(
                 break
             # which preshape and kind of start: Thompson sampling over their
             # rewards so far, among the preshapes that have joined
-            live = [k for k in keys if rank[k[0]] * PRESHAPE_JOIN <= evaluated]
+            # (walks once the preshape has a valid grasp to walk from)
+            live = [k for k in keys if rank[k[0]] * PRESHAPE_JOIN <= evaluated and (k[1] != "walk" or k[0] in sources)]
             draws = [rng.beta(1.0 + arms[k][0], 1.0 + arms[k][1] - arms[k][0]) for k in live]
             name, arm = live[int(np.argmax(draws))]
             x = None
-            for _ in range(PROPOSAL_ATTEMPTS if arm == "proposal" else 0):
-                x = problem.propose(rng, name)
+            for _ in range(PROPOSAL_ATTEMPTS if arm != "random" else 0):
+                if arm == "proposal":
+                    x = problem.propose(rng, name)
+                else:
+                    x = problem.walk(sources[name][int(rng.integers(len(sources[name])))], rng)
                 if x is not None:
                     break
             if x is None:
-                if arm == "proposal":
-                    arms[(name, arm)][1] += 1  # no proposal reached: a failure of the arm
+                if arm != "random":
+                    arms[(name, arm)][1] += 1  # no proposal or walk reached: a failure of the arm
                 arm = "random"
                 x = problem.random_posture(rng, directions, name)
             start = problem.evaluate(name, x)
@@ -1375,9 +1531,17 @@ def plan(
             result.starts[arm][1] += int(start.valid)
             result.preshape_starts[name][0] += 1
             result.preshape_starts[name][1] += int(start.valid)
-            # the arm earns what the start gives with its slides
+            # the arm earns what the start gives with its slides; a walk
+            # (near a grasp found) earns a valid grasp's share only for a
+            # distinct one
+            before = len(kinds)
             c = slid(start)
-            arms[(name, arm)][0] += _reward(c)
+            if arm == "walk" and start.valid:
+                start.grasp.stats["walked"] = True
+            reward = _reward(c)
+            if arm == "walk" and c.valid and len(kinds) == before:
+                reward = 0.5
+            arms[(name, arm)][0] += reward
             arms[(name, arm)][1] += 1
             batch.append(c)
         pool.extend(batch)

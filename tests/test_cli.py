@@ -47,8 +47,8 @@ def test_plan_verbose_accounts_for_every_candidate(capsys):
     evaluated, valid = int(m.group(1)), int(m.group(2))
     rejected = [int(v) for v in re.findall(r"^\s+(\d+)\s+[\d.]+ %\s+\S", out, flags=re.M)]
     assert evaluated > 0 and valid + sum(rejected) == evaluated
-    starts = {k: int(v) for k, v in re.findall(r"(proposal|random) starts: (\d+)", out)}
-    assert set(starts) == {"proposal", "random"} and 0 < sum(starts.values()) <= evaluated
+    starts = {k: int(v) for k, v in re.findall(r"(proposal|random|walk) starts: (\d+)", out)}
+    assert set(starts) == {"proposal", "random", "walk"} and 0 < sum(starts.values()) <= evaluated
     # the same starts, split by preshape (the two asked for)
     by_preshape = {k: int(v) for k, v in re.findall(r"preshape (\w+): (\d+) starts", out)}
     assert set(by_preshape) == {"precision4", "open"} and sum(by_preshape.values()) == sum(starts.values())

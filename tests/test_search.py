@@ -702,3 +702,52 @@ def test_a_hand_with_fingertip_geometry_only_plans_with_and_without_proposals(tm
         assert res.valid + sum(res.reasons.values()) == res.evaluated == 20
         for g in res:
             recheck(g, hand, obj)
+
+
+def test_distinct_set_agrees_with_the_pairwise_test(dlr):
+    """_DistinctSet.add (every kept grasp at once, the angle by its trace)
+    against _distinct (one pair at a time, the angle by acos): the same
+    grasps are kept, and both outcomes occur."""
+    from types import SimpleNamespace
+
+    from handplanner.planner import _distinct, _DistinctSet
+
+    rng = np.random.default_rng(0)
+    joints = list(dlr.joint_values(dlr.neutral()))
+    kept, fast, outcomes = [], _DistinctSet(dlr), set()
+    for _ in range(400):
+        T = pin.SE3(pin.exp3(rng.normal(size=3) * 0.15), rng.normal(size=3) * 0.008)
+        g = SimpleNamespace(transform_hand_to_object=T,
+                            joint_values={j: float(v) for j, v in zip(joints, rng.normal(size=len(joints)) * 0.12)})
+        slow = _distinct(g, kept)
+        if slow:
+            kept.append(g)
+        assert fast.add(g) == slow
+        outcomes.add(slow)
+    assert outcomes == {True, False} and len(fast) == len(kept)
+
+
+def test_walks_keep_the_contacts_that_posture_moves_lose(dlr, monkeypatch):
+    """Walks (_Problem.walk: one fingertip of a valid grasp moved over the
+    surface to a robust spot, the others held) on a small generated object
+    of an unseen seed within 200 candidates: a walk's start is valid far
+    more often than a random posture's, the walked grasps pass the
+    independent checks, and with WALK_CHOICES = 0 (no walk reaches) there
+    are none."""
+    import handplanner.planner as planner
+
+    obj = irregular(5013, size=(0.05, 0.06))
+    for choices in (0, planner.WALK_CHOICES):
+        monkeypatch.setattr(planner, "WALK_CHOICES", choices)
+        res = plan(obj, dlr, n=1000, time_budget=1e9, seed=0, max_evaluations=200)
+        assert res.valid + sum(res.reasons.values()) == res.evaluated == 200
+        walked = [g for g in res if g.stats.get("walked")]
+        if not choices:
+            assert res.starts["walk"] == [0, 0] and not walked
+            continue
+        (walks, walk_valid), (randoms, random_valid) = res.starts["walk"], res.starts["random"]
+        assert walks >= 10 and walked
+        assert walk_valid / walks > 0.2 > random_valid / max(randoms, 1), res.starts
+        for g in walked[:3]:
+            recheck(g, dlr, obj)
+            recheck_execution(g, dlr, obj)
