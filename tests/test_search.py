@@ -730,17 +730,19 @@ def test_distinct_set_agrees_with_the_pairwise_test(dlr):
 def test_walks_keep_the_contacts_that_posture_moves_lose(dlr, monkeypatch):
     """Walks (_Problem.walk: one fingertip of a valid grasp moved over the
     surface to a robust spot, the others held) on a small generated object
-    of an unseen seed within 200 candidates: a walk's start is valid far
+    of an unseen seed within 120 candidates: a walk's start is valid far
     more often than a random posture's, the walked grasps pass the
     independent checks, and with WALK_CHOICES = 0 (no walk reaches) there
-    are none."""
+    are none in 80 (the first valid grasp, after which walks are tried,
+    comes within a few candidates)."""
     import handplanner.planner as planner
 
     obj = irregular(5013, size=(0.05, 0.06))
-    for choices in (0, planner.WALK_CHOICES):
+    for choices, budget in ((0, 80), (planner.WALK_CHOICES, 120)):
         monkeypatch.setattr(planner, "WALK_CHOICES", choices)
-        res = plan(obj, dlr, n=1000, time_budget=1e9, seed=0, max_evaluations=200)
-        assert res.valid + sum(res.reasons.values()) == res.evaluated == 200
+        res = plan(obj, dlr, n=1000, time_budget=1e9, seed=0, max_evaluations=budget)
+        assert res.valid + sum(res.reasons.values()) == res.evaluated == budget
+        assert res.first_valid is not None and res.first_valid < budget // 2
         walked = [g for g in res if g.stats.get("walked")]
         if not choices:
             assert res.starts["walk"] == [0, 0] and not walked
