@@ -17,9 +17,13 @@ the bundled objects, ``--scan`` scan-like copies of them
   (``plan(proposals=False)``, the search before issue 15).
 - ``--time T``: plan for T seconds (one core): distinct valid grasps,
   valid grasps per core-hour; with ``--simulate K`` the best 3 K distinct
-  grasps are replayed in MuJoCo (:func:`handplanner.simulate.simulate`) and
-  the share of the top K that hold is reported by QM_BF rank ("analytic")
-  and after ``plan(simulate=True)``'s re-ranking ("re-ranked").
+  grasps are replayed in MuJoCo (:func:`handplanner.simulate.simulate`),
+  and the next 3 K while fewer than K of those replayed hold (up to
+  SIMULATE_ROUNDS pools, as ``plan(simulate=True)`` does), and the share of
+  the top K that hold is reported by QM_BF rank ("analytic"), after
+  ``plan(simulate=True)``'s re-ranking ("re-ranked") and from the first
+  pool alone ("re-ranked, one pool": the re-ranking before
+  SIMULATE_ROUNDS).
 - ``--part K/N``: only every N-th object starting at K (to run parts on
   several cores; merge with ``--from-json``).
 """
@@ -35,7 +39,7 @@ import numpy as np
 from handplanner import GraspObject, Hand
 from handplanner.generated import irregular_set, scan_like
 from handplanner.objects import library_objects
-from handplanner.planner import SIMULATE_POOL, plan
+from handplanner.planner import SIMULATE_POOL, SIMULATE_ROUNDS, plan
 
 
 def objects(args) -> list[tuple[str, GraspObject]]:
@@ -65,16 +69,26 @@ def run_time(hand, obj, seconds: float, top: int) -> dict:
     if top and len(r):
         from handplanner.simulate import simulate
 
-        pool = list(r[:SIMULATE_POOL * top])
+        size = SIMULATE_POOL * top
         t0 = time.perf_counter()
-        res = simulate(pool, obj, hand)
+        pool, res = [], []
+        # plan(simulate=True)'s rounds: the next pool while fewer than top of those replayed hold
+        for i in range(0, min(len(r), SIMULATE_ROUNDS * size), size):
+            pool += list(r[i:i + size])
+            res += simulate(list(r[i:i + size]), obj, hand)
+            if sum(x.held for x in res) >= top:
+                break
         held = [bool(x.held) for x in res]
         dirs = [int(x.held_directions) for x in res]
         # plan(simulate=True)'s order: holding first, then directions held, then QM_BF (the pool's order)
         order = sorted(range(len(pool)), key=lambda i: (-int(held[i]), -dirs[i], i))
+        first = held[:size]
         out.update({"analytic_held": sum(held[:top]), "analytic_n": min(top, len(pool)),
                     "reranked_held": sum(held[i] for i in order[:top]), "reranked_n": min(top, len(pool)),
-                    "pool_held": sum(held), "pool_n": len(pool), "sim_time": time.perf_counter() - t0})
+                    # one pool only (before SIMULATE_ROUNDS): the best of the first size
+                    "reranked1_held": sum(sorted(first, reverse=True)[:top]),
+                    "pool_held": sum(first), "pool_n": len(first), "simulated": len(pool),
+                    "sim_time": time.perf_counter() - t0})
     return out
 
 
@@ -120,8 +134,9 @@ def tables(rows: list[dict]) -> None:
         secs = timed[0]["seconds"]
         print(f"## {secs:.0f} s of search per object (one core, seed 0)\n")
         print("| set | objects | distinct valid: min | median | objects with >= 20 | candidates / object | "
-              "valid / core-hour | top 5 held (analytic) | top 5 held (re-ranked) | pool held |")
-        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+              "valid / core-hour | top 5 held (analytic) | top 5 held (re-ranked) | re-ranked, one pool | "
+              "first pool held | replayed / object |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for s in sets:
             rs = [r["timed"] for r in timed if r["set"] == s]
             if not rs:
@@ -131,21 +146,29 @@ def tables(rows: list[dict]) -> None:
             el = sum(x["elapsed"] for x in rs)
             sims = [x for x in rs if "analytic_held" in x]
 
-            def share(key):
-                h, n = sum(x[key + "_held"] for x in sims), sum(x[key + "_n"] for x in sims)
+            def share(key, n_key=None):
+                h = sum(x[key + "_held"] for x in sims)
+                n = sum(x[(n_key or key) + "_n"] for x in sims)
                 return f"{h}/{n} ({h / n:.0%})" if n else "-"
+
+            # older records (before SIMULATE_ROUNDS) replayed one pool: their re-ranked is the one-pool figure
+            for x in sims:
+                x.setdefault("reranked1_held", x["reranked_held"])
+                x.setdefault("simulated", x["pool_n"])
+            replayed = np.mean([x["simulated"] for x in sims]) if sims else float("nan")
 
             print(f"| {s} | {len(rs)} | {d.min()} | {np.median(d):.0f} | {(d >= 20).sum()} | "
                   f"{np.mean([x['evaluated'] for x in rs]):,.0f} | {valid / el * 3600:,.0f} | {share('analytic')} | "
-                  f"{share('reranked')} | {share('pool')} |")
+                  f"{share('reranked')} | {share('reranked1', 'reranked')} | {share('pool')} | {replayed:.1f} |")
         print()
-        print("| set | object | distinct valid | first valid (candidate) | top 5 held (analytic) | re-ranked |")
-        print("|---|---|---:|---:|---:|---:|")
+        print("| set | object | distinct valid | first valid (candidate) | top 5 held (analytic) | re-ranked | replayed |")
+        print("|---|---|---:|---:|---:|---:|---:|")
         for r in timed:
             x = r["timed"]
             a = f"{x['analytic_held']}/{x['analytic_n']}" if "analytic_held" in x else "-"
             b = f"{x['reranked_held']}/{x['reranked_n']}" if "reranked_held" in x else "-"
-            print(f"| {r['set']} | {r['object']} | {x['distinct']} | {x['first_valid']} | {a} | {b} |")
+            print(f"| {r['set']} | {r['object']} | {x['distinct']} | {x['first_valid']} | {a} | {b} | "
+                  f"{x.get('simulated', x.get('pool_n', '-'))} |")
         print()
 
 

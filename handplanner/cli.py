@@ -53,7 +53,8 @@ def _cmd_plan(args: argparse.Namespace) -> None:
         + (f"{grasps.time_to_first:.2f} s)" if grasps.time_to_first is not None else "-)")
     )
     if args.simulate:
-        print(f"(re-ranked in MuJoCo: {grasps.simulation_time:.1f} s; 'held' = held in all 6 push directions)")
+        print(f"(re-ranked in MuJoCo: {grasps.simulated} grasps replayed in {grasps.simulation_time:.1f} s; "
+              "'held' = held in all 6 push directions)")
     if args.verbose:
         _print_search(grasps)
     if not grasps:

@@ -190,8 +190,12 @@ PROPOSAL_ATTEMPTS = 3
 PROPOSAL_STEP = 0.3
 #: Measures plan() can search and rank by.
 MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1")
-#: plan(simulate=True) replays this many times n distinct grasps.
+#: plan(simulate=True) replays this many times n distinct grasps, and the
+#: next as many while fewer than n of those replayed hold, up to
+#: SIMULATE_ROUNDS pools (on the lightest generated objects the best by
+#: QM_BF held least often: README).
 SIMULATE_POOL = 3
+SIMULATE_ROUNDS = 3
 #: Default search preshapes: four fingertips against the thumb. A
 #: two-finger pinch of point contacts can never be force closure (it cannot
 #: resist torque about the line through its contacts); adding "open" (the
@@ -251,6 +255,7 @@ class PlanResult(list):
         message: why the list is empty, when it is.
         simulation_time: with ``simulate``: seconds spent replaying
             grasps in MuJoCo (after the search's clock), else 0.
+        simulated: with ``simulate``: how many grasps were replayed.
     """
 
     def __init__(self) -> None:
@@ -267,6 +272,7 @@ class PlanResult(list):
         self.slides = [0, 0]
         self.message = ""
         self.simulation_time = 0.0
+        self.simulated = 0
 
 
 class _Problem:
@@ -1331,7 +1337,9 @@ def plan(
         simulate: re-rank in physics: the best ``SIMULATE_POOL * n``
             distinct grasps are replayed in MuJoCo
             (:func:`handplanner.simulate.simulate`, about 0.5 s each, after
-            the search's time budget) and ranked by holding first (all 6
+            the search's time budget), then the next ``SIMULATE_POOL * n``
+            while fewer than n of those replayed hold, up to
+            SIMULATE_ROUNDS pools; they are ranked by holding first (all 6
             directions, then the number held), QM_BF second; each grasp
             carries its ``simulation``. Needs the ``sim`` extra.
         max_evaluations: iteration budget (candidate closings).
@@ -1576,12 +1584,21 @@ def plan(
     result.evaluated = evaluated
     result.elapsed = time.perf_counter() - t0
     if simulate:
-        from .simulate import simulate as _simulate
+        from .simulate import Scene, simulate_grasp
 
         t1 = time.perf_counter()
-        chosen = [problem.finalise(g, exact_hull) for g in select(SIMULATE_POOL * int(n))]
-        for g, r in zip(chosen, _simulate(chosen, obj, hand, mu=mu)):
-            g.simulation = r.to_dict()
+        size = SIMULATE_POOL * int(n)
+        ranked = select(SIMULATE_ROUNDS * size)
+        scene = Scene(hand, obj) if ranked else None
+        chosen: list[Grasp] = []
+        for i in range(0, len(ranked), size):
+            for g in ranked[i:i + size]:
+                g = problem.finalise(g, exact_hull)
+                g.simulation = simulate_grasp(g, scene=scene, mu=mu).to_dict()
+                chosen.append(g)
+            if sum(g.simulation["held"] for g in chosen) >= int(n):
+                break
+        result.simulated = len(chosen)
         chosen.sort(key=lambda g: (-int(g.simulation["held"]), -g.simulation["held_directions"], -g.qualities[measure]))
         result.extend(chosen[:int(n)])
         result.simulation_time = time.perf_counter() - t1

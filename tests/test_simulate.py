@@ -363,3 +363,45 @@ def test_replay_bar_spans_the_force():
             np.testing.assert_allclose(p, target, atol=1e-12)
     M, scale = sim._bar(np.ones(3), np.zeros(3))
     assert max(scale) <= 1e-6  # an unused bar vanishes
+
+
+def test_the_rerank_replays_further_pools_until_n_hold(hand, cylinder, monkeypatch):
+    """plan(simulate=True) replays the best SIMULATE_POOL * n distinct
+    grasps, then the next pool while fewer than n of those replayed hold, up
+    to SIMULATE_ROUNDS pools; holding grasps rank first. The simulator is
+    replaced by a scripted one (which grasps hold is set by the order of the
+    replays), and the order is checked against the same search without
+    re-ranking (same seed and budget: the same grasps)."""
+    from handplanner import planner
+
+    n = 2
+    size = planner.SIMULATE_POOL * n
+    ref = plan(cylinder, hand, n=planner.SIMULATE_ROUNDS * size, time_budget=300, seed=0, max_evaluations=100)
+    assert len(ref) == planner.SIMULATE_ROUNDS * size
+    for holding_from in (size + 3, math.inf):  # the 4th grasp of the second pool on; none
+        replayed = []
+
+        class Scripted:
+            def __init__(self, held):
+                self.held = held
+
+            def to_dict(self):
+                return {"held": self.held, "held_directions": 6 if self.held else 2}
+
+        def scripted(g, scene=None, mu=None):
+            replayed.append(g.qualities["qm_bf"])
+            return Scripted(len(replayed) > holding_from)
+
+        monkeypatch.setattr(sim, "simulate_grasp", scripted)
+        monkeypatch.setattr(sim, "Scene", lambda hand, obj: None)
+        res = plan(cylinder, hand, n=n, time_budget=300, seed=0, max_evaluations=100, simulate=True)
+        q_ref = [g.qualities["qm_bf"] for g in ref]
+        assert replayed == q_ref[:res.simulated]  # in QM_BF order, pool by pool
+        got = [g.qualities["qm_bf"] for g in res]
+        if holding_from < math.inf:
+            # the second pool's 3 holding grasps are enough: no third pool
+            assert res.simulated == 2 * size
+            assert all(g.simulation["held"] for g in res) and got == q_ref[size + 3:size + 3 + n]
+        else:
+            assert res.simulated == planner.SIMULATE_ROUNDS * size
+            assert not any(g.simulation["held"] for g in res) and got == q_ref[:n]
