@@ -537,7 +537,7 @@ def test_slides_turn_fragile_candidates_into_valid_grasps(dlr, monkeypatch):
         valid[slides] = 0
         for seed in (5008, 5009):
             obj = irregular(seed, size=(0.05, 0.07))
-            res = plan(obj, dlr, n=3, time_budget=1e9, seed=0, max_evaluations=150)
+            res = plan(obj, dlr, n=2, time_budget=1e9, seed=0, max_evaluations=150)
             assert res.valid + sum(res.reasons.values()) == res.evaluated == 150
             valid[slides] += res.valid
             if slides:

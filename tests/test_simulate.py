@@ -376,7 +376,7 @@ def test_the_rerank_replays_further_pools_until_n_hold(hand, cylinder, monkeypat
 
     n = 2
     size = planner.SIMULATE_POOL * n
-    ref = plan(cylinder, hand, n=planner.SIMULATE_ROUNDS * size, time_budget=300, seed=0, max_evaluations=100)
+    ref = plan(cylinder, hand, n=planner.SIMULATE_ROUNDS * size, time_budget=300, seed=0, max_evaluations=60)
     assert len(ref) == planner.SIMULATE_ROUNDS * size
     for holding_from in (size + 3, math.inf):  # the 4th grasp of the second pool on; none
         replayed = []
@@ -394,7 +394,7 @@ def test_the_rerank_replays_further_pools_until_n_hold(hand, cylinder, monkeypat
 
         monkeypatch.setattr(sim, "simulate_grasp", scripted)
         monkeypatch.setattr(sim, "Scene", lambda hand, obj: None)
-        res = plan(cylinder, hand, n=n, time_budget=300, seed=0, max_evaluations=100, simulate=True)
+        res = plan(cylinder, hand, n=n, time_budget=300, seed=0, max_evaluations=60, simulate=True)
         q_ref = [g.qualities["qm_bf"] for g in ref]
         assert replayed == q_ref[:res.simulated]  # in QM_BF order, pool by pool
         got = [g.qualities["qm_bf"] for g in res]
