@@ -74,8 +74,9 @@ def run_time(hand, obj, seconds: float, top: int) -> dict:
         pool, res = [], []
         # plan(simulate=True)'s rounds: the next pool while fewer than top of those replayed hold
         for i in range(0, min(len(r), SIMULATE_ROUNDS * size), size):
-            pool += list(r[i:i + size])
-            res += simulate(list(r[i:i + size]), obj, hand)
+            batch = list(r[i:i + size])
+            pool += batch
+            res += simulate(batch, obj, hand)
             if sum(x.held for x in res) >= top:
                 break
         held = [bool(x.held) for x in res]

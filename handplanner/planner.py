@@ -1253,8 +1253,11 @@ def _reward(c: Candidate) -> float:
 
 
 class _DistinctSet:
-    """Grasps distinct from one another (:func:`_distinct`), tested against
-    all at once: palm positions, orientations and joint values as arrays."""
+    """Grasps distinct from one another: two grasps are alike when their
+    palms are within MIN_TRANSLATION [m] and MIN_ROTATION [rad] and every
+    joint within MIN_JOINT_DISTANCE [rad]. A new grasp is tested against
+    all kept at once (palm positions, orientations and joint values as
+    arrays)."""
 
     def __init__(self, hand: Hand) -> None:
         self.joints = list(hand.joint_values(hand.neutral()))
@@ -1280,17 +1283,6 @@ class _DistinctSet:
         self.R = np.concatenate([self.R, T.rotation[None]])
         self.q = np.vstack([self.q, q[None]])
         return True
-
-
-def _distinct(g: Grasp, others: list[Grasp]) -> bool:
-    for o in others:
-        dt = np.linalg.norm(g.transform_hand_to_object.translation - o.transform_hand_to_object.translation)
-        Rrel = g.transform_hand_to_object.rotation.T @ o.transform_hand_to_object.rotation
-        angle = math.acos(max(-1.0, min(1.0, (np.trace(Rrel) - 1) / 2)))
-        dq = max(abs(g.joint_values[j] - o.joint_values.get(j, 0.0)) for j in g.joint_values)
-        if dt < MIN_TRANSLATION and angle < MIN_ROTATION and dq < MIN_JOINT_DISTANCE:
-            return False
-    return True
 
 
 def plan(
@@ -1459,8 +1451,9 @@ def plan(
     def select(k: int = int(n)) -> list[Grasp]:
         """The best ``k`` distinct grasps, greedily by quality."""
         chosen: list[Grasp] = []
+        kept = _DistinctSet(hand)
         for g in sorted(found, key=lambda g: -g.qualities[measure]):
-            if _distinct(g, chosen):
+            if kept.add(g):
                 chosen.append(g)
                 if len(chosen) >= k:
                     break

@@ -706,11 +706,21 @@ def test_a_hand_with_fingertip_geometry_only_plans_with_and_without_proposals(tm
 
 def test_distinct_set_agrees_with_the_pairwise_test(dlr):
     """_DistinctSet.add (every kept grasp at once, the angle by its trace)
-    against _distinct (one pair at a time, the angle by acos): the same
-    grasps are kept, and both outcomes occur."""
+    against a pairwise test (one pair at a time, the angle by acos): the
+    same grasps are kept, and both outcomes occur."""
     from types import SimpleNamespace
 
-    from handplanner.planner import _distinct, _DistinctSet
+    from handplanner.planner import MIN_JOINT_DISTANCE, MIN_ROTATION, MIN_TRANSLATION, _DistinctSet
+
+    def _distinct(g, others):
+        for o in others:
+            dt = np.linalg.norm(g.transform_hand_to_object.translation - o.transform_hand_to_object.translation)
+            Rrel = g.transform_hand_to_object.rotation.T @ o.transform_hand_to_object.rotation
+            angle = math.acos(max(-1.0, min(1.0, (np.trace(Rrel) - 1) / 2)))
+            dq = max(abs(g.joint_values[j] - o.joint_values.get(j, 0.0)) for j in g.joint_values)
+            if dt < MIN_TRANSLATION and angle < MIN_ROTATION and dq < MIN_JOINT_DISTANCE:
+                return False
+        return True
 
     rng = np.random.default_rng(0)
     joints = list(dlr.joint_values(dlr.neutral()))
