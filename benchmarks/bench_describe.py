@@ -65,7 +65,7 @@ def main() -> None:
             found, firsts, valid, per = 0, [], 0, []
             for name in names:
                 r = plan(GraspObject.load(name), hand, n=1000, time_budget=10_000.0, seed=0,
-                         max_evaluations=args.candidates)
+                         evaluations=args.candidates)
                 found += r.valid > 0
                 valid += r.valid
                 if r.first_valid is not None:
@@ -81,7 +81,7 @@ def main() -> None:
                 held = total = 0
                 for name in args.sim_objects:
                     obj = GraspObject.load(name)
-                    r = plan(obj, hand, n=args.simulate, time_budget=10_000.0, seed=0, max_evaluations=200)
+                    r = plan(obj, hand, n=args.simulate, time_budget=10_000.0, seed=0, evaluations=200)
                     results = simulate(list(r), obj, hand)
                     held += sum(x.held for x in results)
                     total += len(results)

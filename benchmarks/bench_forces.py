@@ -18,7 +18,7 @@ earlier implementation is timed on the same calls in the same process, the
 two in turn per call, and the table gives the ratios (per-call median of
 new / baseline, and the ratio of the medians) and the largest relative
 deviation of t*. "Clarabel ms": the median time inside the solver runner
-(``ForceResult.solve_time``: data update and solve, every solve of the call),
+(``ForceResult.elapsed``: data update and solve, every solve of the call),
 a reference measured in the same process whatever the machine's load;
 "CPU ms": the process's CPU time per call (best of the repeats), which leaves
 out the time the process waits for a core on a busy machine.
@@ -234,7 +234,7 @@ def record_planner_calls(objects, evaluations: int) -> list:
                         return real(*a, **kw)
 
                     planner.optimise_forces = spy
-                    planner.plan(obj, hand, n=5, time_budget=300, seed=0, max_evaluations=evaluations,
+                    planner.plan(obj, hand, n=5, time_budget=300, seed=0, evaluations=evaluations,
                                  preshapes=preshapes)
     finally:
         planner.optimise_forces = real
@@ -270,7 +270,7 @@ def bench_planner_calls(calls: list, impls: dict, repeat: int) -> None:
                 res = impls[nm](*a, **kw)
                 dt, dc = time.perf_counter() - t0, time.process_time() - c0
                 if dt < T[nm][c]:
-                    T[nm][c], clar[nm][c] = dt, res.solve_time
+                    T[nm][c], clar[nm][c] = dt, res.elapsed
                 cpu[nm][c] = min(cpu[nm][c], dc)
                 t_star[nm][c], ok[nm][c] = res.max_force, res.feasible
     hands = np.array([h for h, _, _ in calls])

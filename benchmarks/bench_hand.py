@@ -15,6 +15,7 @@ import trimesh
 
 from handplanner import GraspObject
 from handplanner.hand import Hand
+from handplanner.distance import HandObjectDistance
 
 
 def per_call_us(fn, args_list, repeat: int = 3) -> float:
@@ -49,7 +50,7 @@ def main() -> None:
         # hand-object: the object in front of the palm, fingers closing on it
         ps = hand.preshape("power")
         for mname, mesh in meshes.items():
-            query = hand.object_distance(mesh)
+            query = HandObjectDistance(hand, mesh)
             query.compute(ps.q(), pin.SE3.Identity(), 0.01)  # compile the kernels outside the timing
             centre = np.array([0.06, 0.0, 0.12])
             pose = pin.SE3(np.eye(3), centre).inverse()  # transform_hand_to_object
@@ -60,7 +61,7 @@ def main() -> None:
             rows.append((name, f"object distances, {mname} ({len(mesh.faces)} tris, convex={query.convex}, "
                                f"{near:.1f} < max_distance, {inter:.1f} intersecting)", us, 200))
             if query.convex:  # without EPA for intersecting boxes/cylinders
-                fast = hand.object_distance(mesh, penetration=False)
+                fast = HandObjectDistance(hand, mesh, penetration=False)
                 fast.compute(ps.q(), pin.SE3.Identity(), 0.01)
                 rows.append((name, "  same, penetration=False", per_call_us(fast.compute, cases), 200))
     print(f"{'hand':<14} {'operation':<96} {'us/config':>10} {'target':>7}")

@@ -19,7 +19,7 @@ import numpy as np
 
 from handplanner import GraspObject, Hand
 from handplanner.objects import library_objects
-from handplanner.planner import plan
+from handplanner.planner import PlanOptions, plan
 
 
 def main() -> None:
@@ -63,7 +63,7 @@ def main() -> None:
         for name in ("cube", "mug", "champagne_glass", "screwdriver"):
             obj = GraspObject.load(name)
             for strategy in ("multistart", "anneal"):
-                res = plan(obj, hand, n=1000, time_budget=args.compare, seed=0, strategy=strategy)
+                res = plan(obj, hand, n=1000, time_budget=args.compare, seed=0, options=PlanOptions(strategy=strategy))
                 first = f"{res.time_to_first:.2f}" if res.time_to_first is not None else "none"
                 best = max((g.quality for g in res), default=float("nan"))
                 print(f"| {name} | {strategy} | {first} | {len(res)} | {best:.4f} | {res.evaluated} |")

@@ -14,14 +14,14 @@ the bundled objects, ``--scan`` scan-like copies of them
   candidates so that machine speed does not matter): whether a valid grasp
   is found, at which candidate, valid grasps, ms per candidate (one core).
   ``--baseline`` also runs the random-posture search alone
-  (``plan(proposals=False)``, the search before issue 15).
+  (``PlanOptions(proposals=False)``, the search before issue 15).
 - ``--time T``: plan for T seconds (one core): distinct valid grasps,
   valid grasps per core-hour; with ``--simulate K`` the best 3 K distinct
   grasps are replayed in MuJoCo (:func:`handplanner.simulate.simulate`),
   and the next 3 K while fewer than K of those replayed hold (up to
-  SIMULATE_ROUNDS pools, as ``plan(simulate=True)`` does), and the share of
+  SIMULATE_ROUNDS pools, as ``simulate.rerank`` does), and the share of
   the top K that hold is reported by QM_BF rank ("analytic"), after
-  ``plan(simulate=True)``'s re-ranking ("re-ranked") and from the first
+  ``simulate.rerank``'s re-ranking ("re-ranked") and from the first
   pool alone ("re-ranked, one pool": the re-ranking before
   SIMULATE_ROUNDS).
 - ``--part K/N``: only every N-th object starting at K (to run parts on
@@ -39,7 +39,8 @@ import numpy as np
 from handplanner import GraspObject, Hand
 from handplanner.generated import irregular_set, scan_like
 from handplanner.objects import library_objects
-from handplanner.planner import SIMULATE_POOL, SIMULATE_ROUNDS, plan
+from handplanner.planner import PlanOptions, plan
+from handplanner.simulate import SIMULATE_POOL, SIMULATE_ROUNDS
 
 
 def objects(args) -> list[tuple[str, GraspObject]]:
@@ -57,7 +58,8 @@ def objects(args) -> list[tuple[str, GraspObject]]:
 
 
 def run_candidates(hand, obj, budget: int, proposals: bool) -> dict:
-    r = plan(obj, hand, n=1000, time_budget=10_000.0, seed=0, max_evaluations=budget, proposals=proposals)
+    r = plan(obj, hand, n=1000, time_budget=10_000.0, seed=0, evaluations=budget,
+             options=PlanOptions(proposals=proposals))
     return {"first_valid": r.first_valid, "valid": r.valid, "distinct": len(r), "evaluated": r.evaluated,
             "elapsed": r.elapsed, "reasons": r.reasons, "starts": r.starts, "slides": r.slides}
 
@@ -72,7 +74,7 @@ def run_time(hand, obj, seconds: float, top: int) -> dict:
         size = SIMULATE_POOL * top
         t0 = time.perf_counter()
         pool, res = [], []
-        # plan(simulate=True)'s rounds: the next pool while fewer than top of those replayed hold
+        # rerank's rounds: the next pool while fewer than top of those replayed hold
         for i in range(0, min(len(r), SIMULATE_ROUNDS * size), size):
             batch = list(r[i:i + size])
             pool += batch
@@ -81,7 +83,7 @@ def run_time(hand, obj, seconds: float, top: int) -> dict:
                 break
         held = [bool(x.held) for x in res]
         dirs = [int(x.held_directions) for x in res]
-        # plan(simulate=True)'s order: holding first, then directions held, then QM_BF (the pool's order)
+        # rerank's order: holding first, then directions held, then QM_BF (the pool's order)
         order = sorted(range(len(pool)), key=lambda i: (-int(held[i]), -dirs[i], i))
         first = held[:size]
         out.update({"analytic_held": sum(held[:top]), "analytic_n": min(top, len(pool)),

@@ -9,7 +9,7 @@ For each hand and object (the bundled library, then ``--irregular N``
 generated objects that the search was not tuned on:
 :func:`handplanner.generated.irregular_set`): plan the top ``--top``
 grasps (seed 0, ``--evaluations`` candidates, so machine speed does not
-matter; ``--rerank``: plan(simulate=True)), replay each in MuJoCo
+matter; ``--rerank``: simulate.rerank), replay each in MuJoCo
 (:mod:`handplanner.simulate`: DexGraspBench's 6-direction test) and report
 the share that holds, the median largest push held in all 6 directions
 (``--bisect``) and the seconds per simulated grasp (the pass/fail test,
@@ -35,16 +35,18 @@ import numpy as np
 from handplanner import GraspObject, Hand
 from handplanner.generated import irregular_set
 from handplanner.objects import library_objects
-from handplanner.planner import plan
-from handplanner.simulate import Scene, simulate
+from handplanner.planner import PlanOptions, plan
+from handplanner.simulate import Scene, rerank, simulate
 
 MEASURES = ("qm_bf", "qm_bf_hull", "inscribed_ball", "epsilon_l1")
 
 
 def run_object(hand, obj, args, measure: str = "qm_bf") -> dict:
     t0 = time.perf_counter()
-    grasps = plan(obj, hand, n=args.top, time_budget=10_000.0, seed=0, max_evaluations=args.evaluations,
-                  exact_hull=True, measure=measure, simulate=args.rerank)
+    grasps = plan(obj, hand, args.top, time_budget=10_000.0, seed=0, evaluations=args.evaluations,
+                  rank_by=measure, options=PlanOptions(exact_hull=True))
+    if args.rerank:
+        rerank(grasps)
     t_plan = time.perf_counter() - t0
     t0 = time.perf_counter()
     scene = Scene(hand, obj) if grasps else None
@@ -57,7 +59,7 @@ def run_object(hand, obj, args, measure: str = "qm_bf") -> dict:
                          "fingers": len(g.contacts_per_finger()), "held": r.held,
                          "held_directions": r.held_directions, "max_force_multiple": r.max_force_multiple,
                          "max_disturbance": r.max_disturbance, "ows_share": r.ows_share,
-                         "sim_time": r.sim_time, "reason": r.reason})
+                         "elapsed": r.elapsed, "reason": r.reason})
     del scene
     return {"object": obj.name, "mass": obj.mass, "evaluated": grasps.evaluated, "plan_time": t_plan,
             "scene_time": t_build, "grasps": rows, "measure": measure,
@@ -72,7 +74,7 @@ def held_table(data: list[dict]) -> None:
         held = sum(r["held"] for r in g)
         md = [r["max_disturbance"] for r in g if r["max_disturbance"] is not None]
         med = f"{np.median(md):.2f}" if md else "-"
-        st = f"{np.mean([r['sim_time'] for r in g]):.2f}" if g else "-"
+        st = f"{np.mean([r['elapsed'] for r in g]):.2f}" if g else "-"
         share = f"{held / len(g):.0%}" if g else "-"
         print(f"| {d['hand']} | {d['set']} | {d['object']} | {len(g)} | {held} | {share} | {med} | {st} |")
     print()
@@ -83,7 +85,7 @@ def held_table(data: list[dict]) -> None:
         sel = [d for d in data if d["hand"] == hand and (s == "all" or d["set"] == s)]
         g = [r for d in sel for r in d["grasps"]]
         held = sum(r["held"] for r in g)
-        st = np.median([r["sim_time"] for r in g]) if g else float("nan")
+        st = np.median([r["elapsed"] for r in g]) if g else float("nan")
         share = f"{held / len(g):.0%}" if g else "-"
         print(f"| {hand} | {s} | {len(sel)} | {sum(1 for d in sel if d['grasps'])} | {len(g)} | {held} | "
               f"{share} | {st:.2f} |")
@@ -122,7 +124,7 @@ def main() -> None:
     ap.add_argument("--irregular", type=int, default=20, help="generated irregular objects (default 20)")
     ap.add_argument("--evaluations", type=int, default=400, help="candidates per object (default 400)")
     ap.add_argument("--top", type=int, default=5)
-    ap.add_argument("--rerank", action="store_true", help="plan(simulate=True): re-rank the best 3 x top in MuJoCo")
+    ap.add_argument("--rerank", action="store_true", help="simulate.rerank: re-rank the best 3 x top in MuJoCo")
     ap.add_argument("--bisect", action="store_true", help="also the largest push held (bisection)")
     ap.add_argument("--ows", type=int, default=0, help="random OWS disturbances per grasp")
     ap.add_argument("--compare-screwdriver", action="store_true")

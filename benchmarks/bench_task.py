@@ -3,13 +3,13 @@
     python benchmarks/bench_task.py [--candidates 400] [--n 5] [--seed 0] [--rerank] [--torques 0.1 0.02] [--no-mug]
 
 - **Screwdriver, driving a screw**: planned for the OWS (QM_BF) and for a
-  torque about its axis (``tws="torque:z:0.1"``). For the top grasps of
+  torque about its axis (``rank_by="torque:z:0.1"``). For the top grasps of
   each: QM_BF, QM of the torque space (analytic, about the axis), and in
   MuJoCo (DexGraspBench's test, :func:`handplanner.simulate.simulate`)
   whether they hold the 6 pushes and the largest axial torque they hold in
   both senses (``task_wrench``: the multiple of 0.01 N m found by doubling
   and bisection).
-- **Mug against gravity**: planned for the OWS and for ``tws="gravity"``
+- **Mug against gravity**: planned for the OWS and for ``rank_by="gravity"``
   (its weight in any direction). QM of gravity is how many times its
   weight the grasp resists in every direction with unit finger forces; in
   MuJoCo the largest force multiple [N/kg] held in all 6 axis directions
@@ -25,7 +25,7 @@ import numpy as np
 from handplanner import GraspObject, Hand, plan, tws
 from handplanner.ows import ObjectWrenchSpace
 from handplanner.quality import qm
-from handplanner.simulate import simulate
+from handplanner.simulate import rerank, simulate
 
 
 def compare(obj_name: str, spec: str, hand, args, task_wrench=None, bisect=False) -> None:
@@ -39,8 +39,9 @@ def compare(obj_name: str, spec: str, hand, args, task_wrench=None, bisect=False
     summary = {}
     for label, t in (("OWS", None), (spec, spec)):
         # a budget of candidates, not seconds: the same grasps on any machine
-        result = plan(obj, hand, n=args.n, time_budget=1e4, seed=args.seed, max_evaluations=args.candidates, tws=t,
-                      simulate=args.rerank)
+        result = plan(obj, hand, args.n, time_budget=1e4, seed=args.seed, evaluations=args.candidates, rank_by=t)
+        if args.rerank:
+            rerank(result)
         sims = simulate(list(result), obj, hand, bisect=bisect, task_wrench=task_wrench)
         values = []
         for rank, (g, s) in enumerate(zip(result, sims), 1):
@@ -64,7 +65,7 @@ def main() -> None:
     ap.add_argument("--torques", type=float, nargs="*", default=[0.1],
                     help="axial torques [N m] the screwdriver is planned for (default 0.1)")
     ap.add_argument("--no-mug", action="store_true", help="only the screwdriver")
-    ap.add_argument("--rerank", action="store_true", help="plan(simulate=True): the top n re-ranked in MuJoCo "
+    ap.add_argument("--rerank", action="store_true", help="simulate.rerank: the top n re-ranked in MuJoCo "
                     "(holding first) from the best 3 n")
     args = ap.parse_args()
     hand = Hand.load("dlr_hand_ii")

@@ -11,11 +11,13 @@ The public API is small; everything else lives in its own module:
 - :class:`Hand` (``handplanner.hand``): a URDF hand loaded with Pinocchio;
   its distances to an object in ``handplanner.distance``.
 - :class:`GraspObject` (``handplanner.objects``): an object mesh with mass properties.
-- :func:`plan` (``handplanner.planner``): ranked, distinct, valid grasps -> :class:`Grasp`.
+- :func:`plan` (``handplanner.planner``): ranked, distinct, valid grasps -> :class:`Grasp`
+  (a :class:`PlanResult`; the search's internals in :class:`PlanOptions`).
 - :func:`optimise_forces` (``handplanner.forces``): contact forces over the
   exact friction cones (an SOCP) -> :class:`ForceResult`.
 - ``handplanner.simulate``: grasps replayed in MuJoCo (DexGraspBench's
-  force-closure test) -> :class:`SimulationResult` (the ``sim`` extra).
+  force-closure test) -> :class:`SimulationResult`, and :func:`rerank` of a
+  plan by holding (the ``sim`` extra).
 - ``handplanner.generated``: seeded irregular benchmark objects
   (:func:`irregular`, :func:`irregular_set`, ``scan_like``).
 
@@ -39,6 +41,8 @@ _LAZY = {
     "Grasp": "handplanner.grasp",
     "plan": "handplanner.planner",
     "PlanResult": "handplanner.planner",
+    "PlanOptions": "handplanner.planner",
+    "rerank": "handplanner.simulate",
     "GraspObject": "handplanner.objects",
     "optimise_forces": "handplanner.forces",
     "ForceResult": "handplanner.forces",
@@ -49,9 +53,12 @@ _LAZY = {
     "InputError": "handplanner.errors",
     "MeshError": "handplanner.errors",
     "HandDescriptionError": "handplanner.errors",
+    "SimulationError": "handplanner.errors",
 }
-_SUBMODULES = {"contacts", "wrench", "quality", "ows", "hand", "hand_ref", "distance", "objects", "errors",
-               "closing", "planner", "grasp", "paper", "forces", "generated", "simulate", "tws"}
+_SUBMODULES = {"contacts", "wrench", "quality", "ows", "tws", "forces", "errors", "objects", "generated",
+               "urdf", "description", "describe", "hand", "hand_ref", "distance", "closing", "reach", "proposals",
+               "grasp", "candidates", "starts", "execution", "planner", "decomposition", "simulate", "viz", "plots",
+               "paper", "batch", "database"}
 
 __all__ = sorted(_LAZY) + sorted(_SUBMODULES)
 

@@ -5,7 +5,7 @@ capsules, cylinders, boxes, posed by ``(R, c)`` in the object frame) and an
 object, all in plain arrays so that they compile once (``cache=True``):
 
 - :func:`fk_geometries`: forward kinematics of the collision geometries
-  (arrays from :meth:`handplanner.hand.Hand._geometry_kinematics`);
+  (arrays from :meth:`handplanner.hand.Hand.geometry_kinematics`);
   :func:`capsule_segments`: the segments of their enclosing capsules.
 - Against a **convex hull** (:func:`links_hull_distance`): GJK on the support
   function of the hull, which hill-climbs a bounded-degree triangulation of
@@ -33,7 +33,7 @@ from handplanner import _mesh_kernels as _mk
 @njit(cache=True)
 def fk_geometries(q, jparent, jtype, jaxis, jR, jp, jq, jmult, joff, gjoint, gR, gp, Rho, pho, Rs, cs):
     """Poses (Rs, cs) of the collision geometries in the frame where the hand's
-    root frame is at (Rho, pho); arrays from :meth:`Hand._geometry_kinematics`."""
+    root frame is at (Rho, pho); arrays from :meth:`Hand.geometry_kinematics`."""
     nj = jparent.shape[0]
     oR = np.empty((nj, 3, 3))
     op = np.empty((nj, 3))

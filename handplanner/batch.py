@@ -74,7 +74,9 @@ _LOCAL = threading.local()
 def worker_hand(ref: HandRef, hand=None):
     """The hand of ``ref`` for this thread: ``hand`` if given (already loaded
     by the caller), else the cached one while its files are unchanged, else
-    loaded (and checked) by :meth:`HandRef.load`."""
+    loaded (and checked) by :meth:`Hand.from_ref`."""
+    from .hand import Hand
+
     cache = getattr(_LOCAL, "hands", None)
     if cache is None:
         cache = _LOCAL.hands = {}
@@ -84,7 +86,7 @@ def worker_hand(ref: HandRef, hand=None):
                 return cache[ref]
         except OSError:
             pass  # moved or removed: load again (and report that)
-    cache[ref] = hand if hand is not None else ref.load()
+    cache[ref] = hand if hand is not None else Hand.from_ref(ref)
     return cache[ref]
 
 
@@ -124,14 +126,11 @@ def plan_object(path: str, sha256: str, params: dict) -> dict:
                     f"... != {sha256[:12]}...)")
     try:
         obj = GraspObject.load(path, scale=params["scale"])
+        # the run's task space (a spec, or a stored space's dict): resolved on this object by plan()
         task = params.get("tws")
-        if isinstance(task, dict):  # a space stored with the run (a .json file's)
-            from .tws import TaskWrenchSpace
-
-            task = TaskWrenchSpace.from_dict(task)
-        result = plan(obj, hand, n=params["grasps"], time_budget=params["time"], seed=seed,
-                      mu=params["mu"], preshapes=params["preshapes"], max_evaluations=params["evaluations"],
-                      tws=task)
+        result = plan(obj, hand, params["grasps"], time_budget=params["time"], seed=seed,
+                      mu=params["mu"], preshapes=params["preshapes"], evaluations=params["evaluations"],
+                      rank_by="qm_bf" if task is None else task)
         info = {
             "name": obj.name, "mass": float(obj.mass), "volume": float(obj.volume),
             "center_of_mass": [float(v) for v in obj.center_of_mass],
@@ -203,7 +202,7 @@ def connect_dask(scheduler: Any, timeout: float = 10.0):
     try:
         from distributed import Client
     except ImportError:
-        raise ClusterError("--scheduler needs Dask distributed: pip install 'handplanner[cluster]'") from None
+        raise ClusterError("scheduler: a Dask cluster needs Dask distributed: pip install 'handplanner[cluster]'") from None
     if isinstance(scheduler, Client):
         return scheduler
     from distributed.comm.addressing import parse_address, parse_host_port
@@ -213,7 +212,7 @@ def connect_dask(scheduler: Any, timeout: float = 10.0):
         scheme, location = parse_address(address)
         host, port = parse_host_port(location) if scheme in ("tcp", "tls") else (None, None)
     except (ValueError, TypeError) as exc:
-        raise ClusterError(f"--scheduler {address!r}: not a Dask scheduler address such as tcp://HOST:8786 "
+        raise ClusterError(f"scheduler={address!r}: not a Dask scheduler address such as tcp://HOST:8786 "
                            f"({exc})") from None
     if host is not None:
         # a plain socket first: a refused or unroutable address fails in
@@ -221,12 +220,12 @@ def connect_dask(scheduler: Any, timeout: float = 10.0):
         try:
             socket.create_connection((host, port), timeout=timeout).close()
         except OSError as exc:
-            raise ClusterError(f"--scheduler {address}: cannot connect to a Dask scheduler "
+            raise ClusterError(f"scheduler={address!r}: cannot connect to a Dask scheduler "
                                f"({exc.strerror or exc})") from None
     try:
         return Client(address, timeout=timeout, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
-        raise ClusterError(f"--scheduler {address}: cannot connect to a Dask scheduler ({exc})") from None
+        raise ClusterError(f"scheduler={address!r}: cannot connect to a Dask scheduler ({exc})") from None
 
 
 def run_dask(tasks: Sequence[Task], params: dict, store: Store, client: Any,

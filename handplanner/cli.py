@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 import numpy as np
@@ -24,7 +25,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
 
     from .hand import Hand
     from .objects import GraspObject
-    from .planner import plan
+    from .planner import PlanOptions, plan
 
     obj = GraspObject.load(args.object, scale=args.scale)
     hand = Hand.load(args.hand)
@@ -38,13 +39,16 @@ def _cmd_plan(args: argparse.Namespace) -> None:
         if interactive:
             print(line, end="", file=sys.stderr, flush=True)
 
-    grasps = plan(
-        obj, hand, n=args.n, time_budget=args.time, seed=args.seed, mu=args.mu,
-        preshapes=args.preshape, progress=progress, exact_hull=args.exact, simulate=args.simulate,
-        tws=args.tws,
-    )
+    if args.simulate:
+        from . import simulate  # fail fast: a missing sim extra is said before the search
+        simulate._mujoco()
+    grasps = plan(obj, hand, args.n, time_budget=args.time, evaluations=args.evaluations, seed=args.seed,
+                  mu=args.mu, preshapes=args.preshape, progress=progress, rank_by=args.rank_by,
+                  options=PlanOptions(exact_hull=args.exact))
     if interactive:
         print(file=sys.stderr)
+    if args.simulate:
+        simulate.rerank(grasps)
     if grasps.warmup > 1.0:  # the first run on this installation: numba compiled the kernels
         print(f"(compiled the planner's kernels first: {grasps.warmup:.0f} s, once per installation)")
     print(
@@ -264,7 +268,7 @@ def _cmd_describe_hand(args: argparse.Namespace) -> None:
     import contextlib
     from pathlib import Path
 
-    from .describe import description_toml
+    from .description import description_toml
     from .hand import Hand
 
     hand = Hand.from_urdf(args.urdf)  # generated once: the TOML and the drawing
@@ -298,11 +302,11 @@ def _sim_table_header() -> str:
 def _sim_row(rank: int, g, r) -> str:
     dirs = r.directions
     worst = max((d.displacement for d in dirs), default=float("nan")) * 1000
-    rot = max((d.rotation for d in dirs), default=float("nan"))
+    rot = math.degrees(max((d.rotation for d in dirs), default=float("nan")))  # printed in degrees
     md = f"{r.max_disturbance:7.2f}" if r.max_disturbance is not None else f"{'-':>7s}"
     ows = f"{r.ows_share:5.2f}" if r.ows_share is not None else f"{'-':>5s}"
     return (f"{rank:4d} {g.quality:8.4f} {r.held_directions:3d}/6 {min(worst, 99999):8.1f} {min(rot, 999):9.1f} "
-            f"{1000 * r.closing_displacement:10.1f} {r.contacts:8d} {md} {ows} {r.sim_time:6.2f}  {r.reason}")
+            f"{1000 * r.closing_displacement:10.1f} {r.contacts:8d} {md} {ows} {r.elapsed:6.2f}  {r.reason}")
 
 
 def _cmd_simulate(args: argparse.Namespace) -> None:
@@ -340,7 +344,9 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
         print(f"wrote the grasps with their simulation to {args.out}")
     if args.html:
         rank, g = picked[0]
-        sim.replay_html(results[0], g, obj, hand, args.html)
+        from .viz import replay_html
+
+        replay_html(results[0], g, obj, hand, args.html)
         print(f"wrote the replay of grasp {rank} to {args.html} (Open Controls -> Animations -> play)")
 
 
@@ -369,10 +375,10 @@ def _cmd_db_build(args: argparse.Namespace) -> None:
     from . import database
 
     rep = database.build(
-        args.objects, args.out, hand=args.hand, grasps=args.grasps, time_budget=args.time, seed=args.seed,
+        args.objects, args.out, hand=args.hand, n=args.grasps, time_budget=args.time, seed=args.seed,
         evaluations=args.evaluations, workers=args.workers, scale=args.scale, mu=args.mu,
         preshapes=args.preshape, new_run=args.new_run, progress=database.progress_printer(),
-        scheduler=args.scheduler, tws=args.tws,
+        scheduler=args.scheduler, rank_by=args.tws,
     )
     if rep.planned + rep.failed and sys.stderr.isatty():
         print(file=sys.stderr)
@@ -456,7 +462,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-n", type=int, default=10, help="number of distinct grasps wanted (default 10)")
     p.add_argument("--time", type=float, default=10.0, help="search time budget in seconds (default 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--mu", type=float, default=None, help="contact friction (default: the object's, else the hand's)")
+    p.add_argument("--evaluations", type=int, default=None,
+                   help="a budget of candidate closings (with the seed: the same grasps on any machine)")
+    p.add_argument("--mu", type=float, default=None, help="contact friction (default: the object's metadata, else 0.5)")
     p.add_argument("--preshape", action="append", default=None,
                    help="preshape to search (repeatable, in order of promise; default precision4, else precision)")
     p.add_argument("--scale", type=float, default=1.0, help="scale the mesh into metres (e.g. 0.001 for mm)")
@@ -467,7 +475,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--open", action="store_true", help="with --show: also open the page in a web browser")
     p.add_argument("--simulate", action="store_true",
                    help="re-rank the best grasps in MuJoCo: holding ones first (needs the sim extra)")
-    p.add_argument("--tws", default=None, help=TWS_HELP + " (default ows: QM_BF)")
+    p.add_argument("--rank-by", "--tws", "--measure", dest="rank_by", default="qm_bf", metavar="MEASURE_OR_TWS",
+                   help="what ranks the grasps: qm_bf (default), inscribed_ball, epsilon_l1, or a task wrench space: "
+                   + TWS_HELP + " (--tws and --measure are the same option)")
     p.add_argument("-v", "--verbose", action="store_true",
                    help="also print the search's diagnostics: cost per candidate, starts, rejection reasons")
     p.set_defaults(func=_cmd_plan)
@@ -536,7 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "(resumable: re-run the same command to continue)")
     p.add_argument("objects", nargs="+", help="mesh files and directories of meshes (stl, obj, ply, off, glb)")
     p.add_argument("--hand", default="dlr_hand_ii", help="hand name, hand.toml path or bare URDF (default dlr_hand_ii)")
-    p.add_argument("--grasps", type=int, default=50, help="distinct grasps per object (default 50)")
+    p.add_argument("-n", "--grasps", dest="grasps", type=int, default=50, help="distinct grasps per object (default 50)")
     p.add_argument("--time", type=float, default=30.0, help="search seconds per object (default 30)")
     p.add_argument("--evaluations", type=int, default=None,
                    help="candidate budget per object (deterministic; default: only --time)")
@@ -547,7 +557,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scale", type=float, default=1.0, help="scale of every mesh into metres (default 1)")
     p.add_argument("--mu", type=float, default=None, help="contact friction (default: the object's, else the hand's)")
     p.add_argument("--preshape", action="append", default=None, help="preshape to search (repeatable)")
-    p.add_argument("--tws", default=None, help=TWS_HELP + " (default ows: QM_BF), resolved on each object")
+    p.add_argument("--rank-by", "--tws", dest="tws", default=None, metavar="TWS",
+                   help=TWS_HELP + " (default ows: QM_BF), resolved on each object (--tws is the same option)")
     p.add_argument("--new-run", action="store_true",
                    help="add a new run when the database was built with other parameters (default: refuse)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from .contacts import Contacts
+from .contacts import Contacts, tangent_basis
 from .errors import InputError
 from .hand import Hand, Preshape
 
@@ -95,17 +95,6 @@ def contact_normals(query: np.ndarray, closest: np.ndarray, signed_distance: np.
     sign = np.where(np.asarray(signed_distance)[off] < 0.0, -1.0, 1.0)
     out[off] = d[off] / dist[off, None] * sign[:, None]
     return out
-
-
-def tangent_basis(axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit tangents (e1, e2), each (n, 3), of unit ``axes`` (n, 3):
-    e1 = axis x a / |axis x a| with a the x axis (the y axis when the axis
-    is within 26 deg of x), e2 = axis x e1, so (e1, e2, axis) is a
-    right-handed orthonormal frame."""
-    a = np.where(np.abs(axes[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    e1 = np.cross(axes, a)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    return e1, np.cross(axes, e1)
 
 
 def contact_spread(obj, centres: np.ndarray, normals: np.ndarray, shift: float, directions: int = 4) -> np.ndarray:
@@ -253,31 +242,6 @@ def link_spheres(geometry_object, spacing: float = 0.01) -> tuple[np.ndarray, np
     return pts, np.zeros(len(pts))
 
 
-def finger_geometries(hand: Hand) -> tuple[np.ndarray, np.ndarray]:
-    """For each collision geometry: its finger's index (-1 for the palm),
-    whether it is that finger's fingertip sphere, and whether it moves with
-    the fingertip (the distal link, whose rim may meet a surface a fraction
-    of a millimetre before the sphere does)."""
-    model = hand.model
-    joint_finger = {}
-    for k, f in enumerate(hand.fingers):
-        for j in f.joints:
-            joint_finger[model.getJointId(j)] = k
-    finger = np.full(len(hand.collision_model.geometryObjects), -1)
-    tip = np.zeros(len(finger), dtype=bool)
-    tip_side = np.zeros(len(finger), dtype=bool)
-    tips = {f.tip_frame: k for k, f in enumerate(hand.fingers)}
-    tip_joints = {model.frames[model.getFrameId(f.tip_frame)].parentJoint for f in hand.fingers}
-    for i, g in enumerate(hand.collision_model.geometryObjects):
-        j = g.parentJoint
-        tip_side[i] = j in tip_joints
-        while j > 0 and j not in joint_finger:
-            j = model.parents[j]  # mimic (distal) joints hang below a finger joint
-        finger[i] = joint_finger.get(j, -1)
-        tip[i] = tips.get(hand.geometry_links[i], -2) == finger[i]
-    return finger, tip, tip_side
-
-
 @dataclass
 class Closure:
     """The result of closing a preshape at one hand pose.
@@ -304,19 +268,6 @@ class Closure:
     gaps: dict[str, float]
     link_contacts: dict[str, str] = None
     tip_links: dict[str, str] = field(default_factory=dict)
-
-
-def closing_range(hand: Hand, preshape: Preshape) -> float:
-    """Largest useful t: where every closing joint has reached its limit."""
-    q0 = preshape.q()
-    t_max = 0.0
-    for j in hand.joint_names:
-        d = preshape.closing[j]
-        if d:
-            i = hand.joint_index(j)
-            room = (hand.upper_q[i] - q0[i]) if d > 0 else (q0[i] - hand.lower_q[i])
-            t_max = max(t_max, float(room))
-    return t_max
 
 
 def _first_touch(tip, resolution: float, a: float, b: float, g_a: float, g_b: float,
@@ -383,11 +334,11 @@ def close_fingers(
     fingers = [f for f in hand.fingers if any(preshape.closing[j] for j in f.joints)]
     names = [f.name for f in hand.fingers]
     radii = np.array([f.tip_radius for f in hand.fingers])
-    t_max = closing_range(hand, preshape)
+    t_max = preshape.closing_range
     R, p = transform_hand_to_object.rotation, transform_hand_to_object.translation
 
     if distance is not None:
-        geom_finger, geom_tip, geom_tip_side = finger_geometries(hand)
+        geom_finger, geom_tip, geom_tip_side = hand.finger_geometries
         links = distance.geometry_links
         resting_geometry = np.isin(np.asarray(links), list(resting))
     nf = len(names)
@@ -572,7 +523,7 @@ def _wrap_stage(hand: Hand, obj, preshape: Preshape, transform_hand_to_object: p
     ``wrap`` stages. The contacts are those of the last stage: each link
     that touches there (it re-finds those of the stages before) and the
     fingertips that touch, the earlier stages' fingertip contacts kept.
-    ``geom_finger``: each collision geometry's finger (:func:`finger_geometries`)."""
+    ``geom_finger``: each collision geometry's finger (:attr:`handplanner.hand.Hand.finger_geometries`)."""
     model = hand.model
     names = [f.name for f in hand.fingers]
     gm = hand.collision_model

@@ -9,6 +9,11 @@ import numpy as np
 
 from .errors import InputError, as_number
 
+#: Coulomb friction coefficient of a contact when none is given: an object's
+#: (:class:`handplanner.GraspObject`) without one in its metadata, and a hand's
+#: generated description (:mod:`handplanner.describe`).
+DEFAULT_MU = 0.5
+
 #: Largest deviation from unit length accepted for a contact normal.
 NORMAL_TOLERANCE = 1e-6
 
@@ -131,3 +136,14 @@ def _as_points(values, name: str) -> np.ndarray:
         i = int(np.flatnonzero(~np.all(np.isfinite(array), axis=1))[0])
         raise InputError(f"Contacts: {name}[{i}] = {array[i].tolist()} is not finite (NaN or inf)")
     return array
+
+
+def tangent_basis(axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit tangents (e1, e2), each (n, 3), of unit ``axes`` (n, 3):
+    e1 = axis x a / |axis x a| with a the x axis (the y axis when the axis
+    is within 26 deg of x), e2 = axis x e1, so (e1, e2, axis) is a
+    right-handed orthonormal frame."""
+    a = np.where(np.abs(axes[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    e1 = np.cross(axes, a)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return e1, np.cross(axes, e1)

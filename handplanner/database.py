@@ -58,53 +58,14 @@ from typing import Any, Callable, Iterable
 
 from . import batch
 from .batch import ClusterError, file_sha256, object_seed  # noqa: F401 (public)
+from .db_schema import QUALITY_COLUMNS, DatabaseError, columns, connect_existing, connect_for_build
 from .errors import HandDescriptionError, InputError
+from .mesh_io import FORMATS
 from .grasp import Grasp
 from .hand_ref import HandRef
 
-#: Mesh suffixes collected from directories.
-MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb")
-#: Quality columns of the ``grasps`` table (every quality is also in ``qualities`` JSON).
-QUALITY_COLUMNS = ("qm_bf", "qm_bf_hull", "inscribed_ball", "inscribed_ball_torque_scaled", "epsilon_l1")
-SCHEMA_VERSION = 1
-
-_SCHEMA = f"""
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS hands (
-    id INTEGER PRIMARY KEY, name TEXT NOT NULL, description_sha256 TEXT NOT NULL,
-    UNIQUE (name, description_sha256));
-CREATE TABLE IF NOT EXISTS runs (
-    id INTEGER PRIMARY KEY, hand_id INTEGER NOT NULL REFERENCES hands(id), parameters TEXT NOT NULL,
-    version TEXT NOT NULL, seed INTEGER NOT NULL, created REAL NOT NULL);
-CREATE TABLE IF NOT EXISTS objects (
-    id INTEGER PRIMARY KEY, path TEXT NOT NULL, sha256 TEXT NOT NULL, scale REAL NOT NULL,
-    name TEXT NOT NULL, mass REAL, volume REAL, center_of_mass TEXT, inertia TEXT, extents TEXT, mu REAL,
-    UNIQUE (path, sha256, scale));
-CREATE TABLE IF NOT EXISTS tasks (
-    run_id INTEGER NOT NULL REFERENCES runs(id), path TEXT NOT NULL, sha256 TEXT NOT NULL,
-    status TEXT NOT NULL CHECK (status IN ('done', 'failed')), object_id INTEGER REFERENCES objects(id),
-    seed INTEGER NOT NULL, n_grasps INTEGER NOT NULL, evaluated INTEGER, valid INTEGER,
-    plan_seconds REAL, message TEXT, PRIMARY KEY (run_id, path, sha256));
-CREATE TABLE IF NOT EXISTS grasps (
-    id INTEGER PRIMARY KEY, object_id INTEGER NOT NULL REFERENCES objects(id),
-    run_id INTEGER NOT NULL REFERENCES runs(id), rank INTEGER NOT NULL,
-    pose TEXT NOT NULL, joint_values TEXT NOT NULL, contacts TEXT NOT NULL, qualities TEXT NOT NULL,
-    {", ".join(f"{c} REAL" for c in QUALITY_COLUMNS)},
-    force_closure INTEGER NOT NULL, preshape TEXT NOT NULL, stats TEXT NOT NULL, execution TEXT,
-    simulation TEXT, held INTEGER, tws TEXT,
-    UNIQUE (run_id, object_id, rank));
-CREATE INDEX IF NOT EXISTS grasps_qm_bf ON grasps (qm_bf);
-CREATE INDEX IF NOT EXISTS grasps_object ON grasps (object_id, run_id);
-CREATE TABLE IF NOT EXISTS failures (
-    id INTEGER PRIMARY KEY, run_id INTEGER NOT NULL REFERENCES runs(id), path TEXT NOT NULL,
-    sha256 TEXT NOT NULL, message TEXT NOT NULL);
-"""
-
-
-class DatabaseError(InputError):
-    """A grasp database is missing, not a database, or built with other parameters."""
-
-
+#: Mesh suffixes collected from directories: the formats an object loads from.
+MESH_SUFFIXES = tuple(FORMATS)
 # ---------------------------------------------------------------------------
 # helpers
 # ---------------------------------------------------------------------------
@@ -130,55 +91,6 @@ def _pose_matrix(g: dict) -> list[list[float]]:
     T = g["transform_hand_to_object"]
     R, t = T["rotation"], T["translation"]
     return [[*R[0], t[0]], [*R[1], t[1]], [*R[2], t[2]], [0.0, 0.0, 0.0, 1.0]]
-
-
-# ---------------------------------------------------------------------------
-# connections
-# ---------------------------------------------------------------------------
-def _connect_existing(path: str | os.PathLike, readonly: bool = True) -> sqlite3.Connection:
-    p = Path(path)
-    if not p.is_file():
-        raise DatabaseError(f"{path}: no such grasp database (build one with 'handplanner db build')")
-    try:
-        uri = f"{p.resolve().as_uri()}?mode={'ro' if readonly else 'rw'}"
-        con = sqlite3.connect(uri, uri=True, timeout=60.0)
-        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-    except sqlite3.DatabaseError as exc:
-        raise DatabaseError(f"{path}: not an SQLite database ({exc})") from None
-    if not {"runs", "grasps", "objects", "tasks"} <= tables:
-        con.close()
-        raise DatabaseError(f"{path}: an SQLite database but not a handplanner grasp database "
-                            f"(tables: {', '.join(sorted(tables)) or 'none'})")
-    return con
-
-
-def _connect_for_build(path: str | os.PathLike) -> sqlite3.Connection:
-    p = Path(path)
-    if p.exists():
-        con = _connect_existing(p, readonly=False)
-    else:
-        if not p.parent.is_dir():
-            raise DatabaseError(f"{path}: the directory {p.parent} does not exist")
-        con = sqlite3.connect(str(p), timeout=60.0)
-    con.isolation_level = None  # explicit BEGIN/COMMIT
-    con.execute("PRAGMA journal_mode=WAL")
-    con.execute("PRAGMA synchronous=FULL")
-    con.execute("PRAGMA foreign_keys=ON")
-    con.executescript(_SCHEMA)
-    cols = _columns(con, "grasps")
-    if "execution" not in cols:  # a database from before grasps were executable
-        con.execute("ALTER TABLE grasps ADD COLUMN execution TEXT")
-    if "simulation" not in cols:  # ... or simulated
-        con.execute("ALTER TABLE grasps ADD COLUMN simulation TEXT")
-        con.execute("ALTER TABLE grasps ADD COLUMN held INTEGER")
-    if "tws" not in cols:  # ... or ranked by a task wrench space
-        con.execute("ALTER TABLE grasps ADD COLUMN tws TEXT")
-    con.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
-    return con
-
-
-def _columns(con: sqlite3.Connection, table: str) -> set[str]:
-    return {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
 
 
 #: Grasp fields stored in the ``execution`` column.
@@ -226,27 +138,6 @@ def _run_parameters(hand, grasps, time_budget, evaluations, seed, scale, mu, pre
     return params
 
 
-def _task_space(tws):
-    """A build's --tws as it is stored and sent to the workers: None for the
-    OWS, a spec string (checked here), or, for a .json file, the space's
-    dict (the workers need not see the file)."""
-    from . import tws as _tws
-    from .objects import GraspObject
-    from .ows import ObjectWrenchSpace
-
-    if tws is None or (isinstance(tws, str) and tws.strip() == "ows"):
-        return None
-    if isinstance(tws, _tws.TaskWrenchSpace):
-        return tws.to_dict()
-    if isinstance(tws, str) and tws.strip().endswith(".json"):
-        return _tws.TaskWrenchSpace.load(tws.strip()).to_dict()
-    import trimesh
-
-    probe = GraspObject.from_mesh(trimesh.creation.box(extents=(0.05, 0.05, 0.05)), name="probe")
-    _tws.parse(tws, probe, ObjectWrenchSpace.from_mesh(probe, mass=probe.mass))  # a clear error for a bad spec
-    return str(tws).strip()
-
-
 def _hand_ref(params: dict) -> HandRef:
     """The run's hand. Databases written before :class:`HandRef` stored its
     name (or description path) and the sha256 as two parameters."""
@@ -268,7 +159,8 @@ def _select_run(con: sqlite3.Connection, params: dict, new_run: bool, db_path) -
                  for k in params if last.get(k) != params.get(k)]
         raise DatabaseError(
             f"{db_path}: built with other parameters (run {last_id}): {'; '.join(diffs)}. "
-            "Use the same parameters to resume, --new-run to add a run with these, or another --out")
+            "Use the same parameters to resume, new_run=True (db build --new-run) to add a run with these, or another "
+            "output file")
     con.execute("BEGIN IMMEDIATE")
     hand = (params["hand"]["name"], params["hand"]["sha256"])
     con.execute("INSERT OR IGNORE INTO hands (name, description_sha256) VALUES (?, ?)", hand)
@@ -326,7 +218,8 @@ def build(
     objects: Iterable[str | os.PathLike],
     out: str | os.PathLike,
     hand: str = "dlr_hand_ii",
-    grasps: int = 50,
+    n: int = 50,
+    *,
     time_budget: float = 30.0,
     seed: int = 0,
     evaluations: int | None = None,
@@ -337,9 +230,10 @@ def build(
     new_run: bool = False,
     progress: Callable[[dict], None] | None = None,
     scheduler: Any = None,
-    tws=None,
+    rank_by=None,
+    **deprecated,
 ) -> BuildReport:
-    """Plan ``grasps`` grasps for every mesh of ``objects`` (files and
+    """Plan ``n`` grasps for every mesh of ``objects`` (files and
     directories) into the SQLite file ``out``; see the module docstring.
 
     ``workers``: planning processes (default ``os.cpu_count()``); 1 plans in
@@ -350,33 +244,47 @@ def build(
     ``report.lost`` and planned by a re-run. ``evaluations``: the planner's ``max_evaluations`` (a
     deterministic budget); ``time_budget`` still caps each object.
     ``progress`` is called after each object with a dict (done, total,
-    grasps, failed, elapsed, rate [objects/s], eta [s]). ``tws``: plan
-    for a task wrench space (a spec as ``plan``'s, e.g. "gravity" or
-    "torque:z:0.1", resolved on each object; a .json file's space is stored
-    with the run); the grasps then carry ``qualities["qm"]`` and ``tws``.
+    grasps, failed, elapsed, rate [objects/s], eta [s]). ``rank_by``: plan
+    for a task wrench space (a spec as :func:`handplanner.plan`'s, e.g.
+    "gravity" or "torque:z:0.1", resolved on each object; a .json file's
+    space is stored with the run; default None, the OWS: QM_BF); the grasps
+    then carry ``qualities["qm"]`` and ``tws``. The keywords ``grasps``
+    (for ``n``) and ``tws`` (for ``rank_by``) still work and warn.
     """
+    import warnings
+
+    from . import tws as _tws
     from .hand import Hand
 
+    for old, new in (("grasps", "n"), ("tws", "rank_by")):
+        if old in deprecated:
+            warnings.warn(f"build({old}=...) is deprecated: use {new}", DeprecationWarning, stacklevel=2)
+            if old == "grasps":
+                n = deprecated.pop(old)
+            else:
+                rank_by = deprecated.pop(old)
+    if deprecated:
+        raise TypeError(f"build() got an unexpected keyword argument {sorted(deprecated)[0]!r}")
     t_start = time.perf_counter()
-    if int(grasps) < 1:
-        raise InputError(f"db build: --grasps {grasps} must be >= 1")
+    if int(n) < 1:
+        raise InputError(f"build: n={n} must be >= 1")
     if not (float(time_budget) > 0 and math.isfinite(float(time_budget))):
-        raise InputError(f"db build: --time {time_budget} must be a finite number of seconds > 0")
+        raise InputError(f"build: time_budget={time_budget} must be a finite number of seconds > 0")
     if evaluations is not None and int(evaluations) < 1:
-        raise InputError(f"db build: --evaluations {evaluations} must be >= 1")
+        raise InputError(f"build: evaluations={evaluations} must be >= 1")
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
-        raise InputError(f"db build: --workers {workers} must be >= 1")
+        raise InputError(f"build: workers={workers} must be >= 1")
     hand_obj = Hand.load(hand)
     for p in preshapes or ():
         hand_obj.preshape(p)
     meshes = collect_meshes(objects)
-    params = _run_parameters(hand_obj.ref, grasps, time_budget, evaluations, seed, scale, mu, preshapes,
-                             _task_space(tws))
+    params = _run_parameters(hand_obj.ref, n, time_budget, evaluations, seed, scale, mu, preshapes,
+                             _tws.portable(rank_by))
     # connect before the database file is made: a wrong address changes nothing
     client = batch.connect_dask(scheduler) if scheduler is not None else None
     try:
-        con = _connect_for_build(out)
+        con = connect_for_build(out)
     except BaseException:
         if client is not None and client is not scheduler:
             client.close()
@@ -413,11 +321,11 @@ def build(
             else:
                 report.failed += 1
             if progress is not None:
-                n = report.planned + report.failed
+                k = report.planned + report.failed
                 el = time.perf_counter() - t0
-                rate = n / el if el > 0 else 0.0
-                progress({"done": n, "total": total, "grasps": report.grasps, "failed": report.failed,
-                          "elapsed": el, "rate": rate, "eta": (total - n) / rate if rate > 0 else float("nan")})
+                rate = k / el if el > 0 else 0.0
+                progress({"done": k, "total": total, "grasps": report.grasps, "failed": report.failed,
+                          "elapsed": el, "rate": rate, "eta": (total - k) / rate if rate > 0 else float("nan")})
 
         def store(r: dict) -> None:
             """A worker's result: written unless the writer cannot trust it."""
@@ -463,7 +371,7 @@ class GraspDatabase:
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
-        self._con = _connect_existing(self.path, readonly=True)
+        self._con = connect_existing(self.path, readonly=True)
 
     def close(self) -> None:
         self._con.close()
@@ -535,10 +443,12 @@ class GraspDatabase:
     def hand(self, run: int | None = None):
         """The :class:`handplanner.Hand` the run planned with (checked
         against the stored description hash)."""
+        from .hand import Hand
+
         rid = self._run_id(run)
         params = json.loads(self._con.execute("SELECT parameters FROM runs WHERE id=?", (rid,)).fetchone()[0])
         try:
-            return _hand_ref(params).load()
+            return Hand.from_ref(_hand_ref(params))
         except HandDescriptionError as exc:
             raise DatabaseError(f"{self.path}: run {rid}: {exc}") from None
 
@@ -555,7 +465,7 @@ class GraspDatabase:
         (:func:`simulate_database`); ``held=False``: simulated ones that did not."""
         rid = self._run_id(run)
         where, args = ["g.run_id = ?"], [rid]
-        cols = _columns(self._con, "grasps")
+        cols = columns(self._con, "grasps")
         has_sim = "simulation" in cols
         if held is not None:
             if not has_sim:
@@ -577,7 +487,7 @@ class GraspDatabase:
                " ORDER BY g.qm_bf DESC, o.name, o.path, g.rank")
         if top is not None:
             if int(top) < 1:
-                raise InputError(f"--top {top} must be >= 1")
+                raise InputError(f"simulate_database: top={top} must be >= 1")
             sql += f" LIMIT {int(top)}"
         out = []
         for (rank, name, path, scale, sha, params, pose, jv, contacts, q, fc, preshape, stats,
@@ -615,14 +525,14 @@ def export(db_path: str | os.PathLike, out: str | os.PathLike, format: str = "js
     (JSON) when ranked by a task wrench space).
     Returns the number of rows."""
     if format not in ("json", "parquet"):
-        raise InputError(f"db export: --format {format!r} must be 'json' or 'parquet'")
+        raise InputError(f"export: format={format!r} must be 'json' or 'parquet'")
     if format == "parquet":
         try:
             import pyarrow as pa
             import pyarrow.parquet as pq
         except ImportError:
-            raise InputError("db export --format parquet needs pyarrow (pip install 'handplanner[parquet]'); "
-                             "--format json works without it") from None
+            raise InputError("export: format='parquet' needs pyarrow (pip install 'handplanner[parquet]'); "
+                             "format='json' works without it") from None
     with GraspDatabase(db_path) as db:
         rows = db.rows(run=run)
     if format == "json":
@@ -675,8 +585,8 @@ def simulate_database(db_path: str | os.PathLike, object: str | None = None, top
     if not Path(db_path).is_file():
         raise DatabaseError(f"{db_path}: no such database (build one with 'handplanner db build')")
     if top is not None and int(top) < 1:
-        raise InputError(f"--top {top} must be >= 1")
-    con = _connect_for_build(db_path)  # adds the columns to an older database
+        raise InputError(f"simulate_database: top={top} must be >= 1")
+    con = connect_for_build(db_path)  # adds the columns to an older database
     con.close()
     with GraspDatabase(db_path) as db:
         rid = db._run_id(run)
@@ -705,7 +615,7 @@ def simulate_database(db_path: str | os.PathLike, object: str | None = None, top
             work.append((oid, obj, [Grasp.from_dict(rows[k]) for k in ranks], ranks))
     done = held = 0
     total = len(todo)
-    wcon = _connect_for_build(db_path)
+    wcon = connect_for_build(db_path)
     try:
         for oid, obj, grasps, ranks in work:
             def step(i, g, r):

@@ -5,8 +5,9 @@ joints make which finger, where each fingertip's contact sphere is, which
 finger is the thumb, how the hand approaches, which way each joint closes,
 and named preshapes. :func:`describe_urdf` derives all of it from the URDF's
 kinematic tree and collision geometry, as a description dict of the
-``hand.toml`` schema (:mod:`handplanner.hand`); :func:`description_toml`
-writes it as TOML to save and edit, and :func:`merge_description` lays a
+``hand.toml`` schema (:mod:`handplanner.hand`);
+:func:`handplanner.description.description_toml` writes it as TOML to save
+and edit, and :func:`handplanner.description.merge_description` lays a
 written ``hand.toml`` over it (the written values win).
 
 How each value is found (q_ref: every joint at 0, clipped into its limits):
@@ -92,8 +93,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .contacts import DEFAULT_MU
 from .errors import HandDescriptionError
-from .hand import read_urdf_tree
+from .fingertips import tip_sphere
+from .urdf import read_urdf_tree
 
 #: Joints within this angle [rad] of a finger's last revolute axis flex it.
 FLEXION_ANGLE = math.radians(25.0)
@@ -139,7 +142,6 @@ TREE_NEIGHBOURS = 2
 #: ... when they overlap in this share of OVERLAP_SAMPLES random configurations.
 BUILT_IN_SHARE = 0.5
 OVERLAP_SAMPLES = 200
-DEFAULT_MU = 0.5
 DEFAULT_FINGER_FORCE = 10.0
 MAX_FINGER_FORCE = 30.0
 #: The joint stiffness [N m / rad] of a generated description: the squeeze
@@ -154,104 +156,6 @@ NAMES = ("index", "middle", "ring", "little")
 
 def _err(urdf: Path, msg: str) -> HandDescriptionError:
     return HandDescriptionError(f"{urdf}: {msg}")
-
-
-def _sphere_fit(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """Least-squares sphere through points: |p|^2 = 2 c.p + (r^2 - |c|^2)."""
-    A = np.hstack([2.0 * points, np.ones((len(points), 1))])
-    b = np.einsum("ij,ij->i", points, points)
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
-    c = sol[:3]
-    return c, float(math.sqrt(max(sol[3] + c @ c, 0.0)))
-
-
-def _surface_points(geometry, placement) -> np.ndarray | None:
-    """Points on a box's or mesh's surface (in the frame of ``placement``),
-    or None for a shape without a surface this reads."""
-    import coal
-    import trimesh
-
-    if isinstance(geometry, coal.Box):
-        mesh = trimesh.creation.box(extents=2.0 * np.asarray(geometry.halfSide))
-    elif hasattr(geometry, "tri_indices") and getattr(geometry, "num_tris", 0):
-        V = np.array(geometry.vertices(), float).reshape(-1, 3)
-        F = np.array([[t[0], t[1], t[2]] for t in (geometry.tri_indices(i) for i in range(geometry.num_tris))], int)
-        mesh = trimesh.Trimesh(V, F, process=False)
-    else:
-        return None
-    P, _ = trimesh.sample.sample_surface(mesh, 3000, seed=0)
-    P = np.vstack([np.asarray(P, float), np.asarray(mesh.vertices, float)])
-    return P @ placement.rotation.T + placement.translation
-
-
-def _tip_sphere(urdf: Path, link: str, shapes: list, joint_origin: np.ndarray) -> tuple[np.ndarray, float, str]:
-    """The contact sphere (centre in the tip link's frame, radius, source) of
-    a tip link from its collision shapes [(geometry, placement in the link
-    frame)]: a sphere; a capsule's or a cylinder's far end; a sphere fitted
-    to a mesh's or box's cap. ``joint_origin``: the finger's last actuated
-    joint in the link frame (the far end is the one away from it)."""
-    import coal
-
-    spheres = [(g, M) for g, M in shapes if isinstance(g, coal.Sphere)]
-    if spheres:
-        # the sphere farthest from the finger's last joint (a pad sphere over a knuckle sphere)
-        g, M = max(spheres, key=lambda s: np.linalg.norm(s[1].translation - joint_origin))
-        return np.array(M.translation), float(g.radius), "sphere"
-    ends = []
-    for g, M in shapes:
-        if isinstance(g, (coal.Capsule, coal.Cylinder)):
-            r, h = float(g.radius), float(g.halfLength)
-            inset = h if isinstance(g, coal.Capsule) else max(h - r, 0.0)
-            for s in (inset, -inset):
-                ends.append((M.act(np.array([0.0, 0.0, s])), r, type(g).__name__.lower()))
-    if ends:
-        return max(ends, key=lambda e: np.linalg.norm(e[0] - joint_origin))
-    P = [p for p in (_surface_points(g, M) for g, M in shapes) if p is not None]
-    if not P:
-        raise _err(urdf, f"the fingertip link {link!r} has collision geometry of no shape this reads "
-                         f"({[type(g).__name__ for g, _ in shapes]}); give it a sphere, a capsule, a cylinder, a box or a mesh")
-    P = np.vstack(P)
-    a = P.mean(axis=0) - joint_origin
-    if np.linalg.norm(a) < 1e-9:
-        a = np.array([0.0, 0.0, 1.0])
-    a /= np.linalg.norm(a)
-    s = P @ a
-    lateral = P - np.outer(s, a)
-    top = s >= s.max() - 0.3 * (s.max() - s.min())
-    L = lateral[top]
-    # the link's half width: its least half extent across the last link, over
-    # 36 directions in the plane normal to a (a square's diagonal is not it)
-    e1 = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
-    best = None
-    for phi in np.linspace(0.0, math.pi, 36, endpoint=False):
-        e = math.cos(phi) * e1 + math.sin(phi) * e2
-        proj = L @ e
-        half = 0.5 * (float(proj.max()) - float(proj.min()))
-        if best is None or half < best[0]:
-            best = (half, e, 0.5 * (float(proj.max()) + float(proj.min())))
-    width, e, mid = best
-    f = np.cross(a, e)
-    proj = L @ f
-    axis_point = mid * e + 0.5 * (float(proj.max()) + float(proj.min())) * f
-    # ... and at most half the tip link's length along a
-    width = min(width, 0.5 * float(s.max() - s.min()))
-    r = width
-    centre = axis_point + (s.max() - r) * a
-    for _ in range(3):
-        cap = P[s >= s.max() - r]
-        if len(cap) < 10:
-            break
-        c_fit, r_fit = _sphere_fit(cap)
-        # a fitted sphere must fit the link and reach its far end (0.5 mm)
-        if r_fit <= width and abs(float(c_fit @ a) + r_fit - float(s.max())) <= 5e-4:
-            centre, r = c_fit, r_fit
-        else:  # a flat or blunt end: the widest sphere that fits, touching the far end
-            r = width
-            centre = axis_point + (s.max() - r) * a
-            break
-    return centre, float(r), "fitted to the mesh's cap"
 
 
 class _Kinematics:
@@ -369,7 +273,7 @@ def describe_urdf(urdf_path, package_dirs=None) -> dict:
         fid = model.getFrameId(link)
         # the origin of the joint that carries the tip link, in the link's frame
         origin = model.frames[fid].placement.inverse().act(np.zeros(3))
-        centre, radius, source = _tip_sphere(urdf, link, shapes_of[link], origin)
+        centre, radius, source = tip_sphere(urdf, link, shapes_of[link], origin)
         if not (0.0 < radius < 0.1):
             raise _err(urdf, f"the fingertip link {link!r} gives a contact sphere of radius {radius:.4g} m "
                              "(outside (0, 0.1) m); give the link a sphere of the fingertip's size, or describe "
@@ -760,123 +664,3 @@ def _built_in_overlaps(model, gm, lower: np.ndarray, upper: np.ndarray, joints: 
                 key = tuple(sorted((names[p.first], names[p.second])))
                 count[key] = count.get(key, 0) + 1
     return [list(k) for k in sorted(count) if count[k] >= BUILT_IN_SHARE * OVERLAP_SAMPLES]
-
-
-def merge_description(generated: dict, written: dict) -> dict:
-    """``generated`` with the values of a written description laid over it.
-
-    Top-level values are replaced. ``preshapes`` are merged by name (a
-    written preshape replaces the generated one of its name; new names are
-    added). ``fingers``: when every written finger's name is a generated
-    finger's, each patches that finger (its keys replace the generated
-    ones); otherwise the written list replaces the generated one.
-    A patched ``tip_frame`` drops the generated ``tip_offset`` and
-    ``pad_direction``, patched ``joints`` the generated ``abduction``,
-    ``link_lengths`` and ``length_from`` (unless the patch gives them).
-    ``coupled`` and ``self_collision`` are replaced whole.
-    """
-    out = {k: v for k, v in generated.items() if k != "derived"}
-    for key, value in written.items():
-        if key == "preshapes" and isinstance(value, dict):
-            merged = dict(out.get("preshapes", {}))
-            merged.update(value)
-            out["preshapes"] = merged
-        elif key == "fingers" and isinstance(value, list):
-            names = {f["name"] for f in out.get("fingers", [])}
-            if value and all(isinstance(f, dict) and f.get("name") in names for f in value):
-                patch = {f["name"]: f for f in value}
-                merged_fingers = []
-                for f in out["fingers"]:
-                    p = patch.get(f["name"], {})
-                    base = dict(f)
-                    # values derived from a patched tip frame or joint list go with it
-                    if "tip_frame" in p:
-                        for k in ("tip_offset", "pad_direction"):
-                            if k not in p:
-                                base.pop(k, None)
-                    if "joints" in p:
-                        for k in ("abduction", "link_lengths", "length_from"):
-                            if k not in p:
-                                base.pop(k, None)
-                    merged_fingers.append({**base, **p})
-                out["fingers"] = merged_fingers
-            else:
-                out["fingers"] = value
-        else:
-            out[key] = value
-    return out
-
-
-def _toml_string(text: str) -> str:
-    """A TOML basic string: quotes, backslashes and control characters
-    escaped (\\uXXXX), every other character as it is."""
-    out = []
-    for ch in text:
-        if ch in ('"', "\\"):
-            out.append("\\" + ch)
-        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
-            out.append(f"\\u{ord(ch):04x}")
-        else:
-            out.append(ch)
-    return '"' + "".join(out) + '"'
-
-
-def _toml_key(key: str) -> str:
-    import re
-
-    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else _toml_string(key)
-
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        x = float(v)
-        if not math.isfinite(x):
-            raise HandDescriptionError(f"description_toml: a value {x} is not finite")
-        return repr(x)
-    if isinstance(v, str):
-        return _toml_string(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise HandDescriptionError(f"description_toml: cannot write {type(v).__name__} {v!r} as TOML")
-
-
-def description_toml(desc: dict) -> str:
-    """A description dict as ``hand.toml`` text (comments say what was
-    derived; ``tomllib.loads`` of the text gives the dict back without them)."""
-    derived = desc.get("derived", {})
-    lines = [f"# Hand description generated from {desc.get('urdf')} by handplanner.describe",
-             "# (edit and save as hand.toml beside the URDF: what it gives overrides the generated values)."]
-    if derived:
-        lines.append(f"# palm: link {derived.get('palm')!r}; palm joints (set by each preshape, not closing): "
-                     f"{derived.get('palm_joints')}")
-    scalars = [k for k, v in desc.items() if k != "derived" and not isinstance(v, dict)
-               and not (isinstance(v, list) and v and all(isinstance(x, dict) for x in v))]
-    for k in scalars:
-        lines.append(f"{_toml_key(k)} = {_toml_value(desc[k])}")
-    for f in desc.get("fingers", []):
-        lines.append("")
-        lines.append("[[fingers]]" + (f"  # tip sphere: {derived['tips'][f['name']]}"
-                                       if f.get("name") in derived.get("tips", {}) else ""))
-        for k, v in f.items():
-            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
-
-    def table(prefix: str, d: dict) -> None:
-        flat = {k: v for k, v in d.items() if not isinstance(v, dict) or prefix == "coupled"}
-        lines.append("")
-        lines.append(f"[{prefix}]")
-        for k, v in flat.items():
-            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
-        for k, v in d.items():
-            if isinstance(v, dict) and prefix != "coupled":
-                table(f"{prefix}.{_toml_key(k)}", v)
-
-    for k, v in desc.items():
-        if k != "derived" and isinstance(v, dict):
-            table(_toml_key(k), v)
-    return "\n".join(lines) + "\n"

@@ -116,7 +116,7 @@ class HandObjectDistance:
         self._out = np.empty(n)
         self._kernel = None
         self._hull_kernel = None
-        self._kin = hand._geometry_kinematics()
+        self._kin = hand.geometry_kinematics
         self._Rs, self._cs = np.empty((n, 3, 3)), np.empty((n, 3))
         self._setup_primitives()
         if isinstance(geometry, coal.CollisionGeometry):
@@ -224,7 +224,7 @@ class HandObjectDistance:
         """Distance (m) from each collision geometry (order of
         ``hand.collision_model``) to the object; see the class docstring."""
         hand = self.hand
-        q = hand._as_q(q)
+        q = hand.as_q(q)
         gd = self.geometry_data
         out = self._out
         if self._hull_kernel is not None:
@@ -304,7 +304,7 @@ class HandObjectDistance:
         [m], and their distance (<= 0 when they intersect: then the points
         are coal's witnesses, not a closest pair)."""
         hand = self.hand
-        q = hand._as_q(q)
+        q = hand.as_q(q)
         pin.updateGeometryPlacements(hand.model, hand.data, self.geometry_model, self.geometry_data, q)
         geometry = self.mesh_geometry if self.mesh_geometry is not None else self.hull_geometry
         d = float(self._coal_distance(int(i), geometry, transform_hand_to_object.inverse()))

@@ -24,6 +24,11 @@ class HandDescriptionError(HandplannerError, ValueError):
     """A hand's URDF or description file is missing or inconsistent."""
 
 
+class SimulationError(HandplannerError):
+    """The simulator cannot be set up (missing extra, a grasp without a
+    pregrasp or squeeze, an unloadable hand)."""
+
+
 def as_number(value, what: str, positive: bool = False) -> float:
     """``value`` as a finite float, >= 0 (or > 0 when ``positive``).
 

@@ -69,20 +69,19 @@ their packages are installed (``pip install ecos scs``).
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 from scipy.linalg.lapack import dgesdd as _dgesdd
 
 from .contacts import NORMAL_TOLERANCE
+from .force_solvers import CLARABEL_FAST, RUNNERS, SOLVERS, forget
 from .errors import InputError, as_number
 
-#: Conic solver backends of :func:`optimise_forces` (clarabel is a dependency; ecos, scs optional).
-SOLVERS = ("clarabel", "ecos", "scs")
+#: (SOLVERS, the conic backends of :func:`optimise_forces`: :mod:`handplanner.force_solvers`; clarabel is a
+#: dependency, ecos and scs optional.)
 
 #: Relative slack of the f_max check (t* is accurate to the solver's tolerance).
 _LIMIT_RTOL = 1e-6
@@ -121,7 +120,7 @@ class ForceResult:
             but f_max: of the solve without torque limits when its optimum
             meets them, "PrimalInfeasible" when the least factor r > 1 shows
             the torque limits unattainable (that problem then not solved).
-        solve_time: wall time in the solver [s], summed over every solve of
+        elapsed: wall time in the solver [s], summed over every solve of
             the call (diagnosis re-solves included).
         iterations: solver iterations, summed likewise.
     """
@@ -135,7 +134,7 @@ class ForceResult:
     max_torques: np.ndarray | None
     reason: str
     status: str
-    solve_time: float
+    elapsed: float
     iterations: int
 
 
@@ -437,100 +436,7 @@ def _assemble(prob: _Problem, up: np.ndarray, torque: str | None):
 # ---------------------------------------------------------------------------- solvers
 
 
-#: Clarabel settings of the first attempt; a failure is retried from scratch with Clarabel's defaults.
-#: Presolve off keeps data updates allowed (there is nothing to presolve: no infinite bounds).
-#: Equilibration and iterative refinement off save about a quarter of the time: the data are well scaled
-#: (N has orthonormal columns, b is in units of sigma, torque rows are divided by tau_max / sigma).
-#: Tolerance 1e-7: t* to about 1e-7 relative (the equilibrium holds exactly by construction).
-CLARABEL_FAST = {"presolve_enable": False, "iterative_refinement_enable": False, "equilibrate_enable": False,
-                 "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}
-
-
-def _clarabel_settings(fast: bool):
-    import clarabel
-
-    st = clarabel.DefaultSettings()
-    st.verbose = False
-    st.presolve_enable = False
-    if fast:
-        for name, value in CLARABEL_FAST.items():
-            setattr(st, name, value)
-    return st
-
-
-def _run_clarabel(key, data, indices, indptr, shape, b, nn, socs):
-    import clarabel
-
-    S = clarabel.SolverStatus
-
-    def build(fast: bool):
-        n = shape[1]
-        q = np.zeros(n)
-        q[-1] = 1.0
-        cones = [clarabel.NonnegativeConeT(nn)] + [clarabel.SecondOrderConeT(s) for s in socs]
-        A = sp.csc_matrix((data, indices, indptr), shape=shape)
-        return clarabel.DefaultSolver(sp.csc_matrix((n, n)), q, A, b, cones, _clarabel_settings(fast))
-
-    def outcome(status):
-        if status in (S.Solved, S.AlmostSolved):
-            return "solved"
-        return "infeasible" if status in (S.PrimalInfeasible, S.AlmostPrimalInfeasible) else "failed"
-
-    cache = _clarabel_cache()
-    solver = cache.pop(key, None)
-    if solver is not None:
-        # lists: the binding converts them element by element several times faster than numpy arrays
-        solver.update(A=data.tolist(), b=b.tolist())
-    else:
-        solver = build(fast=True)
-    sol = solver.solve()
-    result = outcome(sol.status)
-    if result == "failed":  # once more from scratch with Clarabel's defaults (equilibration, refinement)
-        sol2 = build(fast=False).solve()
-        return np.asarray(sol2.x), str(sol2.status), outcome(sol2.status), int(sol.iterations) + int(sol2.iterations)
-    if len(cache) >= 64:
-        cache.clear()
-    cache[key] = solver
-    return np.asarray(sol.x), str(sol.status), result, int(sol.iterations)
-
-
-def _run_ecos(key, data, indices, indptr, shape, b, nn, socs):
-    import ecos
-
-    q = np.zeros(shape[1])
-    q[-1] = 1.0
-    G = sp.csc_matrix((data, indices, indptr), shape=shape)
-    sol = ecos.solve(q, G, b, {"l": nn, "q": socs}, verbose=False)
-    info = sol["info"]
-    flag = info["exitFlag"]
-    outcome = "solved" if flag in (0, 10) else "infeasible" if flag in (1, 11) else "failed"
-    return np.asarray(sol["x"]), str(info["infostring"]), outcome, int(info["iter"])
-
-
-def _run_scs(key, data, indices, indptr, shape, b, nn, socs):
-    import scs
-
-    q = np.zeros(shape[1])
-    q[-1] = 1.0
-    A = sp.csc_matrix((data, indices, indptr), shape=shape)
-    sol = scs.SCS({"A": A, "b": b, "c": q}, {"l": nn, "q": socs}, verbose=False,
-                  eps_abs=1e-7, eps_rel=1e-7, max_iters=20000).solve()
-    info = sol["info"]
-    val = info["status_val"]
-    outcome = "solved" if val in (1, 2) else "infeasible" if val in (-2, -7) else "failed"
-    return np.asarray(sol["x"]), str(info["status"]), outcome, int(info["iter"])
-
-
-_RUNNERS = {"clarabel": _run_clarabel, "ecos": _run_ecos, "scs": _run_scs}
 _LAYOUTS: dict = {}  # static conic data per problem size
-_LOCAL = threading.local()  # per thread: Clarabel solvers per problem size, reused through data updates
-
-
-def _clarabel_cache() -> dict:
-    cache = getattr(_LOCAL, "solvers", None)
-    if cache is None:
-        cache = _LOCAL.solvers = {}
-    return cache
 
 
 @dataclass
@@ -549,12 +455,12 @@ def _solve(prob: _Problem, up: np.ndarray, torque: str | None) -> _Solve:
     key = (shape, nn, torque == "ratio", prob.solver, tuple(CLARABEL_FAST.items()))
     t0 = time.perf_counter()
     try:
-        x, status, outcome, iters = _RUNNERS[prob.solver](key, data, indices, indptr, shape, b, nn, socs)
+        x, status, outcome, iters = RUNNERS[prob.solver](key, data, indices, indptr, shape, b, nn, socs)
     except ImportError as exc:
         raise InputError(f"optimise_forces: solver={prob.solver!r} needs the {prob.solver} package "
                          f"(pip install {prob.solver}): {exc}") from None
     except Exception as exc:  # noqa: BLE001 - a solver's own failure is reported, not raised
-        _clarabel_cache().pop(key, None)
+        forget(key)
         return _Solve("failed", f"error: {type(exc).__name__}: {exc}", None, np.nan, 0, time.perf_counter() - t0)
     seconds = time.perf_counter() - t0
     if outcome == "solved" and not math.isfinite(np.add.reduce(x)):
@@ -781,6 +687,6 @@ def optimise_forces(
         max_torques=max_torques,
         reason="; ".join(reasons),
         status=status,
-        solve_time=sum(s.seconds for s in spent),
+        elapsed=sum(s.seconds for s in spent),
         iterations=sum(s.iterations for s in spent),
     )

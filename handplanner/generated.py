@@ -336,7 +336,7 @@ def irregular(seed: int, *, n_primitives: tuple[int, int] = (2, 8),
     name : default ``"irregular-%04d" % seed``.
     mass : kg; default ``density`` x volume.
     density : kg/m^3 (default :data:`~handplanner.objects.DEFAULT_DENSITY`).
-    mu : friction coefficient (default :data:`~handplanner.objects.DEFAULT_MU`).
+    mu : friction coefficient (default :data:`~handplanner.contacts.DEFAULT_MU`).
     min_feature : smallest primitive dimension in metres (default 8 mm).
 
     Returns

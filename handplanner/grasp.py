@@ -43,7 +43,7 @@ class Grasp:
             ``squeeze_force`` (the squeeze's largest contact force [N]),
             ``disturbance`` (force at the centre of mass it balances in each
             of the 6 axis directions [N]), ``min_normal_force`` [N],
-            ``solve_time`` [s].
+            ``elapsed`` [s], the force optimisation's.
         qualities: "qm_bf" (OWS ellipsoid, eq. 6), "qm_bf_hull" (exact),
             "inscribed_ball" (raw units), "inscribed_ball_torque_scaled"
             (Pollard), "epsilon_l1" (GraspIt!/Dex-Net), all for unit finger

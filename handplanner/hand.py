@@ -21,170 +21,25 @@ import hashlib
 import itertools
 import math
 import os
-import sys
-import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Mapping
+from typing import Mapping
 
-import coal
 import numpy as np
 import pinocchio as pin
 
-from handplanner._distance_kernels import fk_geometries
+from handplanner.description import DESCRIPTION_FILE, is_partial, known_hands, read_description, robots_dir
 from handplanner.errors import HandDescriptionError, InputError
+from handplanner.fingers import Finger, Preshape
+from handplanner.geometry_kinematics import geometry_kinematics
 from handplanner.hand_ref import HandRef
+from handplanner.urdf import package_share, read_urdf_tree
 
-if TYPE_CHECKING:
-    from handplanner.distance import HandObjectDistance
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
-DESCRIPTION_FILE = "hand.toml"
 _LIMIT_TOL = 1e-9
 #: Joint stiffness of the impedance controller of a hand whose description
 #: gives none [N m / rad]: a hand-sized finger joint that deflects 0.2 rad
 #: under 1 N m (a 10 N fingertip force 0.1 m from the joint).
 DEFAULT_JOINT_STIFFNESS = 5.0
-
-
-def _read_description(path: Path) -> dict:
-    """A hand description file's TOML, with errors that name the file."""
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except OSError as exc:
-        raise HandDescriptionError(f"{path}: cannot read the hand description: {exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise HandDescriptionError(f"{path}: not valid TOML: {exc}") from exc
-
-
-def _partial(desc: dict) -> bool:
-    """A description is partial (the rest is generated from its URDF,
-    :meth:`Hand.from_urdf`) when it has no preshapes, no fingers, or a
-    finger without its joints (a patch of a generated finger); a complete
-    one with a missing or misspelt value is an error, not completed."""
-    fingers = desc.get("fingers")
-    return ("preshapes" not in desc or not isinstance(fingers, list) or not fingers
-            or any(not isinstance(f, dict) or "joints" not in f for f in fingers))
-
-
-def robots_dir() -> Path:
-    """Folder holding one subfolder per known hand.
-
-    ``$HANDPLANNER_ROBOTS`` overrides the default, the ``robots/`` folder of the
-    repository (the package is installed editable, so it sits beside
-    ``handplanner/``).
-    """
-    env = os.environ.get("HANDPLANNER_ROBOTS")
-    if env:
-        return Path(env).expanduser()
-    return Path(__file__).resolve().parent.parent / "robots"
-
-
-def known_hands() -> list[str]:
-    """Names of the hands in :func:`robots_dir` (subfolders with a description file)."""
-    root = robots_dir()
-    if not root.is_dir():
-        return []
-    return sorted(p.name for p in root.iterdir() if (p / DESCRIPTION_FILE).is_file())
-
-
-def _package_share(distribution: str) -> Path:
-    """``share`` folder of a cmeel-packaged distribution such as example-robot-data.
-
-    Such packages install robot files only, under ``<site>/cmeel.prefix/share``;
-    the installed file list of the distribution tells where.
-    """
-    import importlib.metadata as md
-
-    try:
-        dist = md.distribution(distribution)
-    except md.PackageNotFoundError as exc:
-        raise HandDescriptionError(
-            f"the Python distribution {distribution!r} named in a hand description is not installed"
-        ) from exc
-    for f in dist.files or ():
-        parts = Path(str(f)).parts
-        if "share" in parts:
-            i = parts.index("share")
-            return Path(dist.locate_file(Path(*parts[: i + 1])))
-    raise HandDescriptionError(f"the distribution {distribution!r} has no share/ folder")
-
-
-@dataclass(frozen=True)
-class Finger:
-    """One finger: its independent joints (base to tip) and its fingertip.
-
-    The fingertip is a sphere of radius ``tip_radius`` (m) centred at ``c``,
-    the point ``tip_offset`` (m, default the origin) of frame ``tip_frame``;
-    touching an object whose outward normal at the contact is ``n``, the
-    contact point is ``c - tip_radius * n``. ``abduction`` is the finger's
-    sideways joint, which the planner's inverse kinematics leaves as the
-    preshape set it (default: the joint with "abduction" in its name).
-    ``link_lengths`` (m, from the data sheet) run from joint ``length_from`` to
-    the far end of the stretched fingertip.
-    ``pad_direction`` is the unit vector, in the tip frame, from the sphere's
-    centre to the finger's pad (the side that closes onto objects).
-    """
-
-    name: str
-    joints: tuple[str, ...]
-    tip_frame: str
-    tip_radius: float
-    pad_direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
-    link_lengths: tuple[float, ...] = ()
-    length_from: str | None = None
-    tip_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    abduction: str | None = None
-
-
-@dataclass(frozen=True)
-class Preshape:
-    """A named start configuration and the direction each joint closes in.
-
-    ``kind`` is "precision" (the grasp holds with the fingertips: every other
-    link keeps clear of the object) or "power" (links touch and are
-    contacts); the description's ``kind``, default "power" for a preshape
-    whose name contains "power", else "precision".
-
-    Closing motion: ``q_j(t) = clip(start_j + t * closing_j, lower_j, upper_j)``
-    with ``t >= 0`` in radians of joint travel and ``closing_j`` in {-1, 0, +1}.
-    One ``t`` per finger lets each finger stop at its own contact.
-    """
-
-    name: str
-    start: Mapping[str, float]
-    closing: Mapping[str, int]
-    hand: "Hand" = field(repr=False, compare=False)
-    kind: str = "precision"
-
-    def q(self) -> np.ndarray:
-        """Start configuration vector (Pinocchio order)."""
-        return self.hand.configuration(self.start)
-
-    def q_at(self, t: float | Mapping[str, float]) -> np.ndarray:
-        """Configuration after closing by ``t`` (rad) for every finger, or by
-        ``t[finger]`` per finger name (missing fingers stay at the start)."""
-        return self.hand.close(self, t)
-
-    @cached_property
-    def _closing_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The start q (validated once), closing_j per entry of q, and the
-        finger (index in hand.fingers, -1 for none) of each entry."""
-        hand = self.hand
-        d = np.zeros(hand.model.nq)
-        finger_of = np.full(hand.model.nq, -1)
-        for k, f in enumerate(hand.fingers):
-            for j in f.joints:
-                finger_of[hand.joint_index(j)] = k
-        for j in hand.joint_names:
-            d[hand.joint_index(j)] = self.closing[j]
-        return hand.configuration(self.start), d, finger_of
 
 
 class Hand:
@@ -263,7 +118,7 @@ class Hand:
         path = Path(text).expanduser()
         if path.suffix.lower() == ".urdf":
             beside = path.parent / DESCRIPTION_FILE
-            written = _read_description(beside) if beside.is_file() else {}
+            written = read_description(beside) if beside.is_file() else {}
             if not (isinstance(written.get("urdf"), str) and (beside.parent / written["urdf"]).resolve() == path.resolve()):
                 return cls.from_urdf(path)
             path, desc = beside, written  # the description of this URDF: complete, or completed from it
@@ -280,8 +135,8 @@ class Hand:
                 path = candidate
             if not path.is_file():
                 raise HandDescriptionError(f"hand description file {path} does not exist")
-            desc = _read_description(path)
-        if _partial(desc) and isinstance(desc.get("urdf"), str):
+            desc = read_description(path)
+        if is_partial(desc) and isinstance(desc.get("urdf"), str):
             # a description of a few values: the rest is generated from its URDF
             return cls._generated_from(path.parent / desc["urdf"], desc, path.resolve())
         return cls(path.resolve(), desc)
@@ -292,7 +147,7 @@ class Hand:
         (:func:`handplanner.describe.describe_urdf`: fingers, tips, thumb,
         approach, closing directions, preshapes), and ``overrides`` (a
         description dict, or the path of a hand.toml) is laid over it
-        (:func:`handplanner.describe.merge_description`: what it gives wins).
+        (:func:`handplanner.description.merge_description`: what it gives wins).
         With overrides from a file, that file is the hand's description
         path (its :class:`HandRef` reloads it); dict overrides are not on
         disk, so such a hand's reference refuses to load."""
@@ -300,12 +155,13 @@ class Hand:
         if overrides is None or isinstance(overrides, Mapping):
             return cls._generated_from(urdf, None if overrides is None else dict(overrides), urdf.resolve())
         where = Path(overrides).expanduser().resolve()
-        return cls._generated_from(urdf, _read_description(where), where)
+        return cls._generated_from(urdf, read_description(where), where)
 
     @classmethod
     def _generated_from(cls, urdf: Path, written: dict | None, description_path: Path) -> "Hand":
         """The generated description of ``urdf`` with ``written`` laid over it."""
-        from handplanner.describe import describe_urdf, merge_description
+        from handplanner.describe import describe_urdf
+        from handplanner.description import merge_description
 
         if not urdf.is_file():
             raise HandDescriptionError(f"URDF file {urdf} does not exist")
@@ -328,7 +184,7 @@ class Hand:
         if isinstance(urdf, str):
             path = (base / urdf).resolve()
         elif isinstance(urdf, dict) and "package" in urdf and "path" in urdf:
-            share = _package_share(str(urdf["package"]))
+            share = package_share(str(urdf["package"]))
             path = share / str(urdf.get("share_subdir", urdf["package"])) / str(urdf["path"])
             dirs.append(str(share))
         else:
@@ -555,7 +411,7 @@ class Hand:
 
     def self_collision(self, q: np.ndarray | Mapping[str, float]) -> list[tuple[str, str]]:
         """Link pairs in collision at ``q`` (empty list: no self-collision)."""
-        q = self._as_q(q)
+        q = self.as_q(q)
         pin.computeCollisions(self.model, self.data, self.collision_model, self.collision_data, q, False)
         out = []
         for k, res in enumerate(self.collision_data.collisionResults):
@@ -643,7 +499,7 @@ class Hand:
         """q from joint values by name (rad); unspecified joints take ``base``
         (default :meth:`neutral`).  Raises InputError for an unknown or mimic
         joint, a non-finite value or a value outside the joint's limits."""
-        q = self.neutral() if base is None else self._as_q(base).copy()
+        q = self.neutral() if base is None else self.as_q(base).copy()
         for j, v in (values or {}).items():
             if j in self._mimic_names:
                 raise InputError(f"joint {j!r} is a mimic of {self._mimics[j][0]!r}: set {self._mimics[j][0]!r} instead")
@@ -658,19 +514,21 @@ class Hand:
 
     def joint_values(self, q: np.ndarray) -> dict[str, float]:
         """Joint values by name (rad) of configuration ``q``; mimics excluded."""
-        q = self._as_q(q)
+        q = self.as_q(q)
         return {j: float(q[i]) for j, i in self._q_index.items()}
 
     def mimic_values(self, q: np.ndarray) -> dict[str, float]:
         """Values (rad) of the coupled (mimic) joints, derived from ``q``."""
-        q = self._as_q(q)
+        q = self.as_q(q)
         return {m: mult * float(q[self._q_index[src]]) + off for m, (src, mult, off) in self._mimics.items()}
 
     def joint_index(self, name: str) -> int:
         """Index of joint ``name`` in q (and in Jacobian columns)."""
         return self._q_index[name]
 
-    def _as_q(self, q) -> np.ndarray:
+    def as_q(self, q) -> np.ndarray:
+        """``q`` as a configuration vector (Pinocchio order): a dict of joint
+        values by name, or a vector of shape (nq,) checked."""
         if isinstance(q, Mapping):
             return self.configuration(q)
         q = np.asarray(q, dtype=float)
@@ -681,14 +539,14 @@ class Hand:
     # --------------------------------------------------------------- kinematics
     def fingertip_frames(self, q, transform_hand_to_world: pin.SE3 | None = None) -> list[pin.SE3]:
         """Pose of each fingertip frame (sphere centre) in the world."""
-        q = self._as_q(q)
+        q = self.as_q(q)
         pin.forwardKinematics(self.model, self.data, q)
         T = transform_hand_to_world if transform_hand_to_world is not None else pin.SE3.Identity()
         return [T * pin.updateFramePlacement(self.model, self.data, fid) for fid in self._tip_ids]
 
     def fingertip_positions(self, q, transform_hand_to_world: pin.SE3 | None = None) -> np.ndarray:
         """Centres of the fingertip spheres in the world, shape (n_fingers, 3), m."""
-        q = self._as_q(q)
+        q = self.as_q(q)
         model, data = self.model, self.data
         pin.forwardKinematics(model, data, q)
         p = np.array([pin.updateFramePlacement(model, data, fid).translation for fid in self._tip_ids])
@@ -708,7 +566,7 @@ class Hand:
         """Positional Jacobians of the fingertip sphere centres in the world,
         shape (n_fingers, 3, nq); column k is d c / d q_k with q_k the joint
         ``joint_names[k]`` (mimic joints folded into the joint they follow)."""
-        q = self._as_q(q)
+        q = self.as_q(q)
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
         J = np.array(
@@ -730,7 +588,7 @@ class Hand:
         joints folded in), so the joint torques that make the fingers push
         forces ``f_i`` (world frame, on the object) are ``tau = sum_i J_i^T f_i``.
         """
-        q = self._as_q(q)
+        q = self.as_q(q)
         pts = np.asarray(points, float).reshape(-1, 3)
         links = list(links)
         if len(links) != len(pts):
@@ -754,93 +612,45 @@ class Hand:
 
     def frame_placement(self, q, frame: str) -> pin.SE3:
         """Pose of URDF frame ``frame`` in the hand's root frame."""
-        q = self._as_q(q)
+        q = self.as_q(q)
         pin.forwardKinematics(self.model, self.data, q)
         return pin.updateFramePlacement(self.model, self.data, self.model.getFrameId(frame))
 
-    def _geometry_kinematics(self):
-        """Arrays for :func:`fk_geometries` (forward kinematics of the collision
-        geometries in numba, without reading poses out of Pinocchio one by one),
-        or None when the model has a joint this cannot reproduce.
+    @cached_property
+    def geometry_kinematics(self):
+        """Arrays for :func:`handplanner._distance_kernels.fk_geometries`, or
+        None when the model has a joint they cannot reproduce
+        (:func:`handplanner.geometry_kinematics.geometry_kinematics`;
+        computed once per hand)."""
+        return geometry_kinematics(self.model, self.collision_model, self._mimics, self.lower_q, self.upper_q)
 
-        Every joint is a 1-DOF revolute or prismatic joint (mimics included:
-        value ``mult * q[src] + offset``); its axis is probed from Pinocchio's own
-        kinematics and the result checked against Pinocchio's geometry placements
-        at random configurations (1e-10).
-        """
-        if hasattr(self, "_geom_kin"):
-            return self._geom_kin
-        self._geom_kin = None
-        m, d = self.model, self.model.createData()
-        nj = m.njoints
-        jparent = np.zeros(nj, np.int64)
-        jtype = np.zeros(nj, np.int64)  # 0 universe, 1 revolute, 2 prismatic
-        jaxis = np.zeros((nj, 3))
-        jR = np.tile(np.eye(3), (nj, 1, 1))
-        jp = np.zeros((nj, 3))
-        jq = np.zeros(nj, np.int64)
-        jmult = np.ones(nj)
-        joff = np.zeros(nj)
-        name_q = {m.names[j]: m.joints[j].idx_q for j in range(1, nj)}
-        q0 = np.zeros(m.nq)
-        pin.forwardKinematics(m, d, q0)
-        M0 = [pin.SE3(x) for x in d.oMi]
-        for j in range(1, nj):
-            jm = m.joints[j]
-            jparent[j] = m.parents[j]
-            jR[j] = m.jointPlacements[j].rotation
-            jp[j] = m.jointPlacements[j].translation
-            if jm.shortname() == "JointModelMimic":
-                src, mult, off = self._mimics.get(m.names[j], (None, 1.0, 0.0))
-                if src not in name_q or mult == 0.0:
-                    return None
-                jq[j], jmult[j], joff[j] = name_q[src], mult, off
-            elif jm.nq == 1 and jm.nv == 1:
-                jq[j] = jm.idx_q
-            else:
-                return None
-            q1 = q0.copy()
-            q1[jq[j]] = 1.0
-            pin.forwardKinematics(m, d, q1)
-            # joint motion at q0 and q1: jointPlacement^-1 * oMi[parent]^-1 * oMi[j]
-            L0 = m.jointPlacements[j].inverse() * M0[m.parents[j]].inverse() * M0[j]
-            L1 = m.jointPlacements[j].inverse() * d.oMi[m.parents[j]].inverse() * d.oMi[j]
-            w = pin.log3(L0.rotation.T @ L1.rotation)
-            dp = L1.translation - L0.translation
-            if np.linalg.norm(w) > 1e-9:
-                jtype[j], jaxis[j] = 1, w / jmult[j]
-            elif np.linalg.norm(dp) > 1e-12:
-                jtype[j], jaxis[j] = 2, dp / jmult[j]
-            else:
-                return None
-        gos = self.collision_model.geometryObjects
-        gjoint = np.array([g.parentJoint for g in gos], np.int64)
-        gR = np.array([g.placement.rotation for g in gos]).reshape(-1, 3, 3)
-        gp = np.array([g.placement.translation for g in gos]).reshape(-1, 3)
-        kin = (jparent, jtype, jaxis, jR, jp, jq, jmult, joff, gjoint, gR, gp)
-        # check against Pinocchio
-        rng = np.random.default_rng(12345)
-        gd = pin.GeometryData(self.collision_model)
-        n = len(gos)
-        for _ in range(5):
-            q = rng.uniform(self.lower_q, self.upper_q)
-            pin.updateGeometryPlacements(m, d, self.collision_model, gd, q)
-            Rs, cs = np.empty((n, 3, 3)), np.empty((n, 3))
-            fk_geometries(q, *kin, np.eye(3), np.zeros(3), Rs, cs)
-            for i in range(n):
-                if not (np.allclose(Rs[i], gd.oMg[i].rotation, rtol=0, atol=1e-10)
-                        and np.allclose(cs[i], gd.oMg[i].translation, rtol=0, atol=1e-10)):
-                    return None
-        self._geom_kin = kin
-        return kin
-
-    # ------------------------------------------------------------ hand / object
-    def object_distance(self, geometry: coal.CollisionGeometry | object, **kw) -> "HandObjectDistance":
-        """A reusable distance query between this hand and one object geometry
-        (see :class:`handplanner.distance.HandObjectDistance`)."""
-        from handplanner.distance import HandObjectDistance
-
-        return HandObjectDistance(self, geometry, **kw)
+    @cached_property
+    def finger_geometries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For each collision geometry (computed once per hand): its finger's
+        index (-1 for the palm), whether it is that finger's fingertip
+        sphere, and whether it moves with the fingertip (the distal link,
+        whose rim may meet a surface a fraction of a millimetre before the
+        sphere does)."""
+        model = self.model
+        joint_finger = {}
+        for k, f in enumerate(self.fingers):
+            for j in f.joints:
+                joint_finger[model.getJointId(j)] = k
+        finger = np.full(len(self.collision_model.geometryObjects), -1)
+        tip = np.zeros(len(finger), dtype=bool)
+        tip_side = np.zeros(len(finger), dtype=bool)
+        tips = {f.tip_frame: k for k, f in enumerate(self.fingers)}
+        tip_joints = {model.frames[model.getFrameId(f.tip_frame)].parentJoint for f in self.fingers}
+        for i, g in enumerate(self.collision_model.geometryObjects):
+            j = g.parentJoint
+            tip_side[i] = j in tip_joints
+            while j > 0 and j not in joint_finger:
+                j = model.parents[j]  # mimic (distal) joints hang below a finger joint
+            finger[i] = joint_finger.get(j, -1)
+            tip[i] = tips.get(self.geometry_links[i], -2) == finger[i]
+        for a in (finger, tip, tip_side):
+            a.setflags(write=False)
+        return finger, tip, tip_side
 
     # ------------------------------------------------------------ identity
     def description_sha256(self) -> str:
@@ -864,85 +674,23 @@ class Hand:
         """This hand as a :class:`HandRef` (name, description path, sha256 of its files now)."""
         return HandRef(self.name, str(self.description_path), self.description_sha256())
 
+    @classmethod
+    def from_ref(cls, ref: HandRef) -> "Hand":
+        """The hand a :class:`HandRef` names: from its ``description`` where
+        that file exists here, else the known hand of its ``name`` (a
+        worker's own installation).
+
+        Raises :class:`HandDescriptionError` when its files are not the ones
+        hashed (another description, a changed URDF or hand.toml).
+        """
+        found = Path(ref.description)
+        hand = cls.load(found if found.exists() else ref.name)
+        sha = hand.description_sha256()
+        if sha != ref.sha256:
+            raise HandDescriptionError(
+                f"hand {ref.name!r} at {hand.description_path} has another description (sha256 {sha[:12]}... "
+                f"!= {ref.sha256[:12]}...): its URDF or hand.toml is not the one planned with")
+        return hand
+
     def __repr__(self) -> str:
         return f"Hand({self.name!r}, {len(self.fingers)} fingers, {len(self.joint_names)} joints)"
-
-
-def _urdf_error(urdf: Path, msg: str) -> HandDescriptionError:
-    return HandDescriptionError(f"{urdf}: {msg}")
-
-
-def read_urdf_tree(urdf: Path) -> tuple[dict, dict, set[str]]:
-    """Joints ``{name: {type, parent, child, mimic}}`` (mimic: None or
-    (followed joint, multiplier, offset)), children ``{link: [joint, ...]}``
-    and link names, read from the URDF's XML with errors that name the file
-    and the joint or link (Pinocchio's would not): a tree of revolute,
-    prismatic and fixed joints, each actuated one with finite limits and a
-    non-zero axis, mimics of actuated joints."""
-    try:
-        root = ET.parse(urdf).getroot()
-    except ET.ParseError as exc:
-        raise _urdf_error(urdf, f"malformed URDF (XML error: {exc})") from exc
-    except OSError as exc:
-        raise _urdf_error(urdf, f"cannot read the URDF: {exc}") from exc
-    if root.tag != "robot":
-        raise _urdf_error(urdf, f"malformed URDF (root element is <{root.tag}>, not <robot>)")
-    links = {l.get("name") for l in root.findall("link")}
-    joints, children = {}, {l: [] for l in links}
-    for j in root.findall("joint"):
-        name, kind = j.get("name"), j.get("type")
-        p, c = j.find("parent"), j.find("child")
-        if p is None or c is None or p.get("link") not in links or c.get("link") not in links:
-            raise _urdf_error(urdf, f"malformed URDF (joint {name!r} has a missing or unknown parent/child link)")
-        if kind == "continuous":
-            raise _urdf_error(urdf, f"joint {name!r} is continuous (it has no limits): a hand joint needs a range; "
-                                    "make it revolute with <limit lower=... upper=...>, or fixed")
-        if kind not in ("revolute", "prismatic", "fixed"):
-            raise _urdf_error(urdf, f"joint {name!r} is of type {kind!r}: a hand has revolute, prismatic and fixed joints only")
-        if name in joints:
-            raise _urdf_error(urdf, f"malformed URDF (two joints are named {name!r})")
-        m = j.find("mimic")
-        if kind != "fixed" and m is None:  # (a mimic's range follows its joint's)
-            lim = j.find("limit")
-            if lim is None or lim.get("lower") is None or lim.get("upper") is None:
-                raise _urdf_error(urdf, f"joint {name!r} ({kind}) has no <limit lower=... upper=...>")
-            try:
-                lower, upper = float(lim.get("lower")), float(lim.get("upper"))
-            except ValueError:
-                raise _urdf_error(urdf, f"joint {name!r}: its <limit> lower and upper must be numbers") from None
-            if not (math.isfinite(lower) and math.isfinite(upper) and lower <= upper):
-                raise _urdf_error(urdf, f"joint {name!r}: limits lower={lower} > upper={upper} (or not finite)")
-            ax = j.find("axis")
-            if ax is not None:
-                try:
-                    axis = np.array([float(v) for v in ax.get("xyz", "1 0 0").split()])
-                except ValueError:
-                    axis = np.zeros(0)
-                if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) < 1e-9:
-                    raise _urdf_error(urdf, f"joint {name!r}: <axis xyz={ax.get('xyz')!r}> is not a non-zero 3-vector")
-        try:
-            mimic = None if m is None else (m.get("joint"), float(m.get("multiplier", 1.0)), float(m.get("offset", 0.0)))
-        except ValueError:
-            raise _urdf_error(urdf, f"joint {name!r}: malformed <mimic> (multiplier and offset must be numbers)") from None
-        child = c.get("link")
-        other = next((k for k, v in joints.items() if v["child"] == child), None)
-        if other is not None:
-            raise _urdf_error(urdf, f"malformed URDF: link {child!r} is the child of joints {other!r} and {name!r}")
-        joints[name] = {"type": kind, "parent": p.get("link"), "child": child, "mimic": mimic}
-        children[p.get("link")].append(name)
-    for name, v in joints.items():
-        if v["mimic"] is not None:
-            src = v["mimic"][0]
-            if src == name or src not in joints or joints[src]["type"] == "fixed" or joints[src]["mimic"] is not None:
-                raise _urdf_error(urdf, f"mimic joint {name!r} follows {src!r}, which is not another actuated joint of the URDF")
-    # a tree: every link reached once from a root (no loop)
-    child_links = {v["child"] for v in joints.values()}
-    seen, stack = set(), [l for l in links if l not in child_links]
-    while stack:
-        l = stack.pop()
-        seen.add(l)
-        stack += [joints[j]["child"] for j in children[l]]
-    loop = sorted(links - seen)
-    if loop:
-        raise _urdf_error(urdf, f"malformed URDF: links {loop} are on a loop of joints (a URDF is a tree)")
-    return joints, children, links

@@ -36,11 +36,13 @@ The paper's approximation, with its slips corrected:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
+from .contacts import tangent_basis
 from .errors import InputError, MeshError, as_number
 
 #: Relative floor on the torque covariance's eigenvalues: objects whose
@@ -343,3 +345,21 @@ def _face_corners(tri) -> tuple[np.ndarray, np.ndarray]:
     _, keep = np.unique(key, axis=0, return_index=True)
     keep = np.sort(keep)
     return points[keep], normals[keep]
+
+
+def disturbance_samples(obj, n: int, mu: float = 0.5, seed: int = 0) -> np.ndarray:
+    """(n, 6) random unit OWS disturbances: a unit force at a random surface
+    point (area-weighted), its direction uniform in the cone of half-angle
+    atan(mu) around the inward normal, with its torque about the centre of
+    mass [N m per N]."""
+    rng = np.random.default_rng(seed)
+    pts, normals = obj.sample_surface(int(n), seed=rng)
+    half = math.atan(float(mu))
+    cos_t = 1.0 - rng.random(n) * (1.0 - math.cos(half))
+    sin_t = np.sqrt(1.0 - cos_t**2)
+    phi = rng.random(n) * 2 * math.pi
+    axis = -np.asarray(normals, float)
+    e1, e2 = tangent_basis(axis)
+    f = cos_t[:, None] * axis + sin_t[:, None] * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+    tau = np.cross(np.asarray(pts, float) - np.asarray(obj.center_of_mass, float), f)
+    return np.hstack([f, tau])

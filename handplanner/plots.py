@@ -208,7 +208,7 @@ def slice_radii(contacts, reference, directions_2d: np.ndarray, plane=(0, 1), mo
     import clarabel
     import scipy.sparse as sp
 
-    from .closing import tangent_basis
+    from .contacts import tangent_basis
     from .wrench import MODELS
 
     if model not in MODELS:

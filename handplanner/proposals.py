@@ -34,7 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .closing import contact_spread, tangent_basis
+from .closing import contact_spread
+from .contacts import tangent_basis
 from .errors import InputError
 
 

@@ -7,7 +7,7 @@ ICRA 2025):
 - **Scene.** The object frame is the world frame. The object is a free body
   at its pose (mass :attr:`GraspObject.mass` or ``mass``, its centre of mass
   and inertia from the mesh), its collision geometry the convex decomposition
-  of the mesh (CoACD, cached by mesh hash in :func:`cache_dir`; a convex mesh
+  of the mesh (CoACD, cached by mesh hash in :func:`handplanner.decomposition.cache_dir`; a convex mesh
   is used as it is). Gravity is off.
 - **Hand.** The hand's URDF through ``mujoco.MjSpec``, its root fixed at
   ``transform_hand_to_object``; coupled (mimic) joints as joint equalities
@@ -50,20 +50,16 @@ MuJoCo and CoACD are the optional ``sim`` extra: ``pip install -e ".[sim]"``.
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-import re
-import tempfile
 import time
-import zipfile
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
-from .errors import HandplannerError, InputError, as_number
+from .errors import InputError, SimulationError
+from .mujoco_scene import Scene, SimulationOptions, _mujoco
+from .ows import disturbance_samples
 
 #: A recorded trajectory keeps every RECORD_EVERY-th step (every 20 ms).
 RECORD_EVERY = 10
@@ -71,53 +67,11 @@ RECORD_EVERY = 10
 DIRECTIONS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 
 
-@dataclass(frozen=True)
-class SimulationOptions:
-    """The protocol's figures (DexGraspBench's force-closure test).
-
-    Attributes:
-        timestep: simulation step [s].
-        stage_time: duration of each of the stages pregrasp -> grasp and
-            grasp -> squeeze [s].
-        push_time: duration of each external force [s].
-        force_multiple: external force per kg of object mass [N/kg].
-        max_displacement: a direction holds below this displacement [m].
-        max_rotation: ... and below this rotation [deg].
-        max_penetration: a grasp posture penetrating deeper fails [m].
-        impratio, noslip_iterations: MuJoCo's friction settings.
-        damping_time: actuator damping kv = damping_time * kp [s].
-        armature: rotor inertia added to every hand joint [kg m^2] (a
-            geared drive's reflected inertia). A URDF's light links (the DLR
-            Hand II's 1e-5 kg m^2) make MuJoCo's soft constraints soft in
-            proportion: without it a coupled distal joint strayed 0.2 rad
-            from its medial joint under a squeeze.
-        coacd_threshold: CoACD's concavity threshold (its default 0.05).
-    """
-
-    timestep: float = 0.002
-    stage_time: float = 0.4
-    push_time: float = 2.0
-    force_multiple: float = 10.0
-    max_displacement: float = 0.05
-    max_rotation: float = 15.0
-    max_penetration: float = 0.01
-    impratio: float = 10.0
-    noslip_iterations: int = 2
-    damping_time: float = 0.01
-    armature: float = 1e-3
-    coacd_threshold: float = 0.05
-
-
-class SimulationError(HandplannerError):
-    """The simulator cannot be set up (missing extra, a grasp without a
-    pregrasp or squeeze, an unloadable hand)."""
-
-
 @dataclass
 class DirectionResult:
     """One external disturbance: ``wrench`` (force [N], torque [N m] about the
     centre of mass, object frame), whether it ``held``, and the object's
-    ``displacement`` [m] and ``rotation`` [deg] at the end (or when it
+    ``displacement`` [m] and ``rotation`` [rad] at the end (or when it
     first left the thresholds)."""
 
     wrench: np.ndarray
@@ -140,7 +94,7 @@ class SimulationResult:
         directions: the 6 :class:`DirectionResult` (empty when the start failed).
         penetration: deepest hand-object penetration at the grasp posture [m].
         closing_displacement, closing_rotation: how far the object moved
-            [m] / turned [deg] while the hand closed and squeezed.
+            [m] / turned [rad] while the hand closed and squeezed.
         contacts: hand-object contacts after the squeeze.
         fingers_in_contact: hand bodies touching the object after the squeeze.
         mass: object mass used [kg]; force: test force [N].
@@ -152,11 +106,11 @@ class SimulationResult:
             torque about the centre of mass, for the push time each) both
             held (0 if even a tiny one did not; None if not run).
         reason: why it failed ("" when it held).
-        sim_time: wall-clock seconds of the pass/fail test (build excluded).
+        elapsed: wall-clock seconds of the pass/fail test (build excluded).
         trajectory: with ``record``: ``frames``, a list of (time [s], hand
             joint values by name, object position, object rotation, [(contact
             position, force on the object [N])]) every 20 ms of the closing
-            and of the 6 pushes in turn (see :func:`replay_html`).
+            and of the 6 pushes in turn (see :func:`handplanner.viz.replay_html`).
     """
 
     held: bool
@@ -174,7 +128,7 @@ class SimulationResult:
     ows_share: float | None = None
     task_wrench: np.ndarray | None = None
     max_task_multiple: float | None = None
-    sim_time: float = 0.0
+    elapsed: float = 0.0
     trajectory: dict | None = field(default=None, repr=False)
 
     @property
@@ -201,288 +155,14 @@ class SimulationResult:
             "ows_share": None if self.ows_share is None else float(self.ows_share),
             "task_wrench": None if self.task_wrench is None else [float(x) for x in self.task_wrench],
             "max_task_multiple": None if self.max_task_multiple is None else float(self.max_task_multiple),
-            "sim_time": float(self.sim_time),
+            "elapsed": float(self.elapsed),
         }
 
 
-def _mujoco():
-    try:
-        import mujoco
-    except ImportError:  # pragma: no cover - depends on the installation
-        raise SimulationError(
-            'handplanner.simulate needs MuJoCo: install the sim extra, pip install -e ".[sim]" '
-            '(or pip install "handplanner[sim]")') from None
-    return mujoco
-
-
-# ------------------------------------------------------------ decomposition
-def cache_dir() -> Path:
-    """Where convex decompositions are cached: $HANDPLANNER_CACHE or
-    ~/.cache/handplanner, subfolder ``coacd``."""
-    base = os.environ.get("HANDPLANNER_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "handplanner")
-    return Path(base) / "coacd"
-
-
-def mesh_hash(vertices: np.ndarray, faces: np.ndarray) -> str:
-    """sha256 of a mesh's float64 vertices [m] (scale included) and int64 faces."""
-    h = hashlib.sha256()
-    h.update(np.ascontiguousarray(vertices, dtype=np.float64).tobytes())
-    h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
-    return h.hexdigest()
-
-
-def convex_parts(mesh, threshold: float = 0.05, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Convex pieces (vertices [m], faces) of a watertight mesh for collision.
-
-    A convex mesh is returned as it is; otherwise CoACD's decomposition
-    (concavity ``threshold``, ``seed``), cached on disk by mesh hash,
-    threshold and seed. Deterministic for a given seed.
-    """
-    v = np.asarray(mesh.vertices, float)
-    f = np.asarray(mesh.faces, np.int64)
-    if getattr(mesh, "is_convex", False):
-        return [(v, f)]
-    # pinocchio before coacd: the first to load wins the symbols they share,
-    # and with coacd's, Pinocchio's URDF parser reads "0.05" as "not a float"
-    import pinocchio  # noqa: F401
-
-    try:
-        import coacd
-    except ImportError:
-        raise SimulationError(
-            'the object is not convex and its convex decomposition needs CoACD: install the sim extra, '
-            'pip install -e ".[sim]"') from None
-    version = getattr(coacd, "__version__", None) or _dist_version("coacd")
-    key = f"{mesh_hash(v, f)}-t{threshold:g}-s{seed}-coacd{version}"
-    path = cache_dir() / f"{key}.npz"
-    if path.is_file():
-        try:
-            with np.load(path) as z:
-                n = int(z["n"])
-                return [(z[f"v{i}"], z[f"f{i}"]) for i in range(n)]
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile):
-            pass  # a damaged cache file: decompose again and replace it
-    coacd.set_log_level("error")
-    parts = coacd.run_coacd(coacd.Mesh(v, f), threshold=float(threshold), seed=int(seed))
-    out = [(np.asarray(pv, float), np.asarray(pf, np.int64)) for pv, pf in parts]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".tmp.npz", delete=False) as fh:
-        np.savez(fh, n=len(out), **{f"v{i}": pv for i, (pv, _) in enumerate(out)},
-                 **{f"f{i}": pf for i, (_, pf) in enumerate(out)})
-    os.replace(fh.name, path)  # atomic: readers see the old file or the whole new one
-    return out
-
-
-def _dist_version(name: str) -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version(name)
-    except PackageNotFoundError:
-        return "unknown"
-
-
-# ------------------------------------------------------------------ scene
-def _quat(R: np.ndarray) -> np.ndarray:
-    mujoco = _mujoco()
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=float).ravel())
-    return q
-
-
-def _urdf_text(hand) -> str:
-    """The hand's URDF with package:// and relative mesh paths made absolute."""
-    text = Path(hand.urdf_path).read_text()
-    base = Path(hand.urdf_path).parent
-
-    def resolve(m: re.Match) -> str:
-        ref = m.group(1)
-        if ref.startswith("package://"):
-            rel = ref[len("package://"):]
-            for d in hand._package_dirs:
-                cand = Path(d) / rel
-                if cand.exists():
-                    return f'filename="{cand}"'
-            return m.group(0)
-        p = Path(ref)
-        return f'filename="{p if p.is_absolute() else (base / p).resolve()}"'
-
-    return re.sub(r'filename="([^"]+)"', resolve, text)
-
-
-class Scene:
-    """A compiled MuJoCo model of one hand and one object; grasps are set on
-    it (root pose, friction) without recompiling.
-
-    Args:
-        hand: a :class:`handplanner.Hand`.
-        obj: a :class:`handplanner.GraspObject` (object frame = world).
-        mass: object mass [kg]; default the object's.
-        options: :class:`SimulationOptions`.
-    """
-
-    def __init__(self, hand, obj, mass: float | None = None, options: SimulationOptions | None = None) -> None:
-        mujoco = _mujoco()
-        self.hand, self.obj = hand, obj
-        self.options = opt = options or SimulationOptions()
-        self.mass = float(obj.mass) if mass is None else as_number(mass, "simulate: mass", positive=True)
-        try:
-            spec = mujoco.MjSpec.from_string(_urdf_text(hand))
-        except Exception as exc:
-            raise SimulationError(f"{hand.urdf_path}: MuJoCo cannot load this URDF: {exc}") from exc
-        # URDF inertias that violate the triangle inequality (the Allegro's)
-        # are made physical, as MuJoCo's compiler offers
-        spec.compiler.balanceinertia = True
-        spec.option.timestep = opt.timestep
-        spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-        spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-        spec.option.impratio = opt.impratio
-        spec.option.noslip_iterations = int(opt.noslip_iterations)
-        spec.option.gravity = [0.0, 0.0, 0.0]
-        root = spec.body(hand.root_frame)
-        if root is None:
-            raise SimulationError(f"{hand.urdf_path}: MuJoCo's model has no body {hand.root_frame!r} (the root link)")
-        for j in spec.joints:  # URDF joint friction and damping ignored; the drives' inertia
-            j.damping = np.zeros_like(np.asarray(j.damping)) if np.ndim(j.damping) else 0.0
-            j.frictionloss = 0.0
-            j.armature = opt.armature
-        # coupled joints: q_mimic = multiplier * q_source + offset
-        for eq in list(spec.equalities):
-            spec.delete(eq)
-        for mimic, (src, mult, off) in hand.coupled.items():
-            coef = np.zeros(mujoco.mjNEQDATA)
-            coef[:2] = off, mult
-            eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=mimic, name2=src, data=coef)
-            eq.solref = [2.0 * opt.timestep, 1.0]  # as stiff as the time step allows: a rigid coupling
-        for g in spec.geoms:
-            g.contype, g.conaffinity, g.condim = 1, 1, 3
-        # self-collision off between a body and its ancestors up to two
-        # moving joints up the tree (fixed joints, e.g. to a fingertip body,
-        # do not count), and for the description's pairs
-        names = {b.name for b in spec.bodies}
-        moving = set(hand.joint_names) | set(hand.coupled)
-        up = {child: (parent, joint in moving) for joint, (parent, child) in hand._links.items()}
-        pairs = set()
-        for body in names:
-            link, hops = body, 0
-            while link in up and hops <= 2:
-                parent, counts = up[link]
-                hops += int(counts)
-                if hops <= 2 and parent in names:
-                    pairs.add(frozenset((body, parent)))
-                link = parent
-        for pair in (hand._desc.get("self_collision", {}) or {}).get("ignore", []):
-            if all(l in names for l in pair):
-                pairs.add(frozenset(pair))
-        for pair in sorted(tuple(sorted(p)) for p in pairs if len(p) == 2):
-            spec.add_exclude(bodyname1=pair[0], bodyname2=pair[1])
-        # the object: a free body, convex pieces, mass properties from the mesh
-        body = spec.worldbody.add_body(name="object")
-        body.add_freejoint(name="object_free")
-        com = np.asarray(obj.center_of_mass, float)
-        inertia = np.asarray(obj.inertia, float) * (self.mass / float(obj.mass))
-        w, V = np.linalg.eigh(0.5 * (inertia + inertia.T))
-        if np.linalg.det(V) < 0:
-            V[:, 0] *= -1
-        body.explicitinertial = True
-        body.mass = self.mass
-        body.ipos = com
-        body.iquat = _quat(V)
-        body.inertia = np.maximum(w, 1e-12)
-        self.parts = convex_parts(obj.mesh, opt.coacd_threshold)
-        for i, (pv, pf) in enumerate(self.parts):
-            spec.add_mesh(name=f"object_part{i}", uservert=pv.ravel(), userface=pf.astype(np.int32).ravel())
-            body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"object_part{i}", density=0.0,
-                          contype=1, conaffinity=1, condim=3)
-        self.joint_names = tuple(hand.joint_names)
-        for jn in self.joint_names:
-            kp = float(hand.joint_stiffness[jn])
-            a = spec.add_actuator(name=jn, target=jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-            a.set_to_position(kp=kp, kv=opt.damping_time * kp)
-            tl = hand.torque_limits.get(jn, math.inf)
-            if math.isfinite(tl):
-                a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-                a.forcerange = [-tl, tl]
-            a.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
-        try:
-            self.model = spec.compile()
-        except Exception as exc:
-            raise SimulationError(f"MuJoCo cannot compile the scene of {hand.name} ({hand.urdf_path}) and {obj.name} "
-                                  f"({getattr(obj, 'path', None) or 'no file'}): {exc}") from exc
-        self.data = mujoco.MjData(self.model)
-        m = self.model
-        self.root_id = m.body(hand.root_frame).id
-        self.object_id = m.body("object").id
-        self.hand_qadr = {jn: int(m.jnt_qposadr[m.joint(jn).id]) for jn in self.joint_names}
-        self.mimic_qadr = {mj: int(m.jnt_qposadr[m.joint(mj).id]) for mj in hand.coupled}
-        self.object_qadr = int(m.jnt_qposadr[m.joint("object_free").id])
-
-    # -- grasp set-up
-    def set_grasp(self, grasp, mu: float | None = None) -> None:
-        """Place the hand's root at ``transform_hand_to_object`` and set every
-        geometry's sliding friction to the grasp's mu."""
-        T = grasp.transform_hand_to_object
-        self.model.body_pos[self.root_id] = np.asarray(T.translation, float)
-        self.model.body_quat[self.root_id] = _quat(np.asarray(T.rotation, float))
-        mu = float(grasp.contacts.mu) if mu is None else as_number(mu, "simulate: mu", positive=True)
-        self.model.geom_friction[:, 0] = mu
-        self.mu = mu
-
-    def targets(self, values: dict[str, float], what: str = "joint values") -> np.ndarray:
-        missing = [j for j in self.joint_names if j not in values]
-        if missing:
-            raise SimulationError(f"the grasp's {what} lack joints {missing} of {self.hand.name}")
-        return np.array([float(values[j]) for j in self.joint_names])
-
-    def set_posture(self, values: dict[str, float]) -> None:
-        """Reset to the hand at ``values`` (rad), the object at rest at its pose."""
-        mujoco = _mujoco()
-        m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
-        for jn, v in values.items():
-            d.qpos[self.hand_qadr[jn]] = v
-        for mj, v in self.hand.mimic_values(self.hand.configuration(values)).items():
-            d.qpos[self.mimic_qadr[mj]] = v
-        d.qpos[self.object_qadr:self.object_qadr + 7] = [0, 0, 0, 1, 0, 0, 0]
-        d.ctrl[:] = self.targets(values)
-        mujoco.mj_forward(m, d)
-
-    # -- measurements
-    def object_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """Centre of mass [m] and orientation quaternion of the object."""
-        return self.data.xipos[self.object_id].copy(), self.data.xquat[self.object_id].copy()
-
-    def hand_object_contacts(self) -> list[tuple[int, float, np.ndarray, np.ndarray]]:
-        """(hand body id, distance [m], position, force on the object
-        [N, world]) of every hand-object contact."""
-        mujoco = _mujoco()
-        m, d = self.model, self.data
-        out = []
-        f6 = np.zeros(6)
-        for i in range(d.ncon):
-            c = d.contact[i]
-            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
-            if (b1 == self.object_id) == (b2 == self.object_id):
-                continue
-            mujoco.mj_contactForce(m, d, i, f6)
-            frame = np.asarray(c.frame, float).reshape(3, 3)
-            f_world = frame.T @ f6[:3]   # force on geom2 along the contact frame (normal from geom1 to geom2)
-            if b1 == self.object_id:     # the force on the object (geom1) is the opposite
-                f_world, hb = -f_world, b2
-            else:
-                hb = b1
-            out.append((int(hb), float(c.dist), np.asarray(c.pos, float).copy(), f_world))
-        return out
-
-    def penetration(self) -> float:
-        """Deepest hand-object penetration [m] at the current state."""
-        return max((-dist for _, dist, _, _ in self.hand_object_contacts()), default=0.0)
-
-
-def _rotation_deg(q0: np.ndarray, q1: np.ndarray) -> float:
-    """Angle [deg] of the rotation from unit quaternion q0 to q1."""
+def _rotation_angle(q0: np.ndarray, q1: np.ndarray) -> float:
+    """Angle [rad] of the rotation from unit quaternion q0 to q1."""
     dot = abs(float(np.dot(q0, q1)))
-    return math.degrees(2.0 * math.acos(min(1.0, dot)))
+    return 2.0 * math.acos(min(1.0, dot))
 
 
 def _resolve(grasp, obj, hand, cache: dict):
@@ -579,7 +259,7 @@ class _Runner:
                 self._record(self.clock + d.time - t0)
             if k % 25 == 24 or k == n - 1:
                 p, q = s.object_pose()
-                dx, dr = float(np.linalg.norm(p - self.p1)), _rotation_deg(self.q1, q)
+                dx, dr = float(np.linalg.norm(p - self.p1)), _rotation_angle(self.q1, q)
                 if stop_early and (dx >= opt.max_displacement or dr >= opt.max_rotation):
                     break
         d.xfrc_applied[:] = 0.0
@@ -622,7 +302,7 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
             senses (doubling from 1, then 6 bisections): ``max_task_multiple``.
         seed: seed of the OWS samples.
         record: keep the trajectory of the closing and of the 6 pushes
-            (for :func:`replay_html`).
+            (for :func:`handplanner.viz.replay_html`).
     """
     _check_grasp(grasp)
     if int(ows_samples) < 0:
@@ -642,14 +322,14 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
     force = opt.force_multiple * scene.mass
     common = dict(penetration=run.start_penetration,
                   closing_displacement=float(np.linalg.norm(run.p1 - run.p0)),
-                  closing_rotation=_rotation_deg(run.q0, run.q1), contacts=run.contacts,
+                  closing_rotation=_rotation_angle(run.q0, run.q1), contacts=run.contacts,
                   fingers_in_contact=run.bodies, mass=scene.mass, force=force)
     if run.unstable:  # MuJoCo reset the state while closing: nothing after it means anything
         res = SimulationResult(False, 0, [], reason="the simulation was unstable while the hand closed", **common)
         res.max_force_multiple = 0.0 if bisect else None
         if task_wrench is not None:
             res.task_wrench, res.max_task_multiple = task_wrench, 0.0
-        res.sim_time = time.perf_counter() - t0
+        res.elapsed = time.perf_counter() - t0
         return res
     if run.start_penetration > opt.max_penetration:
         res = SimulationResult(False, 0, [], reason=f"the grasp posture penetrates the object by "
@@ -658,7 +338,7 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
         res.max_force_multiple = 0.0 if bisect else None
         if task_wrench is not None:
             res.task_wrench, res.max_task_multiple = task_wrench, 0.0
-        res.sim_time = time.perf_counter() - t0
+        res.elapsed = time.perf_counter() - t0
         return res
     dirs = run.six(force)
     held = [r.held for r in dirs]
@@ -666,9 +346,9 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
         f"{'+-'[int(u[np.argmax(np.abs(u))] < 0)]}{'xyz'[int(np.argmax(np.abs(u)))]}"
         for u, h in zip(DIRECTIONS, held) if not h)
     res = SimulationResult(all(held), int(sum(held)), dirs, reason=reason, **common)
-    res.sim_time = time.perf_counter() - t0
+    res.elapsed = time.perf_counter() - t0
     if record:
-        res.trajectory = {"frames": run.frames, "hand": scene.hand.name}
+        res.trajectory = {"frames": run.frames, "hand": scene.hand.name, "interval": RECORD_EVERY * opt.timestep}
     run.frames = None  # the bisection's and the OWS pushes are not recorded
     if bisect:
         res.max_force_multiple = _bisect(run, opt.force_multiple if res.held else 0.0, opt, scene.mass,
@@ -679,7 +359,7 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
         _mujoco().mju_quat2Mat(R1, run.q1)
         R1 = R1.reshape(3, 3)
     if ows_samples:
-        W = ows_disturbances(scene.obj, int(ows_samples), mu=scene.mu, seed=seed) * force
+        W = disturbance_samples(scene.obj, int(ows_samples), mu=scene.mu, seed=seed) * force
         W = np.hstack([W[:, :3] @ R1.T, W[:, 3:] @ R1.T])
         res.ows_share = float(np.mean([run.push(w).held for w in W]))
     if task_wrench is not None:
@@ -746,26 +426,6 @@ def _bisect(run: _Runner, held_at: float, opt: SimulationOptions, mass: float, k
     return lo
 
 
-def ows_disturbances(obj, n: int, mu: float = 0.5, seed: int = 0) -> np.ndarray:
-    """(n, 6) random unit OWS disturbances: a unit force at a random surface
-    point (area-weighted), its direction uniform in the cone of half-angle
-    atan(mu) around the inward normal, with its torque about the centre of
-    mass [N m per N]."""
-    rng = np.random.default_rng(seed)
-    pts, normals = obj.sample_surface(int(n), seed=rng)
-    half = math.atan(float(mu))
-    cos_t = 1.0 - rng.random(n) * (1.0 - math.cos(half))
-    sin_t = np.sqrt(1.0 - cos_t**2)
-    phi = rng.random(n) * 2 * math.pi
-    from .closing import tangent_basis
-
-    axis = -np.asarray(normals, float)
-    e1, e2 = tangent_basis(axis)
-    f = cos_t[:, None] * axis + sin_t[:, None] * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
-    tau = np.cross(np.asarray(pts, float) - np.asarray(obj.center_of_mass, float), f)
-    return np.hstack([f, tau])
-
-
 def simulate(grasps: Sequence | Any, obj=None, hand=None, *, mass: float | None = None, mu: float | None = None,
              bisect: bool = False, ows_samples: int = 0, seed: int = 0, record: bool = False,
              options: SimulationOptions | None = None, progress=None, task_wrench=None) -> list[SimulationResult]:
@@ -796,79 +456,46 @@ def simulate(grasps: Sequence | Any, obj=None, hand=None, *, mass: float | None 
     return out
 
 
-def replay_html(result: SimulationResult, grasp, obj, hand, path) -> str:
-    """Write a self-contained meshcat page of a recorded simulation
-    (``simulate(..., record=True)``): the object (light blue) moving, the
-    hand (orange) closing and squeezing, the hand-object contact forces as
-    yellow bars (pointing along the force on the object, the largest 0.4
-    object sizes long), then each of the 6 pushes in turn (+x, -x, +y, -y,
-    +z, -z, 2 s each, from the state after the squeeze). Play it under Open
-    Controls -> Animations."""
-    from meshcat.animation import Animation
-
-    from . import viz
-
-    if not result.trajectory or not result.trajectory.get("frames"):
-        raise InputError("replay_html: the result has no trajectory: simulate with record=True")
-    frames = result.trajectory["frames"]
-    _, g = viz._meshcat()
-    viewer = viz.GraspViewer()
-    try:
-        viewer.show_object(obj)
-        viewer.add_grasp(grasp, hand, 0)
-        drawing = viewer._hand(hand)
-        size = float(np.max(obj.mesh.extents))
-        fmax = max((float(np.linalg.norm(f)) for fr in frames for _, f in fr[4]), default=1.0) or 1.0
-        slots = max((len(fr[4]) for fr in frames), default=0)
-        bar = g.Cylinder(height=1.0, radius=0.006 * size)
-        for i in range(slots):
-            viewer.vis["simforces"][str(i)].set_object(bar, g.MeshLambertMaterial(color=viz.COLORS["force"]))
-            viewer.vis["simforces"][str(i)].set_transform(_bar(np.zeros(3), np.zeros(3))[0])
-        fps = int(round(1.0 / (RECORD_EVERY * SimulationOptions().timestep)))  # one key frame per record
-        anim = Animation(default_framerate=fps)
-        for t, qd, p, R, forces in frames:
-            # the simulator's soft limits let a joint overshoot a little: drawn at its limit
-            q = hand.configuration({j: min(max(v, hand.lower[j]), hand.upper[j]) for j, v in qd.items()})
-            with anim.at_frame(viewer.vis, int(round(t * fps))) as frame:
-                M = np.eye(4)
-                M[:3, :3], M[:3, 3] = R, p
-                frame["object"].set_transform(M)
-                hnode = frame["grasps"]["0"]["hand"]
-                for name, P in zip(drawing.names, drawing.placements(q)):
-                    hnode[name].set_transform(P)
-                for i in range(slots):
-                    # meshcat animates position, orientation and scale, not a
-                    # matrix: the bar's length is its y scale
-                    if i < len(forces):
-                        pos, f = forces[i]
-                        v = 0.4 * size * f / fmax  # a bar ending at the contact, pointing as it pushes
-                        M, scale = _bar(pos - v, v)
-                    else:
-                        M, scale = _bar(np.zeros(3), np.zeros(3))
-                    frame["simforces"][str(i)].set_transform(M)
-                    frame["simforces"][str(i)].set_property("scale", "vector3", scale)
-        for part in ("contacts", "cones", "forces"):
-            viewer.vis["grasps"]["0"][part].set_property("visible", False)
-        viewer.vis.set_animation(anim, play=False, repetitions=1)
-        return viewer.save_html(path)
-    finally:
-        viewer.close()
+#: :func:`rerank` replays this many times n distinct grasps, and the
+#: next as many while fewer than n of those replayed hold, up to
+#: SIMULATE_ROUNDS pools (on the lightest generated objects the best by
+#: QM_BF held least often).
+SIMULATE_POOL = 3
+SIMULATE_ROUNDS = 3
 
 
-def _bar(start: np.ndarray, vector: np.ndarray) -> tuple[np.ndarray, list[float]]:
-    """Rigid transform and scale of meshcat's unit cylinder (along y,
-    centred) onto the bar from ``start`` along ``vector`` (a vanishing bar
-    for a zero vector)."""
-    L = float(np.linalg.norm(vector))
-    M = np.eye(4)
-    if L < 1e-9:
-        M[:3, 3] = start
-        return M, [1e-6, 1e-6, 1e-6]
-    y = np.asarray(vector, float) / L
-    a = np.array([1.0, 0, 0]) if abs(y[0]) < 0.9 else np.array([0, 0, 1.0])
-    x = np.cross(y, a)
-    x /= np.linalg.norm(x)
-    z = np.cross(x, y)
-    M[:3, :3] = np.column_stack([x, y, z])
-    M[:3, 3] = np.asarray(start, float) + 0.5 * np.asarray(vector, float)
-    return M, [1.0, L, 1.0]
+def rerank(result, n: int | None = None, *, pool: int = SIMULATE_POOL, rounds: int = SIMULATE_ROUNDS,
+           options: SimulationOptions | None = None):
+    """Re-rank a :class:`handplanner.planner.PlanResult` in physics, in place.
+
+    The best ``pool * n`` distinct grasps the search found
+    (:meth:`~handplanner.planner.PlanResult.ranked`; ``n`` default the
+    grasps the plan wanted, ``result.n``) are replayed in MuJoCo (:func:`simulate_grasp`, about
+    0.5 s each), then the next ``pool * n`` while fewer than n of those
+    replayed hold, up to ``rounds`` pools; they are ranked by holding first
+    (all 6 directions, then the number held), the planner's measure second,
+    and the best n replace the result's grasps. Each grasp carries its
+    ``simulation``; ``result.simulated`` counts the grasps replayed and
+    ``result.simulation_time`` their seconds. The object, hand and friction
+    are the result's (as planned). Returns ``result``.
+    """
+    n = result.n if n is None else int(n)
+    if n < 1 or int(pool) < 1 or int(rounds) < 1:
+        raise InputError(f"rerank: n={n}, pool={pool} and rounds={rounds} must be >= 1")
+    t1 = time.perf_counter()
+    size = int(pool) * n
+    ranked = result.ranked(int(rounds) * size)
+    scene = Scene(result.hand, result.obj, options=options) if ranked else None
+    chosen = []
+    for i in range(0, len(ranked), size):
+        for g in ranked[i:i + size]:
+            g.simulation = simulate_grasp(g, scene=scene, mu=result.mu).to_dict()
+            chosen.append(g)
+        if sum(g.simulation["held"] for g in chosen) >= n:
+            break
+    result.simulated = len(chosen)
+    measure = result.rank_by
+    chosen.sort(key=lambda g: (-int(g.simulation["held"]), -g.simulation["held_directions"], -g.qualities[measure]))
+    result[:] = chosen[:n]
+    result.simulation_time = time.perf_counter() - t1
+    return result

@@ -498,10 +498,14 @@ def parse(spec, obj, ows=None) -> TaskWrenchSpace:
       ``z`` or ``ax,ay,az``, object frame), both senses;
     - ``force:X,Y,Z:N[@PX,PY,PZ]``: a force of N [N] along (X, Y, Z) at
       the point (PX, PY, PZ) [m] (default the centre of mass);
-    - a path ending in ``.json``: :meth:`TaskWrenchSpace.load`.
+    - a path ending in ``.json``: :meth:`TaskWrenchSpace.load`;
+    - a space's dict (:meth:`TaskWrenchSpace.to_dict`, as :func:`portable`
+      stores a .json file's space).
     """
     if isinstance(spec, TaskWrenchSpace):
         return spec
+    if isinstance(spec, dict):
+        return TaskWrenchSpace.from_dict(spec)
     if not isinstance(spec, str) or not spec.strip():
         raise InputError(f"tws spec {spec!r} must be ows, ball, gravity, torque:AXIS:NM, force:X,Y,Z:N or a .json file")
     s = spec.strip()
@@ -545,3 +549,29 @@ def _numbers(text: str, n: int, spec: str, what: str) -> list[float]:
     if len(values) != n or not all(np.isfinite(values)):
         raise InputError(f"tws spec {spec!r}: {what} must be {n} number{'s' if n > 1 else ''}, got {text!r}")
     return values
+
+
+class _SpecProbe:
+    """A stand-in object for checking a spec's syntax: a unit mass at the origin."""
+
+    name = "probe"
+    mass = 1.0
+    center_of_mass = np.zeros(3)
+
+
+def portable(spec) -> str | dict | None:
+    """A task space spec as it crosses process and database boundaries: None
+    for the OWS (``None`` or "ows"), the spec string, checked now (a bad spec
+    fails before any work, with :func:`parse`'s error), or for a
+    :class:`TaskWrenchSpace` or a .json file the space's dict (workers and
+    readers need not see the file). :func:`parse` resolves it on each object."""
+    if spec is None or (isinstance(spec, str) and spec.strip() == "ows"):
+        return None
+    if isinstance(spec, TaskWrenchSpace):
+        return spec.to_dict()
+    if isinstance(spec, dict):
+        return TaskWrenchSpace.from_dict(spec).to_dict()
+    if isinstance(spec, str) and spec.strip().endswith(".json"):
+        return TaskWrenchSpace.load(spec.strip()).to_dict()
+    parse(spec, _SpecProbe())  # a clear error for a bad spec
+    return str(spec).strip()

@@ -368,7 +368,6 @@ class GraspViewer:
         (translucent) and the approach direction as an arrow that ends at
         the fingertips' centroid (it starts on the palm's side)."""
         _, g = _meshcat()
-        from .closing import finger_geometries
 
         ps = hand.preshape(preshape or hand.preshapes[0])
         q = ps.q()
@@ -377,7 +376,7 @@ class GraspViewer:
         data, gdata = hand.model.createData(), gm.createData()
         pin.forwardKinematics(hand.model, data, q)
         pin.updateGeometryPlacements(hand.model, data, gm, gdata, q)
-        finger_of, _, _ = finger_geometries(hand)
+        finger_of, _, _ = hand.finger_geometries
         for i, go in enumerate(gm.geometryObjects):
             color = COLORS["palm"] if finger_of[i] < 0 else FINGER_COLORS[finger_of[i] % len(FINGER_COLORS)]
             for k, (geom, offset) in enumerate(_shape_parts(go)):
@@ -516,7 +515,7 @@ def load_grasps_file(path: str | os.PathLike):
         if "hand_ref" in doc:  # the hand as planned with (also a bare URDF's), its files checked
             from .hand_ref import HandRef
 
-            hand = HandRef.from_dict(doc["hand_ref"]).load()
+            hand = Hand.from_ref(HandRef.from_dict(doc["hand_ref"]))
         else:
             hand = Hand.load(doc["hand"])
     except (KeyError, TypeError) as exc:
@@ -564,3 +563,79 @@ def screenshot(url: str, out: str | os.PathLike, size: tuple[int, int] = (800, 6
     if not os.path.isfile(out):
         raise InputError(f"screenshot: Chromium wrote no {out} (exit {proc.returncode}): {err.decode()[-500:]}")
     return out
+
+
+def replay_html(result, grasp, obj, hand, path) -> str:
+    """Write a self-contained meshcat page of a recorded simulation
+    (:func:`handplanner.simulate.simulate` with ``record=True``): the object (light blue) moving, the
+    hand (orange) closing and squeezing, the hand-object contact forces as
+    yellow bars (pointing along the force on the object, the largest 0.4
+    object sizes long), then each of the 6 pushes in turn (+x, -x, +y, -y,
+    +z, -z, 2 s each, from the state after the squeeze). Play it under Open
+    Controls -> Animations."""
+    from meshcat.animation import Animation
+
+    if not result.trajectory or not result.trajectory.get("frames"):
+        raise InputError("replay_html: the result has no trajectory: simulate with record=True")
+    frames = result.trajectory["frames"]
+    _, g = _meshcat()
+    viewer = GraspViewer()
+    try:
+        viewer.show_object(obj)
+        viewer.add_grasp(grasp, hand, 0)
+        drawing = viewer._hand(hand)
+        size = float(np.max(obj.mesh.extents))
+        fmax = max((float(np.linalg.norm(f)) for fr in frames for _, f in fr[4]), default=1.0) or 1.0
+        slots = max((len(fr[4]) for fr in frames), default=0)
+        bar = g.Cylinder(height=1.0, radius=0.006 * size)
+        for i in range(slots):
+            viewer.vis["simforces"][str(i)].set_object(bar, g.MeshLambertMaterial(color=COLORS["force"]))
+            viewer.vis["simforces"][str(i)].set_transform(_bar(np.zeros(3), np.zeros(3))[0])
+        fps = int(round(1.0 / result.trajectory["interval"]))  # one key frame per record
+        anim = Animation(default_framerate=fps)
+        for t, qd, p, R, forces in frames:
+            # the simulator's soft limits let a joint overshoot a little: drawn at its limit
+            q = hand.configuration({j: min(max(v, hand.lower[j]), hand.upper[j]) for j, v in qd.items()})
+            with anim.at_frame(viewer.vis, int(round(t * fps))) as frame:
+                M = np.eye(4)
+                M[:3, :3], M[:3, 3] = R, p
+                frame["object"].set_transform(M)
+                hnode = frame["grasps"]["0"]["hand"]
+                for name, P in zip(drawing.names, drawing.placements(q)):
+                    hnode[name].set_transform(P)
+                for i in range(slots):
+                    # meshcat animates position, orientation and scale, not a
+                    # matrix: the bar's length is its y scale
+                    if i < len(forces):
+                        pos, f = forces[i]
+                        v = 0.4 * size * f / fmax  # a bar ending at the contact, pointing as it pushes
+                        M, scale = _bar(pos - v, v)
+                    else:
+                        M, scale = _bar(np.zeros(3), np.zeros(3))
+                    frame["simforces"][str(i)].set_transform(M)
+                    frame["simforces"][str(i)].set_property("scale", "vector3", scale)
+        for part in ("contacts", "cones", "forces"):
+            viewer.vis["grasps"]["0"][part].set_property("visible", False)
+        viewer.vis.set_animation(anim, play=False, repetitions=1)
+        return viewer.save_html(path)
+    finally:
+        viewer.close()
+
+
+def _bar(start: np.ndarray, vector: np.ndarray) -> tuple[np.ndarray, list[float]]:
+    """Rigid transform and scale of meshcat's unit cylinder (along y,
+    centred) onto the bar from ``start`` along ``vector`` (a vanishing bar
+    for a zero vector)."""
+    L = float(np.linalg.norm(vector))
+    M = np.eye(4)
+    if L < 1e-9:
+        M[:3, 3] = start
+        return M, [1e-6, 1e-6, 1e-6]
+    y = np.asarray(vector, float) / L
+    a = np.array([1.0, 0, 0]) if abs(y[0]) < 0.9 else np.array([0, 0, 1.0])
+    x = np.cross(y, a)
+    x /= np.linalg.norm(x)
+    z = np.cross(x, y)
+    M[:3, :3] = np.column_stack([x, y, z])
+    M[:3, 3] = np.asarray(start, float) + 0.5 * np.asarray(vector, float)
+    return M, [1.0, L, 1.0]

@@ -25,13 +25,46 @@ def test_unknown_object_is_a_clear_error_not_a_trace(capsys):
     assert err.startswith("handplanner: error:") and "no_such_object" in err
 
 
+def _subcommands(parser, prefix=()):
+    """(words, help text, subparser) of every subcommand, nested ones too (db build, ...)."""
+    import argparse
+
+    out = []
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            helps = {a.dest: a.help for a in action._choices_actions}
+            for name, sub in action.choices.items():
+                out.append((prefix + (name,), helps.get(name), sub))
+                out += _subcommands(sub, prefix + (name,))
+    return out
+
+
+def _words(text: str) -> str:
+    return " ".join(text.split())
+
+
 def test_help_explains_every_subcommand(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["--help"])
-    assert exc.value.code == 0
-    out = capsys.readouterr().out
-    for name in ("fig4", "ows", "tws", "objects", "hands"):
-        assert name in out
+    """Every subcommand has help text of its own, shown in its parent's
+    --help; its own --help exits 0 and shows the help of each of its options."""
+    from handplanner.cli import build_parser
+
+    commands = _subcommands(build_parser())
+    assert {"plan", "simulate", "show", "ows", "tws", "fig4", "objects", "hands", "describe-hand", "db"} <= {
+        words[0] for words, _, _ in commands}
+    for words, text, sub in commands:
+        assert text and len(text) > 10, f"{' '.join(words)} has no help text"
+        with pytest.raises(SystemExit) as exc:
+            main([*words[:-1], "--help"])
+        assert exc.value.code == 0
+        assert _words(text)[:40] in _words(capsys.readouterr().out), f"{' '.join(words)}'s help is not in its parent's"
+        with pytest.raises(SystemExit) as exc:
+            main([*words, "--help"])
+        assert exc.value.code == 0
+        page = _words(capsys.readouterr().out)
+        for action in sub._actions:
+            if action.help and action.help != "==SUPPRESS==" and action.dest != "help":
+                first = _words(action.help % vars(action) if "%(" in action.help else action.help)[:30]
+                assert first in page, f"{' '.join(words)} --help lacks {action.dest!r}: {first!r}"
 
 
 def test_plan_verbose_accounts_for_every_candidate(capsys):

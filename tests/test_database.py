@@ -22,7 +22,7 @@ from handplanner.objects import objects_dir
 from handplanner.planner import plan
 
 OBJECTS = [str(objects_dir() / f"{n}.stl") for n in ("cylinder", "sphere", "bar")]
-BUDGET = dict(grasps=2, time_budget=120.0, seed=0, evaluations=40)
+BUDGET = dict(n=2, time_budget=120.0, seed=0, evaluations=40)
 CLI_BUDGET = ["--grasps", "2", "--time", "120", "--seed", "0", "--evaluations", "40"]
 
 
@@ -66,7 +66,7 @@ def test_build_stores_what_plan_returns(reference):
     hand = Hand.load("dlr_hand_ii")
     for path in OBJECTS:
         sha = hashlib.sha256(open(path, "rb").read()).hexdigest()
-        expected = plan(path, hand, n=2, time_budget=120.0, seed=object_seed(0, sha), max_evaluations=BUDGET["evaluations"])
+        expected = plan(path, hand, n=2, time_budget=120.0, seed=object_seed(0, sha), evaluations=BUDGET["evaluations"])
         rows = con.execute(
             "SELECT g.rank, g.qm_bf, g.pose, g.joint_values, g.qualities, g.execution FROM grasps g JOIN objects o "
             "ON o.id = g.object_id WHERE o.path = ? AND o.sha256 = ? ORDER BY g.rank", (path, sha)).fetchall()
@@ -136,7 +136,7 @@ def test_a_database_from_before_the_execution_column_reads_and_grows_it(referenc
     with GraspDatabase(old) as db, pytest.warns(UserWarning, match="no pregrasp, squeeze"):
         gs = db.grasps(object="cylinder")
     assert gs and all(g.squeeze is None and g.contact_forces is None for g in gs)
-    build(OBJECTS[:1], old, workers=1, new_run=True, **{**BUDGET, "grasps": 1})
+    build(OBJECTS[:1], old, workers=1, new_run=True, **{**BUDGET, "n": 1})
     with GraspDatabase(old) as db:
         (g,) = db.grasps(object="cylinder")  # the new run's grasp carries them
     assert g.squeeze is not None and g.contact_forces.shape == (len(g.contacts), 3)
@@ -155,10 +155,10 @@ def test_rerun_skips_and_other_parameters_are_refused(reference, tmp_path):
     assert (rep.skipped, rep.planned, rep.failed) == (4, 0, 0)
     assert _content(copy) == before
     with pytest.raises(DatabaseError, match=r"grasps 2 \(this build: 3\)"):
-        build(OBJECTS, copy, workers=1, **{**BUDGET, "grasps": 3})
+        build(OBJECTS, copy, workers=1, **{**BUDGET, "n": 3})
     assert main(["db", "build", OBJECTS[0], "--out", str(copy), *CLI_BUDGET[:-2], "--evaluations", "99"]) == 2
     assert _content(copy) == before
-    rep = build(OBJECTS[1:2], copy, workers=1, new_run=True, **{**BUDGET, "grasps": 1})
+    rep = build(OBJECTS[1:2], copy, workers=1, new_run=True, **{**BUDGET, "n": 1})
     assert rep.run_id == 2 and rep.planned == 1
     with GraspDatabase(copy) as db:
         assert [g.object_name for g in db.grasps()] == ["sphere"]  # the latest run
@@ -324,7 +324,7 @@ def test_a_worker_with_another_hand_description_is_lost(tmp_path):
     copy = tmp_path / "my_hand"
     shutil.copytree(Hand.load("dlr_hand_ii").description_path.parent, copy)
     db = tmp_path / "hand.sqlite"
-    assert build(OBJECTS[:1], db, hand=str(copy), workers=1, grasps=1, time_budget=60.0,
+    assert build(OBJECTS[:1], db, hand=str(copy), workers=1, n=1, time_budget=60.0,
                  evaluations=60).planned == 1
     ref = Hand.load(copy).ref
     assert ref.description == str((copy / "hand.toml").resolve()) and ref.name == "dlr_hand_ii"
@@ -476,7 +476,7 @@ def test_a_build_for_a_task_wrench_space_stores_it_per_grasp(tmp_path, capsys):
                                      "both_senses": True} for r in rows)
     sha = hashlib.sha256(open(OBJECTS[0], "rb").read()).hexdigest()
     expected = plan(OBJECTS[0], Hand.load("dlr_hand_ii"), n=2, time_budget=120.0, seed=object_seed(0, sha),
-                    max_evaluations=BUDGET["evaluations"], tws="torque:z:0.05")
+                    evaluations=BUDGET["evaluations"], rank_by="torque:z:0.05")
     ranked = sorted(rows, key=lambda r: r["rank"])  # rank: the task's order (the listing is by QM_BF)
     assert [r["qualities"]["qm"] for r in ranked] == pytest.approx([g.qualities["qm"] for g in expected], rel=1e-12)
     assert GraspDatabase(db).runs()[-1]["parameters"]["tws"] == "torque:z:0.05"

@@ -12,94 +12,37 @@ import pytest
 import trimesh
 
 from handplanner import GraspObject, Hand
-from handplanner.describe import describe_urdf, description_toml, merge_description
+from handplanner.describe import describe_urdf
+from handplanner.description import description_toml, merge_description
 from handplanner.errors import HandDescriptionError
 from handplanner.planner import plan
+from helpers import urdf_file, urdf_finger, urdf_joint, urdf_link
 
 DLR_URDF = Hand.load("dlr_hand_ii").urdf_path
 ALLEGRO_URDF = Hand.load("allegro_right").urdf_path
 
 
 # ------------------------------------------------------------------ URDF builder
-def _geometry(g) -> str:
-    kind = g[0]
-    if kind == "sphere":
-        return f'<sphere radius="{g[1]}"/>'
-    if kind == "cylinder":
-        return f'<cylinder radius="{g[1]}" length="{g[2]}"/>'
-    if kind == "box":
-        return f'<box size="{g[1]} {g[2]} {g[3]}"/>'
-    if kind == "mesh":
-        return f'<mesh filename="{g[1]}"/>'
-    raise ValueError(kind)
-
-
-def _link(name: str, geometry=None, xyz=(0.0, 0.0, 0.0)) -> str:
-    if geometry is None:
-        return f'<link name="{name}"/>'
-    x = " ".join(str(v) for v in xyz)
-    return (f'<link name="{name}"><collision><origin xyz="{x}" rpy="0 0 0"/><geometry>{_geometry(geometry)}'
-            f'</geometry></collision></link>')
-
-
-def _joint(name, kind, parent, child, xyz=(0, 0, 0), rpy=(0, 0, 0), axis=(0, 1, 0), limits=(-0.2, 1.5), mimic=None):
-    x, r, a = (" ".join(str(v) for v in t) for t in (xyz, rpy, axis))
-    out = f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/><origin xyz="{x}" rpy="{r}"/>'
-    if kind != "fixed":
-        out += f'<axis xyz="{a}"/>'
-        if limits is not None:
-            out += f'<limit lower="{limits[0]}" upper="{limits[1]}" effort="2" velocity="3"/>'
-    if mimic:
-        out += f'<mimic joint="{mimic}" multiplier="1" offset="0"/>'
-    return out + "</joint>"
-
-
-def _finger(name, base_xyz, base_rpy, tip=("sphere", 0.009), flex_axis=(0, 1, 0), lengths=(0.05, 0.035),
-            abduction=True, limits=(-0.2, 1.5), links=True):
-    """A finger of links along its z: abduction (about x), flexion joints
-    (about flex_axis), a fixed tip link carrying ``tip`` at its origin."""
-    parts, parent = [], "palm"
-    if abduction:
-        parts += [_link(f"{name}_knuckle"),
-                  _joint(f"{name}_abduction", "revolute", "palm", f"{name}_knuckle", base_xyz, base_rpy, (1, 0, 0), (-0.4, 0.4))]
-        parent, xyz, rpy = f"{name}_knuckle", (0, 0, 0), (0, 0, 0)
-    else:
-        xyz, rpy = base_xyz, base_rpy
-    for k, length in enumerate(lengths):
-        link = f"{name}_link{k}"
-        parts += [_link(link, ("cylinder", 0.008, length) if links else None, (0, 0, length / 2)),
-                  _joint(f"{name}_flex{k}", "revolute", parent, link, xyz, rpy, flex_axis, limits)]
-        parent, xyz, rpy = link, (0, 0, length), (0, 0, 0)
-    parts += [_link(f"{name}_tip", tip), _joint(f"{name}_tip_joint", "fixed", parent, f"{name}_tip", xyz)]
-    return parts
-
-
-def _urdf(tmp_path, body: list[str], name="hand", palm=("box", 0.03, 0.08, 0.06)) -> str:
-    path = tmp_path / f"{name}.urdf"
-    path.write_text(f'<robot name="{name}">' + _link("palm", palm, (0, 0, 0.0)) + "".join(body) + "</robot>")
-    return str(path)
-
-
 def three_finger_hand(tmp_path, tip=("sphere", 0.009)) -> str:
     """Two fingers side by side (y = +-0.025) on the palm's top, and a
     thumb on its front (+x) face pointing up, flexing toward -x (toward the
     fingers' pads, which flex toward +x)."""
-    body = (_finger("a", (0.0, 0.025, 0.03), (0, 0, 0), tip)
-            + _finger("b", (0.0, -0.025, 0.03), (0, 0, 0), tip)
+    body = (urdf_finger("a", (0.0, 0.025, 0.03), (0, 0, 0), tip)
+            + urdf_finger("b", (0.0, -0.025, 0.03), (0, 0, 0), tip)
             # the thumb: rotated pi about z, so that its +y flexion curls toward -x
-            + _finger("t", (0.06, 0.0, 0.0), (0, 0, math.pi), tip))
-    return _urdf(tmp_path, body, "three")
+            + urdf_finger("t", (0.06, 0.0, 0.0), (0, 0, math.pi), tip))
+    return urdf_file(tmp_path, body, "three")
 
 
 def parallel_gripper(tmp_path) -> str:
     """Two box fingers on prismatic joints along y, closing toward each other."""
     body = [
-        _link("left", ("box", 0.012, 0.01, 0.05), (0, 0, 0.025)),
-        _joint("left_slide", "prismatic", "palm", "left", (0, 0.05, 0.03), axis=(0, -1, 0), limits=(0.0, 0.045)),
-        _link("right", ("box", 0.012, 0.01, 0.05), (0, 0, 0.025)),
-        _joint("right_slide", "prismatic", "palm", "right", (0, -0.05, 0.03), axis=(0, 1, 0), limits=(0.0, 0.045)),
+        urdf_link("left", ("box", 0.012, 0.01, 0.05), (0, 0, 0.025)),
+        urdf_joint("left_slide", "prismatic", "palm", "left", (0, 0.05, 0.03), axis=(0, -1, 0), limits=(0.0, 0.045)),
+        urdf_link("right", ("box", 0.012, 0.01, 0.05), (0, 0, 0.025)),
+        urdf_joint("right_slide", "prismatic", "palm", "right", (0, -0.05, 0.03), axis=(0, 1, 0), limits=(0.0, 0.045)),
     ]
-    return _urdf(tmp_path, body, "gripper", palm=("box", 0.03, 0.12, 0.06))
+    return urdf_file(tmp_path, body, "gripper", palm=("box", 0.03, 0.12, 0.06))
 
 
 # ----------------------------------------------------------- the two known hands
@@ -159,7 +102,7 @@ def test_dlr_thumb_base_rotation_is_a_palm_joint():
 def test_planning_with_generated_descriptions_finds_valid_grasps(urdf, objects):
     hand = Hand.from_urdf(urdf)
     for name in objects:
-        r = plan(GraspObject.load(name), hand, n=3, time_budget=1000.0, seed=0, max_evaluations=40)
+        r = plan(GraspObject.load(name), hand, n=3, time_budget=1000.0, seed=0, evaluations=40)
         assert r.valid >= 1, (hand.name, name, r.reasons)
         assert r[0].preshape == "precision"
 
@@ -178,7 +121,7 @@ def test_toml_round_trip_and_a_partial_hand_toml(tmp_path):
         assert hand.preshapes == ("open", "precision", "pinch", "power")
     # the hand reloads from its reference (a planning worker, a database)
     hand = Hand.load(urdf)
-    again = hand.ref.load()
+    again = Hand.from_ref(hand.ref)
     assert again.description_sha256() == hand.description_sha256()
     merged = merge_description(desc, {"fingers": [{"name": "left", "joints": ["joint_0.0"]}]})
     assert [f["name"] for f in merged["fingers"]] == ["left"]  # other names: the written list replaces
@@ -195,7 +138,7 @@ def test_unseen_left_allegro_loads_mirrored_and_plans():
     assert left.preshape("precision").closing == right.preshape("precision").closing
     q = right.preshape("precision").q()
     np.testing.assert_allclose(left.fingertip_positions(q) * [1.0, -1.0, 1.0], right.fingertip_positions(q), atol=2e-3)
-    r = plan(GraspObject.load("cube"), left, n=3, time_budget=1000.0, seed=0, max_evaluations=40)
+    r = plan(GraspObject.load("cube"), left, n=3, time_budget=1000.0, seed=0, evaluations=40)
     assert r.valid >= 1, r.reasons
 
 
@@ -237,7 +180,7 @@ def test_three_finger_hand_loads_and_plans(tmp_path):
         assert f"{f}_abduction" not in signs
     assert hand.approach @ np.array([1.0, 0.0, 0.0]) > 0.9  # the fingers' pads face +x
     assert all(abs(f.tip_radius - 0.009) < 1e-9 for f in hand.fingers)
-    r = plan(GraspObject.load("cylinder", scale=0.6), hand, n=3, time_budget=1000.0, seed=0, max_evaluations=60)
+    r = plan(GraspObject.load("cylinder", scale=0.6), hand, n=3, time_budget=1000.0, seed=0, evaluations=60)
     assert r.evaluated == 60 and r.valid >= 1, r.reasons
 
 
@@ -253,7 +196,7 @@ def test_parallel_gripper_loads_and_closes(tmp_path):
     assert hand.approach @ np.array([0.0, 0.0, 1.0]) > 0.95
     # box fingers: the tip sphere is the widest that fits the box's end
     assert all(abs(f.tip_radius - 0.005) < 1e-3 for f in hand.fingers)
-    r = plan(GraspObject.load("cube", scale=0.5), hand, n=3, time_budget=1000.0, seed=0, max_evaluations=30)
+    r = plan(GraspObject.load("cube", scale=0.5), hand, n=3, time_budget=1000.0, seed=0, evaluations=30)
     assert r.evaluated == 30
     # the fingers reach the object (two point contacts cannot be force closure)
     assert r.reasons.get("not force closure", 0) > 0, r.reasons
@@ -271,13 +214,13 @@ def test_tip_sphere_of_a_cylinder_or_a_mesh(tmp_path, tip):
         capsule.apply_translation([0.0, 0.0, length / 2])
         capsule.export(tmp_path / "tip.stl")
         geometry, expected = ("mesh", str(tmp_path / "tip.stl")), np.array([0.0, 0.0, length - r])
-    body = (_finger("a", (0.0, 0.025, 0.03), (0, 0, 0), ("sphere", 0.009))
-            + _finger("b", (0.0, -0.025, 0.03), (0, 0, 0), ("sphere", 0.009))
-            + _finger("t", (0.06, 0.0, 0.0), (0, 0, math.pi), None))
+    body = (urdf_finger("a", (0.0, 0.025, 0.03), (0, 0, 0), ("sphere", 0.009))
+            + urdf_finger("b", (0.0, -0.025, 0.03), (0, 0, 0), ("sphere", 0.009))
+            + urdf_finger("t", (0.06, 0.0, 0.0), (0, 0, math.pi), None))
     # the thumb's tip link carries the shape (its origin at the finger's end)
-    body = [b.replace('<link name="t_tip"/>', _link("t_tip", geometry, (0, 0, length / 2) if tip == "cylinder" else (0, 0, 0)))
+    body = [b.replace('<link name="t_tip"/>', urdf_link("t_tip", geometry, (0, 0, length / 2) if tip == "cylinder" else (0, 0, 0)))
             for b in body]
-    hand = Hand.from_urdf(_urdf(tmp_path, body, "tips"))
+    hand = Hand.from_urdf(urdf_file(tmp_path, body, "tips"))
     thumb = next(f for f in hand.fingers if f.joints[0] == "t_abduction")
     assert abs(thumb.tip_radius - r) <= 1e-3
     centre = hand.frame_placement(hand.neutral(), "t_tip").act(expected)
@@ -287,11 +230,11 @@ def test_tip_sphere_of_a_cylinder_or_a_mesh(tmp_path, tip):
 
 # ------------------------------------------------------------------- bad input
 def test_bad_urdfs_name_the_link_or_joint(tmp_path):
-    arm = _urdf(tmp_path, _finger("only", (0, 0, 0.03), (0, 0, 0)), "arm")
+    arm = urdf_file(tmp_path, urdf_finger("only", (0, 0, 0.03), (0, 0, 0)), "arm")
     with pytest.raises(HandDescriptionError, match="no branching chain"):
         Hand.from_urdf(arm)
-    bare = _urdf(tmp_path, _finger("a", (0.0, 0.025, 0.03), (0, 0, 0))
-                 + _finger("b", (0.0, -0.025, 0.03), (0, 0, 0), tip=None, links=False), "bare")
+    bare = urdf_file(tmp_path, urdf_finger("a", (0.0, 0.025, 0.03), (0, 0, 0))
+                 + urdf_finger("b", (0.0, -0.025, 0.03), (0, 0, 0), tip=None, links=False), "bare")
     with pytest.raises(HandDescriptionError, match=r"link 'b_tip' has no collision geometry at its tip"):
         Hand.from_urdf(bare)
     spinning = tmp_path / "spin.urdf"
@@ -339,12 +282,12 @@ def test_review_cases_wrist_limits_box_tips_and_bad_trees(tmp_path):
     link with two parents and inverted limits are errors naming them."""
     from handplanner.describe import OPEN_BACK
 
-    fingers = (_finger("a", (0.0, 0.025, 0.03), (0, 0, 0)) + _finger("b", (0.0, -0.025, 0.03), (0, 0, 0))
-               + _finger("t", (0.06, 0.0, 0.0), (0, 0, math.pi), ("box", 0.016, 0.012, 0.03)))
-    body = [_link("mount", ("box", 0.02, 0.02, 0.02)),
-            _joint("wrist", "revolute", "mount", "palm", axis=(1, 0, 0), limits=(-1.0, 1.0))] + fingers
+    fingers = (urdf_finger("a", (0.0, 0.025, 0.03), (0, 0, 0)) + urdf_finger("b", (0.0, -0.025, 0.03), (0, 0, 0))
+               + urdf_finger("t", (0.06, 0.0, 0.0), (0, 0, math.pi), ("box", 0.016, 0.012, 0.03)))
+    body = [urdf_link("mount", ("box", 0.02, 0.02, 0.02)),
+            urdf_joint("wrist", "revolute", "mount", "palm", axis=(1, 0, 0), limits=(-1.0, 1.0))] + fingers
     path = tmp_path / "wrist.urdf"
-    path.write_text('<robot name="wrist">' + _link("palm", ("box", 0.03, 0.08, 0.06)) + "".join(body) + "</robot>")
+    path.write_text('<robot name="wrist">' + urdf_link("palm", ("box", 0.03, 0.08, 0.06)) + "".join(body) + "</robot>")
     desc = describe_urdf(path)
     assert desc["derived"]["palm"] == "palm" and desc["derived"]["palm_joints"] == ["wrist"]
     assert all(p["start"].get("wrist", 0.0) == 0.0 for p in desc["preshapes"].values())
@@ -388,7 +331,7 @@ def test_partial_and_complete_hand_toml_and_odd_names(tmp_path):
     mine = tmp_path / "sub" / "mine.toml"
     mine.write_text(f'urdf = "{urdf}"\nmu = 0.7\n')
     hand = Hand.load(mine)
-    assert hand.mu == 0.7 and hand.ref.load().description_sha256() == hand.description_sha256()
+    assert hand.mu == 0.7 and Hand.from_ref(hand.ref).description_sha256() == hand.description_sha256()
     text = description_toml(describe_urdf(urdf)).replace("max_finger_force", "max_finger_forc")
     typo = tmp_path / "typo.toml"
     typo.write_text(text.replace(f'urdf = "{Path(urdf).name}"', f'urdf = "{urdf}"'))

@@ -103,7 +103,7 @@ def test_symmetric_pinch(mu, f_min):
     assert_in_cones(res.forces, n, mu, f_min)
     assert np.linalg.norm(res.forces, axis=1).max() <= res.max_force + TOL
     assert res.torques is None and res.max_torques is None
-    assert res.iterations > 0 and res.solve_time > 0 and res.status == "Solved"
+    assert res.iterations > 0 and res.elapsed > 0 and res.status == "Solved"
 
 
 @pytest.mark.parametrize("f_min", [0.0, 0.7])
@@ -332,7 +332,7 @@ def test_solver_failure_is_reported_not_raised(monkeypatch):
     def broken(*args):
         raise RuntimeError("simulated crash")
 
-    monkeypatch.setitem(forces._RUNNERS, "clarabel", broken)
+    monkeypatch.setitem(forces.RUNNERS, "clarabel", broken)
     p, n = pinch()
     res = optimise_forces(p, n, 0.6, np.zeros(3), disturbance_wrenches(0.1))
     assert not res.feasible and "solver clarabel" in res.reason and "simulated crash" in res.status

@@ -17,6 +17,7 @@ from scipy.optimize import least_squares
 
 from handplanner.errors import HandDescriptionError, InputError
 from handplanner.hand import Hand, known_hands, robots_dir
+from handplanner.distance import HandObjectDistance
 
 HANDS = ["dlr_hand_ii", "allegro_right"]
 
@@ -190,7 +191,7 @@ def test_object_distance(hand):
     center = hand.fingertip_positions(q)[1] + np.array([0.045, 0.0, 0.0])  # a gap: a BVH has no inside
     R = 0.02
     transform_object_to_hand = pin.SE3(np.eye(3), center)
-    sphere = hand.object_distance(coal.Sphere(R))
+    sphere = HandObjectDistance(hand, coal.Sphere(R))
     d = sphere.compute(q, transform_object_to_hand.inverse())
     tip_index = [i for i, g in enumerate(hand.collision_model.geometryObjects)
                  if hand.model.frames[g.parentFrame].name == hand.model.frames[hand.model.getFrameId(hand.fingers[1].tip_frame)].name]
@@ -199,7 +200,7 @@ def test_object_distance(hand):
     # a faceted mesh, queried through its hull, agrees with coal on its BVH
     import trimesh
     mesh = trimesh.creation.icosphere(2, radius=R)
-    md = hand.object_distance(mesh).compute(q, transform_object_to_hand.inverse())
+    md = HandObjectDistance(hand, mesh).compute(q, transform_object_to_hand.inverse())
     bvh = coal.BVHModelOBBRSS()
     bvh.beginModel(len(mesh.faces), len(mesh.vertices))
     bvh.addVertices(np.asarray(mesh.vertices, float))
@@ -295,7 +296,7 @@ def test_nonconvex_fast_path_matches_coal(hand, mesh_name):
     (d == max_distance) otherwise, and a non-positive value only where coal sees
     contact (or the geometry lies inside the mesh)."""
     mesh = _nonconvex_meshes()[mesh_name]
-    query = hand.object_distance(mesh)
+    query = HandObjectDistance(hand, mesh)
     assert not query.convex and query._kernel is not None
     rng = np.random.default_rng(7)
     max_d = 0.015
@@ -394,7 +395,7 @@ def test_geometry_kinematics_match_pinocchio(hand):
     """The numba forward kinematics of the collision geometries against Pinocchio."""
     from handplanner import _distance_kernels as K
 
-    kin = hand._geometry_kinematics()
+    kin = hand.geometry_kinematics
     assert kin is not None
     rng = np.random.default_rng(11)
     n = len(hand.collision_model.geometryObjects)
@@ -452,8 +453,8 @@ def test_convex_fast_path_matches_coal(hand, mesh_name):
     from handplanner import _distance_kernels as K
 
     mesh = _convex_meshes()[mesh_name]
-    query = hand.object_distance(mesh)
-    fast = hand.object_distance(mesh, penetration=False)
+    query = HandObjectDistance(hand, mesh)
+    fast = HandObjectDistance(hand, mesh, penetration=False)
     assert query.convex and query._hull_kernel is not None
     rng = np.random.default_rng(17)
     max_d = 0.015
@@ -502,6 +503,6 @@ def test_convex_sphere_inside_depth():
     offset = np.array([0.01, -0.005, 0.02])  # centre of the sphere in the box frame
     box = trimesh.creation.box(2 * half)
     T = pin.SE3(np.eye(3), c - offset)  # box frame in the hand frame
-    d = h.object_distance(box).compute(q, T.inverse())
+    d = HandObjectDistance(h, box).compute(q, T.inverse())
     r = h.collision_model.geometryObjects[tip].geometry.radius
     assert d[tip] == pytest.approx(-(r + np.min(half - np.abs(offset))), abs=1e-12)

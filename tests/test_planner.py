@@ -8,211 +8,17 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import trimesh
-from scipy.spatial import ConvexHull, QhullError
 
-from handplanner import Hand, GraspObject, InputError
-from handplanner.closing import close_fingers, finger_geometries, hand_pose
+from handplanner import GraspObject, InputError
+from handplanner.candidates import MAX_CONTACT_SPREAD, MIN_QUALITY
+from handplanner.closing import close_fingers, hand_pose
+from handplanner.distance import HandObjectDistance
 from handplanner.grasp import Grasp
 from handplanner.objects import library_objects
-from handplanner.planner import (MAX_CONTACT_SPREAD, MIN_NORMAL_FORCE, MIN_NORMAL_SHARE, MIN_QUALITY,
-                                 SQUEEZE_FRICTION, plan)
+from handplanner.planner import PlanOptions, plan
+from helpers import recheck
 
 HANDS = ("dlr_hand_ii", "allegro_right")
-
-
-@pytest.fixture(scope="module")
-def hands():
-    return {name: Hand.load(name) for name in HANDS}
-
-
-def geometry_surface_points(geometry_object, placement: pin.SE3, n: int = 200) -> np.ndarray:
-    """Points on a collision geometry's surface, in the hand's root frame."""
-    import coal
-
-    g = geometry_object.geometry
-    rng = np.random.default_rng(0)
-    if isinstance(g, coal.Sphere):
-        d = rng.normal(size=(n, 3))
-        pts = g.radius * d / np.linalg.norm(d, axis=1, keepdims=True)
-    elif isinstance(g, (coal.Cylinder, coal.Capsule)):
-        th = rng.uniform(0, 2 * np.pi, n)
-        z = rng.uniform(-g.halfLength, g.halfLength, n)
-        pts = np.stack([g.radius * np.cos(th), g.radius * np.sin(th), z], axis=1)
-    elif isinstance(g, coal.Box):
-        h = np.asarray(g.halfSide)
-        pts = rng.uniform(-h, h, size=(n, 3))
-        axis = rng.integers(3, size=n)
-        pts[np.arange(n), axis] = np.sign(rng.normal(size=n)) * h[axis]
-    else:  # a mesh: its vertices
-        pts = np.array([g.getVertex(i) for i in range(g.num_vertices)]) if hasattr(g, "getVertex") else np.zeros((0, 3))
-        if len(pts) == 0 and hasattr(g, "vertices"):
-            pts = np.asarray(g.vertices())
-        pts = pts * np.asarray(geometry_object.meshScale)
-    return pts @ placement.rotation.T + placement.translation
-
-
-def recheck(grasp: Grasp, hand: Hand, obj: GraspObject):
-    """Validity of a returned grasp, by trimesh, Pinocchio and qhull."""
-    q = hand.configuration(grasp.joint_values)
-    T = grasp.transform_hand_to_object
-    mesh = obj.mesh
-    # joints within limits
-    for j, v in grasp.joint_values.items():
-        assert hand.lower[j] - 1e-9 <= v <= hand.upper[j] + 1e-9
-    # no self-collision (Pinocchio's own collision pass)
-    gm = hand.collision_model
-    gd = pin.GeometryData(gm)
-    pin.updateGeometryPlacements(hand.model, hand.data, gm, gd, q)
-    assert not hand.self_collision(q)
-    # no hand link deeper than 1 mm in the object (trimesh signed distance: > 0
-    # inside), in one query for the points inside the object's bounding box
-    # (a point outside it is outside the object)
-    pts = [geometry_surface_points(go, gd.oMg[i]) for i, go in enumerate(gm.geometryObjects)]
-    owner = np.concatenate([np.full(len(p), i) for i, p in enumerate(pts)])
-    pts = np.concatenate(pts) @ T.rotation.T + T.translation
-    near = np.all((pts > mesh.bounds[0]) & (pts < mesh.bounds[1]), axis=1)
-    depth = np.full(len(pts), -np.inf)
-    if near.any():
-        depth[near] = trimesh.proximity.signed_distance(mesh, pts[near])
-    worst = int(np.argmax(depth))
-    assert depth[worst] <= 1e-3 + 1e-6, (f"{gm.geometryObjects[owner[worst]].name} penetrates by "
-                                         f"{depth[worst] * 1e3:.2f} mm")
-    # every contact within 1 mm of the surface, at a touching fingertip
-    c = grasp.contacts
-    _, dist, _ = trimesh.proximity.closest_point(mesh, c.positions)
-    assert dist.max() <= 1e-3
-    tips = hand.fingertip_positions(q, T)
-    names = [f.name for f in hand.fingers]
-    for label, p in zip(c.labels, c.positions):
-        if label not in names:
-            assert label in hand.geometry_links  # a phalanx or palm contact (power grasps)
-            continue
-        f = hand.fingers[names.index(label)]
-        assert abs(np.linalg.norm(tips[names.index(label)] - p) - f.tip_radius) <= 1.2e-3
-    # every fingertip contact's normal is the physical one: from the contact to the sphere's centre
-    for label, p, n in zip(c.labels, c.positions, c.normals):
-        if label in names:
-            u = tips[names.index(label)] - p
-            angle = np.degrees(np.arccos(np.clip(n @ u / np.linalg.norm(u), -1.0, 1.0)))
-            assert angle <= 1.0, f"{label}: normal {angle:.2f} deg off the direction to the tip centre"
-    # a precision grasp touches with its contacts' fingertip spheres only:
-    # every other geometry at least 0.5 mm from the surface (dense surface
-    # samples overestimate a geometry's distance, never underestimate it)
-    if hand.preshape(grasp.preshape).kind == "precision":
-        geom_finger, geom_tip, _ = finger_geometries(hand)
-        links = np.asarray(hand.geometry_links)
-        # the contacts' geometries: a fingertip sphere, or the link carrying
-        # it when that touched (with its sphere: one rigid fingertip)
-        on_link = [l for l in c.labels if l not in names]
-        fingers = {names.index(l) for l in c.labels if l in names}
-        fingers |= {int(geom_finger[i]) for i in np.flatnonzero(np.isin(links, on_link))}
-        contact_geometry = (np.isin(geom_finger, list(fingers)) & geom_tip) | np.isin(links, on_link)
-        for i, go in enumerate(gm.geometryObjects):
-            if contact_geometry[i]:
-                continue
-            sample = geometry_surface_points(go, gd.oMg[i], n=3000) @ T.rotation.T + T.translation
-            sample = sample[np.all((sample > mesh.bounds[0] - 2e-3) & (sample < mesh.bounds[1] + 2e-3), axis=1)]
-            if len(sample):
-                gap = -trimesh.proximity.signed_distance(mesh, sample).max()
-                assert gap >= 5e-4, f"{go.name} is {gap * 1e3:.2f} mm from the object"
-    recheck_execution(grasp, hand, obj)
-    # force closure: the origin strictly inside the hull of 32-edge cone wrenches
-    # (an inner approximation of the L1 GWS, so this is sufficient)
-    wrenches = []
-    r = obj.center_of_mass
-    # torques in units of the contacts' spread: a linear map of wrench space,
-    # which keeps the origin inside or outside, and keeps qhull well scaled
-    # (raw N m beside N gave a topology error on a long bar)
-    L = float(np.max(np.linalg.norm(c.positions - r, axis=1)))
-    for p, n in zip(c.positions, c.normals):
-        a = -n
-        e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(a, e1)
-        al = np.arctan(c.mu)
-        for th in np.linspace(0, 2 * np.pi, 32, endpoint=False):
-            f = np.cos(al) * a + np.sin(al) * (np.cos(th) * e1 + np.sin(th) * e2)
-            wrenches.append(np.concatenate([f, np.cross(p - r, f) / L]))
-    wrenches = np.array(wrenches)
-    margin = 0.0
-    try:
-        hull = ConvexHull(wrenches)
-    except QhullError:
-        # input qhull's exact arithmetic cannot resolve (three of four
-        # fingertips along a cylinder's side line, their normals parallel):
-        # the wrenches must span the 6-D space (contacts in a subspace are
-        # never force closure), and then qhull's joggle (QJ, which perturbs
-        # the input by up to about 1e-7 here) gives a simplicial hull of
-        # nearly the same body, the origin inside it by more than the joggle
-        assert np.linalg.matrix_rank(wrenches, tol=1e-9) == 6
-        hull = ConvexHull(wrenches, qhull_options="QJ")
-        margin = 1e-5
-    assert np.min(-hull.equations[:, -1]) > margin
-
-
-def recheck_execution(grasp: Grasp, hand: Hand, obj: GraspObject):
-    """Pregrasp, squeeze, contact forces and joint torques, checked with
-    numpy and finite differences of Pinocchio's forward kinematics."""
-    c, T, mesh = grasp.contacts, grasp.transform_hand_to_object, obj.mesh
-    f = np.asarray(grasp.contact_forces)
-    assert f.shape == (len(c), 3)
-    # the squeeze forces are balanced, inside SQUEEZE_FRICTION of their
-    # friction cones, every contact loaded, none above the hand's force limit
-    r = c.positions - obj.center_of_mass
-    assert np.abs(f.sum(axis=0)).max() <= 1e-4 * max(1.0, np.abs(f).max())
-    assert np.abs(np.cross(r, f).sum(axis=0)).max() <= 1e-4 * max(1.0, np.abs(f).max())
-    fn = -np.einsum("ij,ij->i", f, c.normals)
-    ft = np.linalg.norm(f + fn[:, None] * c.normals, axis=1)
-    assert grasp.forces["min_normal_force"] == pytest.approx(max(MIN_NORMAL_FORCE, MIN_NORMAL_SHARE * hand.squeeze_force))
-    assert np.all(fn >= grasp.forces["min_normal_force"] - 1e-4)
-    assert np.all(ft <= SQUEEZE_FRICTION * c.mu * fn + 1e-4)
-    assert np.linalg.norm(f, axis=1).max() <= hand.max_finger_force + 1e-4
-    assert grasp.forces["max_force"] <= hand.max_finger_force + 1e-6
-    # joint torques tau = sum_i J_i^T f_i, J_i by central differences of each
-    # contact point carried by its link
-    q = hand.configuration(grasp.joint_values)
-    names = [fg.name for fg in hand.fingers]
-    tau = np.zeros(len(hand.joint_names))
-    for p, label, fi in zip(c.positions, c.labels, f):
-        frame = hand.fingers[names.index(label)].tip_frame if label in names else label
-        local = hand.frame_placement(q, frame).actInv(T.actInv(p))
-        for k, j in enumerate(hand.joint_names):
-            dq = np.zeros(hand.nq)
-            dq[hand.joint_index(j)] = 1e-6
-            dp = (T.act(hand.frame_placement(q + dq, frame).act(local))
-                  - T.act(hand.frame_placement(q - dq, frame).act(local))) / 2e-6
-            tau[k] += dp @ fi
-    got = np.array([grasp.joint_torques[j] for j in hand.joint_names])
-    np.testing.assert_allclose(got, tau, atol=1e-5 * max(1.0, np.abs(tau).max()))
-    assert np.all(np.abs(got) <= np.array([hand.torque_limits[j] for j in hand.joint_names]) + 1e-6)
-    # the squeeze is preloaded to the hand's squeeze_force unless a torque
-    # limit or a joint limit stops it first (or the least forces exceed it)
-    largest = np.linalg.norm(f, axis=1).max()
-    assert grasp.forces["squeeze_force"] == pytest.approx(largest, rel=1e-9)
-    if largest < hand.squeeze_force * (1 - 1e-6):
-        lim = np.array([hand.torque_limits[j] for j in hand.joint_names])
-        at_torque = np.isclose(np.abs(got), lim, rtol=1e-6)
-        at_joint = [min(abs(grasp.squeeze[j] - hand.upper[j]), abs(grasp.squeeze[j] - hand.lower[j])) < 1e-7
-                    for j in hand.joint_names]
-        assert at_torque.any() or any(at_joint), (largest, hand.squeeze_force)
-    # squeeze = grasp + tau / K, within the joint limits, except for a joint
-    # at a limit whose torque pushes into its stop (its target lies beyond)
-    for j in hand.joint_names:
-        v, t = grasp.joint_values[j], grasp.joint_torques[j]
-        assert grasp.squeeze[j] == pytest.approx(v + t / hand.joint_stiffness[j], abs=1e-9)
-        if not ((v >= hand.upper[j] - 1e-6 and t > 0) or (v <= hand.lower[j] + 1e-6 and t < 0)):
-            assert hand.lower[j] - 1e-9 <= grasp.squeeze[j] <= hand.upper[j] + 1e-9
-        assert hand.lower[j] - 1e-9 <= grasp.pregrasp[j] <= hand.upper[j] + 1e-9
-    # the pregrasp is open: no hand geometry inside the object
-    qp = hand.configuration(grasp.pregrasp)
-    gm = hand.collision_model
-    gd = pin.GeometryData(gm)
-    pin.updateGeometryPlacements(hand.model, hand.data, gm, gd, qp)
-    pts = np.concatenate([geometry_surface_points(go, gd.oMg[i]) for i, go in enumerate(gm.geometryObjects)])
-    pts = pts @ T.rotation.T + T.translation
-    pts = pts[np.all((pts > mesh.bounds[0]) & (pts < mesh.bounds[1]), axis=1)]
-    if len(pts):
-        assert trimesh.proximity.signed_distance(mesh, pts).max() < 0.0, "the pregrasp touches the object"
 
 
 # The default run plans a representative subset with small budgets (a
@@ -279,7 +85,7 @@ def _sweep(default: dict):
 def test_planned_grasps_are_valid_by_independent_checks(hands, hand_name, name, budget):
     obj = GraspObject.load(name)
     hand = hands[hand_name]
-    grasps = plan(obj, hand, n=4, time_budget=120, seed=1, max_evaluations=budget)
+    grasps = plan(obj, hand, n=4, time_budget=120, seed=1, evaluations=budget)
     _found(grasps, hand_name, name)
     qualities = [g.quality for g in grasps]
     assert qualities == sorted(qualities, reverse=True)
@@ -291,7 +97,7 @@ def test_planned_grasps_are_valid_by_independent_checks(hands, hand_name, name, 
 @pytest.mark.parametrize("hand_name, name, budget", _sweep(DEFAULT_SWEEP))
 def test_every_object_gets_a_valid_grasp(hands, hand_name, name, budget):
     obj = GraspObject.load(name)
-    grasps = plan(obj, hands[hand_name], n=1, time_budget=120, seed=0, max_evaluations=budget)
+    grasps = plan(obj, hands[hand_name], n=1, time_budget=120, seed=0, evaluations=budget)
     _found(grasps, hand_name, name)
     recheck(grasps[0], hands[hand_name], obj)
 
@@ -299,7 +105,7 @@ def test_every_object_gets_a_valid_grasp(hands, hand_name, name, budget):
 @pytest.mark.parametrize("hand_name", HANDS)
 def test_power_grasps_use_phalanx_contacts(hands, hand_name):
     obj = GraspObject.load("cylinder")
-    grasps = plan(obj, hands[hand_name], n=3, time_budget=120, seed=0, preshapes=["power"], max_evaluations=200)
+    grasps = plan(obj, hands[hand_name], n=3, time_budget=120, seed=0, preshapes=["power"], evaluations=200)
     assert grasps, grasps.message
     assert any(label not in [f.name for f in hands[hand_name].fingers] for g in grasps for label in g.contacts.labels)
     for g in grasps:
@@ -308,8 +114,8 @@ def test_power_grasps_use_phalanx_contacts(hands, hand_name):
 
 def test_same_seed_same_grasps(hands):
     obj = GraspObject.load("mug")
-    a = plan(obj, hands["dlr_hand_ii"], n=3, time_budget=60, seed=5, max_evaluations=80)
-    b = plan(obj, hands["dlr_hand_ii"], n=3, time_budget=60, seed=5, max_evaluations=80)
+    a = plan(obj, hands["dlr_hand_ii"], n=3, time_budget=60, seed=5, evaluations=80)
+    b = plan(obj, hands["dlr_hand_ii"], n=3, time_budget=60, seed=5, evaluations=80)
     assert len(a) == len(b) > 0
     for ga, gb in zip(a, b):
         assert ga.joint_values == gb.joint_values
@@ -318,7 +124,7 @@ def test_same_seed_same_grasps(hands):
 
 def test_returned_grasps_are_distinct(hands):
     obj = GraspObject.load("cylinder")
-    grasps = plan(obj, hands["dlr_hand_ii"], n=8, time_budget=60, seed=2, max_evaluations=100)
+    grasps = plan(obj, hands["dlr_hand_ii"], n=8, time_budget=60, seed=2, evaluations=100)
     assert len(grasps) >= 2
     for i, g in enumerate(grasps):
         for h in grasps[:i]:
@@ -330,7 +136,7 @@ def test_returned_grasps_are_distinct(hands):
 
 
 def test_grasp_json_round_trip(hands):
-    grasps = plan("cube", hands["dlr_hand_ii"], n=1, time_budget=60, seed=0, max_evaluations=100)
+    grasps = plan("cube", hands["dlr_hand_ii"], n=1, time_budget=60, seed=0, evaluations=100)
     g = grasps[0]
     back = Grasp.from_dict(json.loads(json.dumps(g.to_dict())))
     assert back.joint_values == g.joint_values
@@ -360,7 +166,7 @@ def test_closing_stops_each_fingertip_on_the_surface(hands):
     T = hand_pose(np.array([0.0, 0, -1.0]), 0.3, np.zeros(3), hand.approach)
     for depth in np.linspace(0.09, 0.2, 12):
         T = pin.SE3(T.rotation, obj.center_of_mass - T.rotation @ np.array([depth, 0, 0.17]))
-        closure = close_fingers(hand, obj, ps, T, 0.5, distance=hand.object_distance(obj))
+        closure = close_fingers(hand, obj, ps, T, 0.5, distance=HandObjectDistance(hand, obj))
         tips = hand.fingertip_positions(closure.q, T)
         for n in closure.touching:
             f = next(f for f in hand.fingers if f.name == n)
@@ -384,7 +190,7 @@ def test_closing_finds_a_corner_the_grid_steps_over(hands, monkeypatch):
     ps = hand.preshape("precision4")
     index = [f.name for f in hand.fingers].index("index")
     r = hand.fingers[index].tip_radius
-    t_max = C.closing_range(hand, ps)
+    t_max = ps.closing_range
     ts = np.linspace(0.0, t_max, C.GRID_STEPS + 1)
     k = 8  # between grid steps 8 and 9
     t_star = 0.5 * (ts[k] + ts[k + 1])
@@ -423,7 +229,20 @@ def test_bad_planning_input_is_refused(hands):
     result = plan(small, hands["dlr_hand_ii"], time_budget=1)
     assert not result and "too small" in result.message
     with pytest.raises(InputError, match="strategy"):
-        plan("cube", hands["dlr_hand_ii"], strategy="genetic")
+        PlanOptions(strategy="genetic")
+    with pytest.raises(InputError, match="options"):
+        plan("cube", hands["dlr_hand_ii"], options={"strategy": "anneal"})
+    with pytest.raises(InputError, match="evaluations"):
+        plan("cube", hands["dlr_hand_ii"], evaluations=0)
+    with pytest.raises(InputError, match="rank_by='qm_bff' is neither a measure"):
+        plan("cube", hands["dlr_hand_ii"], rank_by="qm_bff")
+    with pytest.raises(TypeError, match="max_evaluation"):
+        plan("cube", hands["dlr_hand_ii"], max_evaluation=3)
+    # frictionless contacts are refused, never replaced by another friction
+    with pytest.raises(InputError, match="mu=0.0"):
+        plan("cube", hands["dlr_hand_ii"], mu=0.0)
+    with pytest.raises(InputError, match="object 'cube': mu=0.0"):
+        plan(GraspObject.load("cube", mu=0.0), hands["dlr_hand_ii"])
 
 
 def test_fingertip_inside_overlapping_shells_is_rejected(hands):
@@ -442,8 +261,8 @@ def test_fingertip_inside_overlapping_shells_is_rejected(hands):
     thumb = [f.name for f in hand.fingers].index("thumb")
     tip = hand.fingertip_positions(q)[thumb]
     radius = hand.fingers[thumb].tip_radius
-    distance = hand.object_distance(obj)
-    finger, is_tip, _ = finger_geometries(hand)
+    distance = HandObjectDistance(hand, obj)
+    finger, is_tip, _ = hand.finger_geometries
     sphere = np.flatnonzero(is_tip & (finger == thumb))
     # depths below the union's outer surface: b's side faces beyond a, a's side faces
     for centre, depth in (([0.0475, 0.0, 0.0], np.hypot(0.0125, 0.025)), ([0.022, 0.0, 0.0], 0.040)):
@@ -463,16 +282,16 @@ def test_time_budget_is_for_the_search_not_the_warm_up(hands, monkeypatch):
     starts (reported as `warmup`), so a 0.3 s budget still searches."""
     import time
 
-    import handplanner.planner as P
+    from handplanner.candidates import Problem
 
-    real = P._Problem.warm_up
+    real = Problem.warm_up
 
     def slow_warm_up(self):  # a first run on a fresh installation, in miniature
         time.sleep(0.5)
         real(self)
 
-    monkeypatch.setattr(P._Problem, "warm_up", slow_warm_up)
-    result = plan("sphere", hands["dlr_hand_ii"], n=1, time_budget=0.3, seed=0, max_evaluations=5)
+    monkeypatch.setattr(Problem, "warm_up", slow_warm_up)
+    result = plan("sphere", hands["dlr_hand_ii"], n=1, time_budget=0.3, seed=0, evaluations=5)
     assert result.warmup >= 0.5 and result.evaluated >= 1  # charged to the budget, it would leave none
 
 
@@ -486,7 +305,7 @@ def test_link_contact_at_a_box_edge_is_the_closest_point_pair(hands):
     hand = hands["dlr_hand_ii"]
     h = 0.04
     box = GraspObject.from_mesh(trimesh.creation.box(extents=[2 * h] * 3), name="box")
-    distance = hand.object_distance(box)
+    distance = HandObjectDistance(hand, box)
     q = hand.preshape("precision4").q()
     i = hand.geometry_links.index("index_medial")
     gm, gd = hand.collision_model, pin.GeometryData(hand.collision_model)
@@ -534,7 +353,7 @@ def test_contact_normals_at_a_box_face_edge_and_vertex():
 
 
 def test_every_candidate_is_valid_or_has_a_rejection_reason(hands):
-    grasps = plan("bar", hands["dlr_hand_ii"], n=2, time_budget=60, seed=0, max_evaluations=60)
+    grasps = plan("bar", hands["dlr_hand_ii"], n=2, time_budget=60, seed=0, evaluations=60)
     assert grasps.valid + sum(grasps.reasons.values()) == grasps.evaluated == 60
     counts = list(grasps.reasons.values())
     assert counts == sorted(counts, reverse=True) and all(":" not in k for k in grasps.reasons)
@@ -569,10 +388,10 @@ def test_thumb_opposition_is_required(hands):
     from types import SimpleNamespace
 
     from handplanner.contacts import Contacts
-    from handplanner.planner import _Problem
+    from handplanner.candidates import Problem
 
     hand = hands["dlr_hand_ii"]
-    problem = _Problem(GraspObject.load("cube"), hand, 0.5, ["precision4"])
+    problem = Problem(GraspObject.load("cube"), hand, 0.5, ["precision4"])
     ps = hand.preshape("precision4")
 
     def closure(labels, normals):
@@ -586,3 +405,25 @@ def test_thumb_opposition_is_required(hands):
     same_side = closure(["thumb", "index", "middle"], [x, x, y])
     assert problem.opposition(same_side, ps) == pytest.approx(1.0 + 0.5)
     assert problem.opposition(closure(["index", "middle", "ring"], [x, [-1.0, 0, 0], y]), ps) == 2.0
+
+
+def test_the_keywords_of_earlier_releases_warn_and_plan_the_same(hands):
+    """plan()'s keywords before PlanOptions and rank_by (max_evaluations,
+    measure, tws, exact_hull, proposals) still work for one release: each
+    warns (DeprecationWarning) and the plan is the one of the new keywords,
+    grasp for grasp (the exact hull's QM_BF too)."""
+    hand = hands["dlr_hand_ii"]
+    cases = [
+        (dict(max_evaluations=40, measure="inscribed_ball", proposals=True),
+         dict(evaluations=40, rank_by="inscribed_ball", options=PlanOptions(proposals=True))),
+        (dict(max_evaluations=40, tws="gravity", exact_hull=True),
+         dict(evaluations=40, rank_by="gravity", options=PlanOptions(exact_hull=True))),
+    ]
+    for old, new in cases:
+        with pytest.warns(DeprecationWarning) as record:
+            a = plan("mug", hand, n=3, time_budget=1e9, seed=2, **old)
+        assert {str(w.message).split("(")[1].split("=")[0] for w in record} == set(old)
+        b = plan("mug", hand, n=3, time_budget=1e9, seed=2, **new)
+        assert a and [g.to_dict()["qualities"] for g in a] == [g.to_dict()["qualities"] for g in b]
+        assert [g.joint_values for g in a] == [g.joint_values for g in b]
+        assert a.evaluated == b.evaluated == 40 and a.reasons == b.reasons

@@ -13,16 +13,11 @@ import trimesh
 from handplanner import GraspObject, Hand, InputError
 from handplanner.closing import _rotation_between, geometry_surface_points, link_spheres
 from handplanner.generated import irregular
-from handplanner.planner import plan
+from handplanner.planner import PlanOptions, plan
 from handplanner.proposals import antipodal_chords
 from handplanner.reach import reach
 
-from test_planner import recheck, recheck_execution
-
-
-@pytest.fixture(scope="module")
-def dlr():
-    return Hand.load("dlr_hand_ii")
+from helpers import recheck, recheck_execution, urdf_finger, urdf_link
 
 
 def test_chords_of_a_box_are_its_widths_within_the_cone():
@@ -271,12 +266,12 @@ def test_a_later_preshape_joins_after_its_candidates(dlr, monkeypatch):
 
     monkeypatch.setattr(planner, "PRESHAPE_JOIN", 40)
     obj = GraspObject.load("cube")
-    alone = plan(obj, dlr, n=3, time_budget=120, seed=0, max_evaluations=35, preshapes=["precision4"])
-    both = plan(obj, dlr, n=3, time_budget=120, seed=0, max_evaluations=35, preshapes=["precision4", "open"])
+    alone = plan(obj, dlr, n=3, time_budget=120, seed=0, evaluations=35, preshapes=["precision4"])
+    both = plan(obj, dlr, n=3, time_budget=120, seed=0, evaluations=35, preshapes=["precision4", "open"])
     assert both.preshape_starts["open"] == [0, 0] and len(alone) > 0
     assert [g.joint_values for g in both] == [g.joint_values for g in alone]
     assert both.reasons == alone.reasons
-    later = plan(obj, dlr, n=3, time_budget=120, seed=0, max_evaluations=70, preshapes=["precision4", "open"])
+    later = plan(obj, dlr, n=3, time_budget=120, seed=0, evaluations=70, preshapes=["precision4", "open"])
     assert later.preshape_starts["open"][0] > 0
 
 
@@ -307,7 +302,7 @@ def test_generated_objects_get_valid_grasps_within_60_candidates(dlr, seed):
     0-49 and 1000-1049): a valid grasp within 60 candidates, passing the
     independent checks."""
     obj = irregular(seed)
-    res = plan(obj, dlr, n=3, time_budget=1e9, seed=0, max_evaluations=60)
+    res = plan(obj, dlr, n=3, time_budget=1e9, seed=0, evaluations=60)
     assert res, res.message
     assert res.first_valid is not None and res.first_valid <= 60
     assert res.first_valid <= min(g.stats["evaluation"] for g in res)
@@ -326,7 +321,8 @@ def test_proposals_find_what_random_postures_miss(dlr):
     for seed in (5004, 5005, 5006, 5007):
         obj = irregular(seed)
         for proposals in (True, False):
-            res = plan(obj, dlr, n=1, time_budget=1e9, seed=0, max_evaluations=40, proposals=proposals)
+            res = plan(obj, dlr, n=1, time_budget=1e9, seed=0, evaluations=40,
+                       options=PlanOptions(proposals=proposals))
             found[proposals][0] += int(res.valid > 0)
             found[proposals][1] += res.valid
             if not proposals:
@@ -335,18 +331,19 @@ def test_proposals_find_what_random_postures_miss(dlr):
 
 
 def test_sphere_gaps_are_exact_near_the_object_and_a_bound_far_from_it(dlr):
-    """_Problem._sphere_gaps: the signed distance minus the radius where that
+    """Starts._sphere_gaps: the signed distance minus the radius where that
     is below SPHERE_GAP_EXACT, a lower bound of it (and itself above the
     threshold) elsewhere."""
-    from handplanner.planner import SPHERE_GAP_EXACT, _Problem
+    from handplanner.candidates import Problem
+    from handplanner.starts import SPHERE_GAP_EXACT, Starts
 
     obj = GraspObject.load("mug")
-    problem = _Problem(obj, dlr, 0.5, ["precision4"])
+    problem = Problem(obj, dlr, 0.5, ["precision4"])
     rng = np.random.default_rng(0)
     centres = problem.com + rng.normal(size=(3000, 3)) * 0.06
     radii = rng.uniform(0.0, 0.01, len(centres))
     exact = obj.signed_distance(centres) - radii
-    gaps = problem._sphere_gaps(centres, radii)
+    gaps = Starts(problem)._sphere_gaps(centres, radii)
     near = exact < SPHERE_GAP_EXACT
     assert near.sum() > 500 and (~near).sum() > 500
     assert np.allclose(gaps[near], exact[near], atol=1e-12)
@@ -358,17 +355,19 @@ def test_proposals_start_clear_of_the_object(dlr):
     """Every proposal's start (its fingers opened along the closing) is free
     of the object and of self-collision, on a thin-walled bowl too (where a
     thumb inside un-curls into the wall at the full opening)."""
-    from handplanner.planner import _Problem
+    from handplanner.candidates import Problem
+    from handplanner.starts import Starts
 
     for name in ("bowl", "mug"):
         obj = GraspObject.load(name)
-        problem = _Problem(obj, dlr, float(obj.mu), ["precision4"])
+        problem = Problem(obj, dlr, float(obj.mu), ["precision4"])
+        starts = Starts(problem)
         problem.warm_up()
-        problem.prepare_proposals(0)
+        starts.prepare(0)
         rng = np.random.default_rng(1)
         made = 0
         for _ in range(12):
-            x = problem.propose(rng, "precision4")
+            x = starts.propose(rng, "precision4")
             if x is None:
                 continue
             made += 1
@@ -398,13 +397,14 @@ def _index_closing(dlr):
 
 
 def test_closing_contacts_sweep_the_tips_along_the_closing(dlr):
-    """_Problem._closing_contacts on a wall placed across the index tip's
+    """Starts._closing_contacts on a wall placed across the index tip's
     path: the tip sphere touches it at closing step t_wall = 0.25 rad,
     between the sweep's steps 0.2 and 0.3, so the prediction is where the
     sphere first touches (the tangent point, to the bisection's resolution
     of 0.1 / 2^PREDICT_BISECTIONS rad); a wall beyond the swept travel
     predicts nothing."""
-    from handplanner.planner import PREDICT_BISECTIONS, PREDICT_STEPS, PREDICT_TRAVEL, _Problem
+    from handplanner.candidates import Problem
+    from handplanner.starts import PREDICT_BISECTIONS, PREDICT_STEPS, PREDICT_TRAVEL, Starts
 
     assert np.isclose(PREDICT_TRAVEL / PREDICT_STEPS, 0.1)
     q, k, tip, r = _index_closing(dlr)
@@ -418,8 +418,7 @@ def test_closing_contacts_sweep_the_tips_along_the_closing(dlr):
         R = _rotation_between(np.array([0.0, 0.0, -1.0]), -v)  # the slab's -z face turned to face the tip
         slab.apply_transform(np.block([[R, (face + 0.025 * v)[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
         obj = GraspObject.from_mesh(slab, name="wall")
-        problem = _Problem(obj, dlr, 0.5, ["precision4"])
-        pts, nrm = problem._closing_contacts("precision4", q, pin.SE3.Identity(), [k])
+        pts, nrm = Starts(Problem(obj, dlr, 0.5, ["precision4"]))._closing_contacts("precision4", q, pin.SE3.Identity(), [k])
         if t_wall > PREDICT_TRAVEL:
             assert len(pts) == 0
             continue
@@ -442,7 +441,8 @@ def test_closing_contacts_on_an_edge_predict_the_spheres_normal(dlr):
     edge's pseudo-normal (45 deg) nor the normal at step 0.3 (40 deg)."""
     from scipy.optimize import brentq
 
-    from handplanner.planner import PREDICT_BISECTIONS, PREDICT_STEPS, PREDICT_TRAVEL, _Problem
+    from handplanner.candidates import Problem
+    from handplanner.starts import PREDICT_BISECTIONS, PREDICT_STEPS, PREDICT_TRAVEL, Starts
 
     assert np.isclose(PREDICT_TRAVEL / PREDICT_STEPS, 0.1)
     q, k, tip, r = _index_closing(dlr)
@@ -467,8 +467,7 @@ def test_closing_contacts_on_an_edge_predict_the_spheres_normal(dlr):
     t_star = brentq(lambda t: np.linalg.norm(tip(t) - on_edge(t)) - r, 0.2, 0.3, xtol=1e-12)
     # the sphere meets the edge before its face or side (so the edge is the contact)
     assert (on_edge(t_star) - tip(t_star)) @ v > 0 and (on_edge(t_star) - tip(t_star)) @ u > 0
-    problem = _Problem(obj, dlr, 0.5, ["precision4"])
-    pts, nrm = problem._closing_contacts("precision4", q, pin.SE3.Identity(), [k])
+    pts, nrm = Starts(Problem(obj, dlr, 0.5, ["precision4"]))._closing_contacts("precision4", q, pin.SE3.Identity(), [k])
     assert len(pts) == 1
     bound = np.linalg.norm(tip(t_star + 0.1 / 2**PREDICT_BISECTIONS) - tip(t_star))
     assert np.linalg.norm(pts[0] - on_edge(t_star)) <= bound + 1e-6
@@ -525,7 +524,7 @@ def test_slide_off_edges_moves_a_corner_contact_away_from_both_edges():
 
 
 def test_slides_turn_fragile_candidates_into_valid_grasps(dlr, monkeypatch):
-    """The slide (_Problem.slide) on two small generated objects of unseen
+    """The slide (Starts.slide) on two small generated objects of unseen
     seeds within 150 candidates: more valid grasps than without it
     (SLIDES = 0), every one passing the independent checks, and the
     candidates still counted once each."""
@@ -537,7 +536,7 @@ def test_slides_turn_fragile_candidates_into_valid_grasps(dlr, monkeypatch):
         valid[slides] = 0
         for seed in (5008, 5009):
             obj = irregular(seed, size=(0.05, 0.07))
-            res = plan(obj, dlr, n=2, time_budget=1e9, seed=0, max_evaluations=150)
+            res = plan(obj, dlr, n=2, time_budget=1e9, seed=0, evaluations=150)
             assert res.valid + sum(res.reasons.values()) == res.evaluated == 150
             valid[slides] += res.valid
             if slides:
@@ -560,16 +559,14 @@ def test_a_power_closing_wraps_the_fingers_beyond_a_touching_phalanx(dlr, hand_n
     surface (trimesh) and no link goes more than 1 mm deep; the wrap counts
     no finger twice (its sphere and the link carrying it, the Allegro's
     distal box, both as contacts, where the first stage had one)."""
+    from handplanner.candidates import Problem
     from handplanner.closing import close_fingers
-    from handplanner.planner import _Problem
 
     hand = dlr if hand_name == "dlr_hand_ii" else Hand.load(hand_name)
     obj = GraspObject.load("cylinder")
-    problem = _Problem(obj, hand, 0.5, ["power"])
+    problem = Problem(obj, hand, 0.5, ["power"])
     ps = problem.preshapes["power"]
-    from handplanner.closing import finger_geometries
-
-    geom_finger, geom_tip, geom_tip_side = finger_geometries(hand)
+    geom_finger, geom_tip, geom_tip_side = hand.finger_geometries
     # per finger, the links that carry its fingertip sphere (the Allegro's distal box)
     tip_links = {f.name: {hand.geometry_links[i] for i in np.flatnonzero((geom_finger == k) & geom_tip_side & ~geom_tip)}
                  for k, f in enumerate(hand.fingers)}
@@ -620,7 +617,8 @@ def test_plan_without_proposals_slides_its_candidates(dlr):
     fragile candidates off their edges (the link spheres a slide checks were
     prepared only with the proposals: it raised AttributeError on the first
     slide), and counts every candidate once."""
-    res = plan(GraspObject.load("box"), dlr, n=3, time_budget=1e9, seed=0, max_evaluations=150, proposals=False)
+    res = plan(GraspObject.load("box"), dlr, n=3, time_budget=1e9, seed=0, evaluations=150,
+               options=PlanOptions(proposals=False))
     assert res.starts["proposal"] == [0, 0]
     assert res.slides[0] > 0
     assert res.valid + sum(res.reasons.values()) == res.evaluated == 150
@@ -637,11 +635,12 @@ def test_proposals_roll_the_fingers_along_a_small_object(dlr):
     face, as far across the chord from the partner's sphere as the
     fingertips are apart. (Rolled for
     clearance alone, as before, 28 of these 79 chords had none.)"""
-    from handplanner.planner import _Problem
+    from handplanner.candidates import Problem
+    from handplanner.starts import Starts
 
     obj = GraspObject.from_mesh(trimesh.creation.box((0.06, 0.025, 0.025)), name="bar")
-    problem = _Problem(obj, dlr, 0.5, ["precision4"])
-    problem.prepare_proposals(0)
+    problem = Starts(Problem(obj, dlr, 0.5, ["precision4"]))
+    problem.prepare(0)
     ts, tips, points, partners = problem.tables["precision4"]
     middle = [f.name for f in dlr.fingers].index("middle")
     # each neighbour's offset from the middle fingertip across the
@@ -688,17 +687,16 @@ def test_a_hand_with_fingertip_geometry_only_plans_with_and_without_proposals(tm
     spheres are none) plans with and without proposals, every candidate
     counted once, every grasp passing the independent checks. (The sphere
     tables raised ValueError on such a hand.)"""
-    import test_describe as T
-
-    body = (T._finger("a", (0.0, 0.025, 0.03), (0, 0, 0), links=False)
-            + T._finger("b", (0.0, -0.025, 0.03), (0, 0, 0), links=False)
-            + T._finger("t", (0.06, 0.0, 0.0), (0, 0, math.pi), links=False))
+    body = (urdf_finger("a", (0.0, 0.025, 0.03), (0, 0, 0), links=False)
+            + urdf_finger("b", (0.0, -0.025, 0.03), (0, 0, 0), links=False)
+            + urdf_finger("t", (0.06, 0.0, 0.0), (0, 0, math.pi), links=False))
     path = tmp_path / "tipsonly.urdf"
-    path.write_text('<robot name="tipsonly">' + T._link("palm") + "".join(body) + "</robot>")
+    path.write_text('<robot name="tipsonly">' + urdf_link("palm") + "".join(body) + "</robot>")
     hand = Hand.from_urdf(path)
     obj = GraspObject.load("cylinder", scale=0.6)
     for proposals in (False, True):
-        res = plan(obj, hand, n=3, time_budget=1e9, seed=0, max_evaluations=20, proposals=proposals)
+        res = plan(obj, hand, n=3, time_budget=1e9, seed=0, evaluations=20,
+                       options=PlanOptions(proposals=proposals))
         assert res.valid + sum(res.reasons.values()) == res.evaluated == 20
         for g in res:
             recheck(g, hand, obj)
@@ -738,19 +736,19 @@ def test_distinct_set_agrees_with_the_pairwise_test(dlr):
 
 
 def test_walks_keep_the_contacts_that_posture_moves_lose(dlr, monkeypatch):
-    """Walks (_Problem.walk: one fingertip of a valid grasp moved over the
+    """Walks (Starts.walk: one fingertip of a valid grasp moved over the
     surface to a robust spot, the others held) on a small generated object
     of an unseen seed within 120 candidates: a walk's start is valid far
     more often than a random posture's, the walked grasps pass the
     independent checks, and with WALK_CHOICES = 0 (no walk reaches) there
     are none in 80 (the first valid grasp, after which walks are tried,
     comes within a few candidates)."""
-    import handplanner.planner as planner
+    import handplanner.starts as starts
 
     obj = irregular(5013, size=(0.05, 0.06))
-    for choices, budget in ((0, 80), (planner.WALK_CHOICES, 120)):
-        monkeypatch.setattr(planner, "WALK_CHOICES", choices)
-        res = plan(obj, dlr, n=1000, time_budget=1e9, seed=0, max_evaluations=budget)
+    for choices, budget in ((0, 80), (starts.WALK_CHOICES, 120)):
+        monkeypatch.setattr(starts, "WALK_CHOICES", choices)
+        res = plan(obj, dlr, n=1000, time_budget=1e9, seed=0, evaluations=budget)
         assert res.valid + sum(res.reasons.values()) == res.evaluated == budget
         assert res.first_valid is not None and res.first_valid < budget // 2
         walked = [g for g in res if g.stats.get("walked")]

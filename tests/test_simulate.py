@@ -16,35 +16,26 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from handplanner import Grasp, GraspObject, Hand  # noqa: E402
+from handplanner import Grasp, GraspObject  # noqa: E402
 from handplanner.cli import main  # noqa: E402
 from handplanner.planner import plan  # noqa: E402
 from handplanner import simulate as sim  # noqa: E402
+from handplanner import viz  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def hand():
-    return Hand.load("dlr_hand_ii")
-
-
-@pytest.fixture(scope="module")
-def cylinder():
-    return GraspObject.load("cylinder")
-
-
-@pytest.fixture(scope="module")
-def grasps(hand, cylinder):
-    gs = plan(cylinder, hand, n=2, time_budget=300, seed=0, max_evaluations=150)
+def grasps(dlr, cylinder):
+    gs = plan(cylinder, dlr, n=2, time_budget=300, seed=0, evaluations=150)
     assert len(gs) == 2
     return gs
 
 
 @pytest.fixture(scope="module")
-def scene(hand, cylinder):
-    return sim.Scene(hand, cylinder)
+def scene(dlr, cylinder):
+    return sim.Scene(dlr, cylinder)
 
 
-def test_scene_matches_the_hand_and_object(hand, cylinder, scene, grasps):
+def test_scene_matches_the_hand_and_object(dlr, cylinder, scene, grasps):
     m = scene.model
     # the object: a free body with the mesh's mass properties (trimesh, independently)
     mp = cylinder.mesh.mass_properties
@@ -61,19 +52,19 @@ def test_scene_matches_the_hand_and_object(hand, cylinder, scene, grasps):
     assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     assert np.all(m.geom_condim == 3)
     # actuators: one position actuator per independent joint, K and torque limit of the description
-    assert m.nu == len(hand.joint_names)
+    assert m.nu == len(dlr.joint_names)
     for i in range(m.nu):
         j = m.actuator(i).name
-        assert m.actuator_gainprm[i, 0] == pytest.approx(hand.joint_stiffness[j])
-        assert m.actuator_biasprm[i, 1] == pytest.approx(-hand.joint_stiffness[j])
-        assert m.actuator_forcerange[i] == pytest.approx([-hand.torque_limits[j], hand.torque_limits[j]])
+        assert m.actuator_gainprm[i, 0] == pytest.approx(dlr.joint_stiffness[j])
+        assert m.actuator_biasprm[i, 1] == pytest.approx(-dlr.joint_stiffness[j])
+        assert m.actuator_forcerange[i] == pytest.approx([-dlr.torque_limits[j], dlr.torque_limits[j]])
         assert m.jnt_qposadr[m.actuator_trnid[i, 0]] == scene.hand_qadr[j]
     # coupled joints as joint equalities with the URDF's multiplier and offset
-    assert m.neq == len(hand.coupled)
+    assert m.neq == len(dlr.coupled)
     for e in range(m.neq):
         mimic, src = m.joint(m.eq_obj1id[e]).name, m.joint(m.eq_obj2id[e]).name
-        assert hand.coupled[mimic][0] == src
-        assert m.eq_data[e, :2] == pytest.approx([hand.coupled[mimic][2], hand.coupled[mimic][1]])
+        assert dlr.coupled[mimic][0] == src
+        assert m.eq_data[e, :2] == pytest.approx([dlr.coupled[mimic][2], dlr.coupled[mimic][1]])
     # URDF damping and friction ignored
     assert np.all(m.dof_damping == 0) and np.all(m.dof_frictionloss == 0)
     # self-collision excluded for the thumb mount and up to two joints apart
@@ -88,13 +79,13 @@ def test_scene_matches_the_hand_and_object(hand, cylinder, scene, grasps):
     scene.set_grasp(g)
     scene.set_posture(g.joint_values)
     T = g.transform_hand_to_object
-    tips = hand.fingertip_positions(hand.configuration(g.joint_values), T)
-    for f, p in zip(hand.fingers, tips):
+    tips = dlr.fingertip_positions(dlr.configuration(g.joint_values), T)
+    for f, p in zip(dlr.fingers, tips):
         assert scene.data.xpos[m.body(f.tip_frame).id] == pytest.approx(p, abs=1e-9)
     assert np.all(m.geom_friction[:, 0] == g.contacts.mu)
 
 
-def test_a_free_object_follows_newton(hand, cylinder, grasps):
+def test_a_free_object_follows_newton(dlr, cylinder, grasps):
     """Fingers far away: the push accelerates the free body at F/m, no
     rotation (the force acts at the centre of mass, here 2 cm off the mesh
     origin); a torque turns it at tau/I about a principal axis."""
@@ -104,7 +95,7 @@ def test_a_free_object_follows_newton(hand, cylinder, grasps):
     mesh.apply_translation([0.02, -0.01, 0.0])
     shifted = GraspObject.from_mesh(mesh, name="shifted", density=400.0)
     assert np.linalg.norm(shifted.center_of_mass) > 0.02
-    scene = sim.Scene(hand, shifted)
+    scene = sim.Scene(dlr, shifted)
     # grasps[1]: with grasps[0] of the ninth pass's closing (thumb_base_flex
     # 0.03 rad from its lower limit) the hand alone, 0.5 m from the object,
     # goes unstable in MuJoCo at 0.82 s (QACC at the first hand joint): an
@@ -127,15 +118,15 @@ def test_a_free_object_follows_newton(hand, cylinder, grasps):
     axis, inertia = V[:, 0], w[0]
     alpha = math.radians(3.0) / opt.push_time**2 * 2  # 3 deg over the push
     r = run.push(np.concatenate([np.zeros(3), alpha * inertia * axis]), stop_early=False)
-    assert r.rotation == pytest.approx(3.0, rel=2e-3)
+    assert r.rotation == pytest.approx(math.radians(3.0), rel=2e-3)
     assert r.displacement < 1e-6 and r.held
 
 
-def test_planned_grasps_hold_and_an_open_hand_does_not(hand, cylinder, scene, grasps):
-    res = sim.simulate(grasps, cylinder, hand)
+def test_planned_grasps_hold_and_an_open_hand_does_not(dlr, cylinder, scene, grasps):
+    res = sim.simulate(grasps, cylinder, dlr)
     for r in res:  # the result is consistent with its directions
         assert len(r.directions) == 6 and r.force == pytest.approx(10.0 * cylinder.mass)
-        held = [d.displacement < 0.05 and d.rotation < 15 for d in r.directions]
+        held = [d.displacement < 0.05 and d.rotation < math.radians(15) for d in r.directions]
         assert [d.held for d in r.directions] == held and r.held_directions == sum(held)
         assert r.held == all(held) and (r.reason == "") == r.held
         np.testing.assert_allclose([d.wrench[:3] for d in r.directions], r.force * sim.DIRECTIONS)
@@ -156,10 +147,10 @@ def test_planned_grasps_hold_and_an_open_hand_does_not(hand, cylinder, scene, gr
     assert weak.max_force_multiple < strong.max_force_multiple
 
 
-def test_deterministic(hand, scene, grasps):
+def test_deterministic(dlr, scene, grasps):
     a = sim.simulate_grasp(grasps[1], scene=scene).to_dict()
     b = sim.simulate_grasp(grasps[1], scene=scene).to_dict()
-    a.pop("sim_time"), b.pop("sim_time")
+    a.pop("elapsed"), b.pop("elapsed")
     assert a == b
     # every push starts from the same state: the order of the pushes does not matter
     run = sim._Runner(scene, grasps[0], None, False)
@@ -171,12 +162,12 @@ def test_deterministic(hand, scene, grasps):
     # the coupled joints followed their joint through the closing and squeeze
     m, d = scene.model, scene.data
     mujoco.mj_setState(m, d, run.state, run.kind)
-    for mimic, (src, mult, off) in hand.coupled.items():
+    for mimic, (src, mult, off) in dlr.coupled.items():
         q_m, q_s = d.qpos[m.jnt_qposadr[m.joint(mimic).id]], d.qpos[m.jnt_qposadr[m.joint(src).id]]
         assert abs(q_m - (mult * q_s + off)) < 2e-3
 
 
-def test_task_wrench_multiple_is_where_the_pushes_stop_holding(hand, scene, grasps):
+def test_task_wrench_multiple_is_where_the_pushes_stop_holding(dlr, scene, grasps):
     """simulate_grasp(task_wrench=w): the largest s with s w and -s w held
     (a torque about the cylinder's axis, object frame): at s both pushes
     hold, at 1.1 s one does not (the bisection's last bracket is s/64
@@ -195,7 +186,7 @@ def test_task_wrench_multiple_is_where_the_pushes_stop_holding(hand, scene, gras
     assert r.to_dict()["max_task_multiple"] == s
 
 
-def test_a_penetrating_start_fails(hand, scene, grasps):
+def test_a_penetrating_start_fails(dlr, scene, grasps):
     g = copy.deepcopy(grasps[0])
     T = g.transform_hand_to_object
     # move the hand 15 mm into the object along the first contact's inward normal
@@ -205,22 +196,26 @@ def test_a_penetrating_start_fails(hand, scene, grasps):
     assert "penetrates the object by" in r.reason
 
 
-def test_ows_disturbances_are_unit_pushes_in_the_cone(cylinder):
-    W = sim.ows_disturbances(cylinder, 500, mu=0.5, seed=3)
+def test_ows_disturbance_samples_are_unit_pushes_in_the_cone(cylinder):
+    from handplanner.ows import disturbance_samples
+
+    W = disturbance_samples(cylinder, 500, mu=0.5, seed=3)
     f, tau = W[:, :3], W[:, 3:]
     np.testing.assert_allclose(np.linalg.norm(f, axis=1), 1.0, atol=1e-12)
     assert np.abs(np.einsum("ij,ij->i", f, tau)).max() < 1e-12  # tau = r x f is orthogonal to f
     r_max = np.linalg.norm(cylinder.mesh.vertices - cylinder.center_of_mass, axis=1).max()
     assert np.linalg.norm(tau, axis=1).max() <= r_max + 1e-12
-    np.testing.assert_array_equal(W, sim.ows_disturbances(cylinder, 500, mu=0.5, seed=3))
+    np.testing.assert_array_equal(W, disturbance_samples(cylinder, 500, mu=0.5, seed=3))
 
 
 def test_convex_parts_cached(tmp_path, monkeypatch):
     import trimesh
 
+    from handplanner.decomposition import convex_parts
+
     monkeypatch.setenv("HANDPLANNER_CACHE", str(tmp_path))
     box = trimesh.creation.box((0.05, 0.04, 0.03))
-    parts = sim.convex_parts(box)
+    parts = convex_parts(box)
     assert len(parts) == 1 and len(parts[0][0]) == len(box.vertices)  # convex: as it is
     pytest.importorskip("coacd")
     # a non-convex L of two boxes (decomposed in well under a second, unlike a mug)
@@ -230,7 +225,7 @@ def test_convex_parts_cached(tmp_path, monkeypatch):
     b.apply_translation((0.0, 0.02, 0.0))
     ell = a.union(b)
     assert not ell.is_convex
-    first = sim.convex_parts(ell)
+    first = convex_parts(ell)
     files = list((tmp_path / "coacd").glob("*.npz"))
     assert len(files) == 1 and len(first) > 1
     import coacd
@@ -239,13 +234,13 @@ def test_convex_parts_cached(tmp_path, monkeypatch):
         raise AssertionError("CoACD ran again: the cache was not read")
 
     monkeypatch.setattr(coacd, "run_coacd", boom)
-    again = sim.convex_parts(ell)
+    again = convex_parts(ell)
     assert len(again) == len(first) and all(np.array_equal(a[0], b[0]) for a, b in zip(first, again))
     # a damaged cache file is decomposed again, not an error
     files[0].write_bytes(b"not an npz")
     monkeypatch.undo()
     monkeypatch.setenv("HANDPLANNER_CACHE", str(tmp_path))
-    assert len(sim.convex_parts(ell)) == len(first)
+    assert len(convex_parts(ell)) == len(first)
     # every piece is convex and inside the mesh's bounds (up to CoACD's slack)
     for v, f in first:
         piece = trimesh.Trimesh(v, f)
@@ -262,11 +257,11 @@ def test_hands_load_after_a_decomposition(tmp_path):
 
     pytest.importorskip("coacd")
     code = ("import trimesh\n"
-            "from handplanner import simulate\n"
+            "from handplanner import decomposition\n"
             "a = trimesh.creation.box((0.06, 0.02, 0.02))\n"
             "b = trimesh.creation.box((0.02, 0.06, 0.02))\n"
             "mesh = a.union(b)\n"
-            "assert not mesh.is_convex and len(simulate.convex_parts(mesh)) > 1\n"
+            "assert not mesh.is_convex and len(decomposition.convex_parts(mesh)) > 1\n"
             "from handplanner import Hand\n"
             "print(Hand.load('dlr_hand_ii').nq, Hand.load('allegro_right').nq)\n")
     env = dict(os.environ, HANDPLANNER_CACHE=str(tmp_path))
@@ -274,19 +269,19 @@ def test_hands_load_after_a_decomposition(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
 
 
-def test_bad_input_is_a_clear_error(grasps, cylinder, hand):
+def test_bad_input_is_a_clear_error(grasps, cylinder, dlr):
     g = copy.deepcopy(grasps[0])
     g.squeeze = None
     with pytest.raises(sim.SimulationError, match="no squeeze"):
-        sim.simulate([g], cylinder, hand)
+        sim.simulate([g], cylinder, dlr)
     with pytest.raises(sim.InputError, match="expected Grasp"):
-        sim.simulate(["not a grasp"], cylinder, hand)
+        sim.simulate(["not a grasp"], cylinder, dlr)
     with pytest.raises(sim.InputError, match="mass"):
-        sim.Scene(hand, cylinder, mass=-1.0)
+        sim.Scene(dlr, cylinder, mass=-1.0)
     with pytest.raises(sim.InputError, match="simulate: mu"):
-        sim.simulate(grasps[:1], cylinder, hand, mu=-0.5)
+        sim.simulate(grasps[:1], cylinder, dlr, mu=-0.5)
     with pytest.raises(sim.InputError, match="ows_samples"):
-        sim.simulate(grasps[:1], cylinder, hand, ows_samples=-3)
+        sim.simulate(grasps[:1], cylinder, dlr, ows_samples=-3)
 
 
 def test_db_simulate_on_a_missing_file_is_a_clear_error(tmp_path, capsys):
@@ -327,7 +322,7 @@ def test_database_stores_the_simulation(tmp_path, capsys):
     from handplanner.objects import objects_dir
 
     db = str(tmp_path / "g.sqlite")
-    build([str(objects_dir() / "cylinder.stl")], db, grasps=2, time_budget=120.0, seed=0, evaluations=150, workers=1)
+    build([str(objects_dir() / "cylinder.stl")], db, n=2, time_budget=120.0, seed=0, evaluations=150, workers=1)
     with GraspDatabase(db) as d:
         before = d.rows()
         assert before and all(r["simulation"] is None for r in before)
@@ -354,30 +349,28 @@ def test_replay_bar_spans_the_force():
     rng = np.random.default_rng(0)
     for _ in range(5):
         start, v = rng.normal(size=3), rng.normal(size=3)
-        M, scale = sim._bar(start, v)
+        M, scale = viz._bar(start, v)
         R = M[:3, :3]
         np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
         assert np.linalg.det(R) == pytest.approx(1.0)
         for end, target in ((-0.5, start), (0.5, start + v)):
             p = R @ (np.array(scale) * np.array([0.0, end, 0.0])) + M[:3, 3]
             np.testing.assert_allclose(p, target, atol=1e-12)
-    M, scale = sim._bar(np.ones(3), np.zeros(3))
+    M, scale = viz._bar(np.ones(3), np.zeros(3))
     assert max(scale) <= 1e-6  # an unused bar vanishes
 
 
-def test_the_rerank_replays_further_pools_until_n_hold(hand, cylinder, monkeypatch):
-    """plan(simulate=True) replays the best SIMULATE_POOL * n distinct
+def test_the_rerank_replays_further_pools_until_n_hold(dlr, cylinder, monkeypatch):
+    """simulate.rerank replays the best SIMULATE_POOL * n distinct
     grasps, then the next pool while fewer than n of those replayed hold, up
     to SIMULATE_ROUNDS pools; holding grasps rank first. The simulator is
     replaced by a scripted one (which grasps hold is set by the order of the
     replays), and the order is checked against the same search without
     re-ranking (same seed and budget: the same grasps)."""
-    from handplanner import planner
-
     n = 2
-    size = planner.SIMULATE_POOL * n
-    ref = plan(cylinder, hand, n=planner.SIMULATE_ROUNDS * size, time_budget=300, seed=0, max_evaluations=60)
-    assert len(ref) == planner.SIMULATE_ROUNDS * size
+    size = sim.SIMULATE_POOL * n
+    ref = plan(cylinder, dlr, n=sim.SIMULATE_ROUNDS * size, time_budget=300, seed=0, evaluations=60)
+    assert len(ref) == sim.SIMULATE_ROUNDS * size
     for holding_from in (size + 3, math.inf):  # the 4th grasp of the second pool on; none
         replayed = []
 
@@ -393,8 +386,8 @@ def test_the_rerank_replays_further_pools_until_n_hold(hand, cylinder, monkeypat
             return Scripted(len(replayed) > holding_from)
 
         monkeypatch.setattr(sim, "simulate_grasp", scripted)
-        monkeypatch.setattr(sim, "Scene", lambda hand, obj: None)
-        res = plan(cylinder, hand, n=n, time_budget=300, seed=0, max_evaluations=60, simulate=True)
+        monkeypatch.setattr(sim, "Scene", lambda dlr, obj, options=None: None)
+        res = sim.rerank(plan(cylinder, dlr, n=n, time_budget=300, seed=0, evaluations=60))
         q_ref = [g.qualities["qm_bf"] for g in ref]
         assert replayed == q_ref[:res.simulated]  # in QM_BF order, pool by pool
         got = [g.qualities["qm_bf"] for g in res]
@@ -403,5 +396,5 @@ def test_the_rerank_replays_further_pools_until_n_hold(hand, cylinder, monkeypat
             assert res.simulated == 2 * size
             assert all(g.simulation["held"] for g in res) and got == q_ref[size + 3:size + 3 + n]
         else:
-            assert res.simulated == planner.SIMULATE_ROUNDS * size
+            assert res.simulated == sim.SIMULATE_ROUNDS * size
             assert not any(g.simulation["held"] for g in res) and got == q_ref[:n]

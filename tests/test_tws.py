@@ -286,7 +286,7 @@ def test_plan_ranks_by_the_task_space_and_records_it():
 
     obj = GraspObject.load("screwdriver")
     hand = Hand.load("dlr_hand_ii")
-    result = plan(obj, hand, n=4, time_budget=1e4, seed=0, max_evaluations=60, tws="torque:z:0.1")
+    result = plan(obj, hand, n=4, time_budget=1e4, seed=0, evaluations=60, rank_by="torque:z:0.1")
     assert len(result) >= 2
     space = tws.torque_about([0, 0, 1], 0.1, reference=obj.center_of_mass)
     values = [g.qualities["qm"] for g in result]
@@ -295,8 +295,8 @@ def test_plan_ranks_by_the_task_space_and_records_it():
         assert g.qualities["qm"] == pytest.approx(qm(g.contacts, space).lower, rel=2e-6)
         assert g.tws == {"kind": "torque", "axis": [0.0, 0.0, 1.0], "magnitude": 0.1, "both_senses": True}
         assert Grasp.from_dict(json.loads(json.dumps(g.to_dict()))).tws == g.tws
-    with pytest.raises(InputError, match="either measure"):
-        plan(obj, hand, n=1, max_evaluations=1, measure="inscribed_ball", tws="gravity")
+    with pytest.raises(InputError, match="either measure"), pytest.warns(DeprecationWarning):
+        plan(obj, hand, n=1, evaluations=1, measure="inscribed_ball", tws="gravity")
 
 
 def test_projection_outline_has_the_spaces_support(tmp_path):

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handplanner import Contacts, GraspObject, InputError, plan
+from handplanner import Contacts, InputError, plan
 from handplanner.cli import main
 from handplanner.ows import ObjectWrenchSpace
 
@@ -70,21 +70,11 @@ def count_hue(img: np.ndarray, color: int, width: float = 12.0 / 360.0) -> int:
 
 # ------------------------------------------------------------------ fixtures
 @pytest.fixture(scope="module")
-def glass():
-    return GraspObject.load("champagne_glass")
-
-
-@pytest.fixture(scope="module")
-def mug():
-    return GraspObject.load("mug")
-
-
-@pytest.fixture(scope="module")
 def grasps(mug):
     # an evaluation budget, not a time budget: the same grasps on every machine
     # (the mug: the champagne glass's grasps within 400 candidates sat on its
     # rims, fragile contacts the planner now refuses)
-    gs = plan(mug, "dlr_hand_ii", n=2, time_budget=120.0, seed=0, max_evaluations=150)
+    gs = plan(mug, "dlr_hand_ii", n=2, time_budget=120.0, seed=0, evaluations=150)
     assert gs, gs.message
     return gs
 

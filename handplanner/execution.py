@@ -1,0 +1,181 @@
+"""What a hand controller needs to execute a grasp: pregrasp, squeeze, forces.
+
+For a valid closure (force closure, every check of
+:mod:`handplanner.candidates` passed) :class:`Execution` synthesises the
+contact forces (the grasp force optimisation over the exact friction cones,
+:func:`handplanner.forces.optimise_forces`), the squeeze (a balanced
+internal force deep inside the cones, scaled to the hand's preload), the
+joint torques tau = sum_i J_i^T f_i, the squeeze's joint targets
+q + K^-1 tau and the pregrasp, or says why the hand cannot realise the
+grasp.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+
+from .forces import disturbance_wrenches, optimise_forces
+from .hand import Hand, Preshape
+from .tws import has_magnitudes as task_has_magnitudes
+from .tws import vertices as task_vertices
+
+__all__ = ["Execution"]
+
+#: The force optimisation balances this many times the object's weight in
+#: each of the 6 axis directions: the weight in any axis orientation plus a
+#: 50 % margin for disturbances (DexGraspBench's test pushes with 10 N/kg,
+#: about 1.02 times the weight).
+FORCE_MARGIN = 1.5
+#: Least normal force at every contact of a grasp [N]: every contact
+#: loaded, by at least MIN_NORMAL_FORCE and MIN_NORMAL_SHARE of the hand's
+#: squeeze_force. A lightly loaded contact is the first to let go: the
+#: fingers deliver force through their compliance, and a millimetre of
+#: contact error costs about a newton at a fingertip (seen in an early MuJoCo
+#: replay, before its coupled joints were made rigid: a grasp whose squeeze
+#: loaded two of four fingers with 0.3 N while the other two pushed 15 N
+#: squirted the object out while closing; not measured on its own since).
+MIN_NORMAL_FORCE = 1.0
+MIN_NORMAL_SHARE = 0.2
+#: The squeeze (the grasp's internal force) stays within this share of the
+#: friction coefficient at every contact (tan of the force's angle from the
+#: normal <= SQUEEZE_FRICTION * mu): the margin that execution errors use up.
+SQUEEZE_FRICTION = 0.5
+#: The pregrasp opens each finger this far back along its closing motion
+#: [rad of joint travel], or to the preshape when that is not clear.
+PREGRASP_OPENING = 0.3
+
+
+class Execution:
+    """The execution synthesis for one hand and one object.
+
+    Args:
+        obj: the :class:`handplanner.GraspObject` (its mass and centre of mass).
+        hand: the :class:`handplanner.Hand` (its limits, stiffness, squeeze force).
+        distance: the hand-object :class:`handplanner.distance.HandObjectDistance`
+            (the pregrasp must be clear of the object).
+        q_index: rows of q of ``hand.joint_names``.
+        tws: the ranking task wrench space, or None; one of stated
+            magnitudes (:func:`handplanner.tws.has_magnitudes`) adds its
+            wrenches to the disturbances the forces balance.
+    """
+
+    def __init__(self, obj, hand: Hand, distance, q_index: np.ndarray, tws=None) -> None:
+        self.hand = hand
+        self.distance = distance
+        self.q_index = q_index
+        self.com = np.asarray(obj.center_of_mass, float)
+        self.disturbances = disturbance_wrenches(float(obj.mass), FORCE_MARGIN)
+        if tws is not None and task_has_magnitudes(tws):
+            # ... and the task: the grasp exerts each of its wrenches t at the
+            # stated magnitude, i.e. balances the disturbance -t (not for the
+            # scale-free spaces, a ball and the OWS, whose QM is relative)
+            self.disturbances = np.vstack([self.disturbances, -task_vertices(tws.moved(self.com))])
+        self.disturbance = float(np.linalg.norm(self.disturbances[0, :3]))  # N, each of the 6
+        self.stiffness = np.array([hand.joint_stiffness[j] for j in hand.joint_names])
+        self.tau_max = np.array([hand.torque_limits[j] for j in hand.joint_names])
+        self.f_min = max(MIN_NORMAL_FORCE, MIN_NORMAL_SHARE * hand.squeeze_force)
+
+    def synthesise(self, closure, ps: Preshape, T: pin.SE3) -> dict | tuple[str, float]:
+        """What a hand controller needs to execute a grasp, or why it cannot
+        (the reason, and the share of the needed force the hand covers).
+
+        The contact forces: the grasp force optimisation
+        (:func:`handplanner.forces.optimise_forces`) over the exact friction
+        cones, balancing FORCE_MARGIN times the object's weight along each
+        of the 6 axis directions, every contact loaded with at least
+        ``f_min`` (MIN_NORMAL_FORCE, MIN_NORMAL_SHARE), within the hand's
+        ``max_finger_force`` and joint torque limits, least maximum contact
+        force. The squeeze forces: a balanced internal force (G f = 0, the
+        same force optimisation with no disturbance) within SQUEEZE_FRICTION
+        of the friction coefficient, every contact loaded with ``f_min``,
+        scaled up to the hand's ``squeeze_force`` (the preload, within the
+        torque and joint limits). The joint torques tau = sum_i J_i^T f_i
+        (contact-point Jacobians, mimics folded in); the squeeze targets
+        q + K^-1 tau, within the joint limits except for a joint at a limit
+        whose torque pushes into its stop (its target lies beyond it); the
+        pregrasp opened by PREGRASP_OPENING along the closing
+        motion (the preshape itself when that is not clear of the object).
+        """
+        hand, c = self.hand, closure.contacts
+        J = hand.contact_jacobians(closure.q, c.positions, c.labels, T)
+        res = optimise_forces(c.positions, c.normals, c.mu, self.com, self.disturbances,
+                              f_min=self.f_min, f_max=hand.max_finger_force, jacobians=J, tau_max=self.tau_max,
+                              joint_names=hand.joint_names)
+        if not res.feasible:
+            covered = 0.0
+            if math.isfinite(res.max_force) and res.max_force > 0:
+                covered = min(1.0, hand.max_finger_force / res.max_force)
+                if res.max_torques is not None:
+                    need = np.asarray(res.max_torques, float)
+                    ok = np.isfinite(self.tau_max) & (need > 0)
+                    if ok.any():
+                        covered = min(covered, float(np.min(self.tau_max[ok] / need[ok])))
+            return f"forces not realisable: {res.reason}", covered
+        # the squeeze preloads the grasp: the balanced forces scaled up until the
+        # largest is the hand's squeeze_force (never down; within every
+        # torque limit). Open-loop joint impedance delivers a contact force
+        # through a deflection of the fingers, f ~ K d / L^2; errors of a
+        # millimetre in contact position (the object settling, soft contacts)
+        # cost a fixed force, so a squeeze near the minimum loses most of it
+        # (measured in MuJoCo on 25 top grasps: 1 held with the forces scaled
+        # to 4 N, 24 at a 15 N preload). Scaling keeps balance and cone
+        # membership exactly.
+        # the squeeze: a balanced internal force (G f = 0) deep inside the
+        # friction cones, the least maximal force with every contact loaded
+        # and SQUEEZE_FRICTION of the friction coefficient at most. A squeeze
+        # that leans on the edge of its cones slips under the millimetre
+        # errors of execution and turns the object while the fingers close
+        # (MuJoCo, DexGraspBench's test: 30-50 deg on the first generated
+        # objects when the squeeze was the mean of the disturbance solutions,
+        # whose forces used 20-26 deg of the 27 deg cones)
+        sq = optimise_forces(c.positions, c.normals, SQUEEZE_FRICTION * np.asarray(c.mu, float), self.com,
+                             np.zeros((1, 6)), f_min=self.f_min, f_max=hand.max_finger_force, jacobians=J,
+                             tau_max=self.tau_max, joint_names=hand.joint_names)
+        if not sq.feasible:
+            return f"squeeze needs more than {SQUEEZE_FRICTION:.0%} of the friction: {sq.reason}", 0.5
+        forces = np.asarray(sq.forces, float)
+        tau = np.asarray(sq.torques, float)
+        largest = float(np.max(np.linalg.norm(forces, axis=1)))
+        scale = max(1.0, hand.squeeze_force / largest) if largest > 0 else 1.0
+        limited = np.isfinite(self.tau_max) & (np.abs(tau) > 1e-12)
+        if limited.any():
+            scale = max(1.0, min(scale, float(np.min(self.tau_max[limited] / np.abs(tau[limited])))))
+        q = closure.q[self.q_index]
+        lo, hi = hand.lower_q[self.q_index], hand.upper_q[self.q_index]
+        # ... and within the joint limits for the joints that are not at one
+        room = np.where(tau > 0, (hi - q) * self.stiffness, (q - lo) * self.stiffness)
+        free = (np.abs(tau) > 1e-12) & (q < hi - 1e-6) & (q > lo + 1e-6)
+        if free.any():
+            scale = max(1.0, min(scale, float(np.min(room[free] / np.abs(tau[free])))))
+        forces, tau = scale * forces, scale * tau
+        target = q + tau / self.stiffness
+        # a joint at a limit whose torque pushes into its stop (the opposed
+        # thumb's palm joint, a finger splayed to its abduction limit): its
+        # target lies beyond the limit by tau / K, so that the actuator
+        # still gives tau while the joint rests on the stop (a target AT the
+        # limit gives no torque there, and the object pushes the joint off
+        # the stop: measured in MuJoCo, the thumb lost a third of its force)
+        into_stop = ((q >= hi - 1e-6) & (tau > 0)) | ((q <= lo + 1e-6) & (tau < 0))
+        q_squeeze = closure.q.copy()
+        q_squeeze[self.q_index] = target
+        out = ((target < lo - 1e-9) | (target > hi + 1e-9)) & ~into_stop
+        if np.any(out):
+            k = int(np.flatnonzero(out)[0])
+            j = hand.joint_names[k]
+            return (f"squeeze beyond joint limits: {j} target {target[k]:.3f} rad outside "
+                    f"[{hand.lower[j]:.3f}, {hand.upper[j]:.3f}]"), 1.0
+        q_pre = ps.q_at({n: max(0.0, t - PREGRASP_OPENING) for n, t in closure.t.items()})
+        if np.min(self.distance.compute(q_pre, T, max_distance=0.005)) <= 0.0 or hand.self_collision(q_pre):
+            q_pre = ps.q()  # clear of the object: checked before closing
+        return {
+            "pregrasp": hand.joint_values(q_pre),
+            "squeeze": hand.joint_values(q_squeeze),
+            "contact_forces": forces,
+            "joint_torques": {j: float(v) for j, v in zip(hand.joint_names, tau)},
+            "forces": {"max_force": float(res.max_force), "squeeze_force": scale * largest,
+                       "disturbance": self.disturbance,
+                       "min_normal_force": self.f_min, "elapsed": float(res.elapsed)},
+        }

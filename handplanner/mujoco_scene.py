@@ -1,0 +1,267 @@
+"""The MuJoCo scene of a hand and an object, compiled once for many grasps.
+
+:class:`Scene` builds the MuJoCo model of :mod:`handplanner.simulate`'s
+protocol (see there): the hand's URDF through ``mujoco.MjSpec`` with its
+root placed per grasp, position actuators at the hand's joint stiffness,
+coupled joints as equalities, the object a free body whose collision
+geometry is its convex decomposition (:mod:`handplanner.decomposition`).
+:class:`SimulationOptions` holds the protocol's figures. MuJoCo is the
+optional ``sim`` extra.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .decomposition import convex_parts
+from .errors import SimulationError, as_number
+
+__all__ = ["Scene", "SimulationOptions"]
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """The protocol's figures (DexGraspBench's force-closure test).
+
+    Attributes:
+        timestep: simulation step [s].
+        stage_time: duration of each of the stages pregrasp -> grasp and
+            grasp -> squeeze [s].
+        push_time: duration of each external force [s].
+        force_multiple: external force per kg of object mass [N/kg].
+        max_displacement: a direction holds below this displacement [m].
+        max_rotation: ... and below this rotation [rad] (15 deg).
+        max_penetration: a grasp posture penetrating deeper fails [m].
+        impratio, noslip_iterations: MuJoCo's friction settings.
+        damping_time: actuator damping kv = damping_time * kp [s].
+        armature: rotor inertia added to every hand joint [kg m^2] (a
+            geared drive's reflected inertia). A URDF's light links (the DLR
+            Hand II's 1e-5 kg m^2) make MuJoCo's soft constraints soft in
+            proportion: without it a coupled distal joint strayed 0.2 rad
+            from its medial joint under a squeeze.
+        coacd_threshold: CoACD's concavity threshold (its default 0.05).
+    """
+
+    timestep: float = 0.002
+    stage_time: float = 0.4
+    push_time: float = 2.0
+    force_multiple: float = 10.0
+    max_displacement: float = 0.05
+    max_rotation: float = math.radians(15.0)
+    max_penetration: float = 0.01
+    impratio: float = 10.0
+    noslip_iterations: int = 2
+    damping_time: float = 0.01
+    armature: float = 1e-3
+    coacd_threshold: float = 0.05
+
+
+def _mujoco():
+    try:
+        import mujoco
+    except ImportError:  # pragma: no cover - depends on the installation
+        raise SimulationError(
+            'handplanner.simulate needs MuJoCo: install the sim extra, pip install -e ".[sim]" '
+            '(or pip install "handplanner[sim]")') from None
+    return mujoco
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    mujoco = _mujoco()
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=float).ravel())
+    return q
+
+
+def _urdf_text(hand) -> str:
+    """The hand's URDF with package:// and relative mesh paths made absolute."""
+    text = Path(hand.urdf_path).read_text()
+    base = Path(hand.urdf_path).parent
+
+    def resolve(m: re.Match) -> str:
+        ref = m.group(1)
+        if ref.startswith("package://"):
+            rel = ref[len("package://"):]
+            for d in hand._package_dirs:
+                cand = Path(d) / rel
+                if cand.exists():
+                    return f'filename="{cand}"'
+            return m.group(0)
+        p = Path(ref)
+        return f'filename="{p if p.is_absolute() else (base / p).resolve()}"'
+
+    return re.sub(r'filename="([^"]+)"', resolve, text)
+
+
+class Scene:
+    """A compiled MuJoCo model of one hand and one object; grasps are set on
+    it (root pose, friction) without recompiling.
+
+    Args:
+        hand: a :class:`handplanner.Hand`.
+        obj: a :class:`handplanner.GraspObject` (object frame = world).
+        mass: object mass [kg]; default the object's.
+        options: :class:`SimulationOptions`.
+    """
+
+    def __init__(self, hand, obj, mass: float | None = None, options: SimulationOptions | None = None) -> None:
+        mujoco = _mujoco()
+        self.hand, self.obj = hand, obj
+        self.options = opt = options or SimulationOptions()
+        self.mass = float(obj.mass) if mass is None else as_number(mass, "simulate: mass", positive=True)
+        try:
+            spec = mujoco.MjSpec.from_string(_urdf_text(hand))
+        except Exception as exc:
+            raise SimulationError(f"{hand.urdf_path}: MuJoCo cannot load this URDF: {exc}") from exc
+        # URDF inertias that violate the triangle inequality (the Allegro's)
+        # are made physical, as MuJoCo's compiler offers
+        spec.compiler.balanceinertia = True
+        spec.option.timestep = opt.timestep
+        spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+        spec.option.impratio = opt.impratio
+        spec.option.noslip_iterations = int(opt.noslip_iterations)
+        spec.option.gravity = [0.0, 0.0, 0.0]
+        root = spec.body(hand.root_frame)
+        if root is None:
+            raise SimulationError(f"{hand.urdf_path}: MuJoCo's model has no body {hand.root_frame!r} (the root link)")
+        for j in spec.joints:  # URDF joint friction and damping ignored; the drives' inertia
+            j.damping = np.zeros_like(np.asarray(j.damping)) if np.ndim(j.damping) else 0.0
+            j.frictionloss = 0.0
+            j.armature = opt.armature
+        # coupled joints: q_mimic = multiplier * q_source + offset
+        for eq in list(spec.equalities):
+            spec.delete(eq)
+        for mimic, (src, mult, off) in hand.coupled.items():
+            coef = np.zeros(mujoco.mjNEQDATA)
+            coef[:2] = off, mult
+            eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=mimic, name2=src, data=coef)
+            eq.solref = [2.0 * opt.timestep, 1.0]  # as stiff as the time step allows: a rigid coupling
+        for g in spec.geoms:
+            g.contype, g.conaffinity, g.condim = 1, 1, 3
+        # self-collision off between a body and its ancestors up to two
+        # moving joints up the tree (fixed joints, e.g. to a fingertip body,
+        # do not count), and for the description's pairs
+        names = {b.name for b in spec.bodies}
+        moving = set(hand.joint_names) | set(hand.coupled)
+        up = {child: (parent, joint in moving) for joint, (parent, child) in hand._links.items()}
+        pairs = set()
+        for body in names:
+            link, hops = body, 0
+            while link in up and hops <= 2:
+                parent, counts = up[link]
+                hops += int(counts)
+                if hops <= 2 and parent in names:
+                    pairs.add(frozenset((body, parent)))
+                link = parent
+        for pair in (hand._desc.get("self_collision", {}) or {}).get("ignore", []):
+            if all(l in names for l in pair):
+                pairs.add(frozenset(pair))
+        for pair in sorted(tuple(sorted(p)) for p in pairs if len(p) == 2):
+            spec.add_exclude(bodyname1=pair[0], bodyname2=pair[1])
+        # the object: a free body, convex pieces, mass properties from the mesh
+        body = spec.worldbody.add_body(name="object")
+        body.add_freejoint(name="object_free")
+        com = np.asarray(obj.center_of_mass, float)
+        inertia = np.asarray(obj.inertia, float) * (self.mass / float(obj.mass))
+        w, V = np.linalg.eigh(0.5 * (inertia + inertia.T))
+        if np.linalg.det(V) < 0:
+            V[:, 0] *= -1
+        body.explicitinertial = True
+        body.mass = self.mass
+        body.ipos = com
+        body.iquat = _quat(V)
+        body.inertia = np.maximum(w, 1e-12)
+        self.parts = convex_parts(obj.mesh, opt.coacd_threshold)
+        for i, (pv, pf) in enumerate(self.parts):
+            spec.add_mesh(name=f"object_part{i}", uservert=pv.ravel(), userface=pf.astype(np.int32).ravel())
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"object_part{i}", density=0.0,
+                          contype=1, conaffinity=1, condim=3)
+        self.joint_names = tuple(hand.joint_names)
+        for jn in self.joint_names:
+            kp = float(hand.joint_stiffness[jn])
+            a = spec.add_actuator(name=jn, target=jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+            a.set_to_position(kp=kp, kv=opt.damping_time * kp)
+            tl = hand.torque_limits.get(jn, math.inf)
+            if math.isfinite(tl):
+                a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+                a.forcerange = [-tl, tl]
+            a.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+        try:
+            self.model = spec.compile()
+        except Exception as exc:
+            raise SimulationError(f"MuJoCo cannot compile the scene of {hand.name} ({hand.urdf_path}) and {obj.name} "
+                                  f"({getattr(obj, 'path', None) or 'no file'}): {exc}") from exc
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.root_id = m.body(hand.root_frame).id
+        self.object_id = m.body("object").id
+        self.hand_qadr = {jn: int(m.jnt_qposadr[m.joint(jn).id]) for jn in self.joint_names}
+        self.mimic_qadr = {mj: int(m.jnt_qposadr[m.joint(mj).id]) for mj in hand.coupled}
+        self.object_qadr = int(m.jnt_qposadr[m.joint("object_free").id])
+
+    # -- grasp set-up
+    def set_grasp(self, grasp, mu: float | None = None) -> None:
+        """Place the hand's root at ``transform_hand_to_object`` and set every
+        geometry's sliding friction to the grasp's mu."""
+        T = grasp.transform_hand_to_object
+        self.model.body_pos[self.root_id] = np.asarray(T.translation, float)
+        self.model.body_quat[self.root_id] = _quat(np.asarray(T.rotation, float))
+        mu = float(grasp.contacts.mu) if mu is None else as_number(mu, "simulate: mu", positive=True)
+        self.model.geom_friction[:, 0] = mu
+        self.mu = mu
+
+    def targets(self, values: dict[str, float], what: str = "joint values") -> np.ndarray:
+        missing = [j for j in self.joint_names if j not in values]
+        if missing:
+            raise SimulationError(f"the grasp's {what} lack joints {missing} of {self.hand.name}")
+        return np.array([float(values[j]) for j in self.joint_names])
+
+    def set_posture(self, values: dict[str, float]) -> None:
+        """Reset to the hand at ``values`` (rad), the object at rest at its pose."""
+        mujoco = _mujoco()
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        for jn, v in values.items():
+            d.qpos[self.hand_qadr[jn]] = v
+        for mj, v in self.hand.mimic_values(self.hand.configuration(values)).items():
+            d.qpos[self.mimic_qadr[mj]] = v
+        d.qpos[self.object_qadr:self.object_qadr + 7] = [0, 0, 0, 1, 0, 0, 0]
+        d.ctrl[:] = self.targets(values)
+        mujoco.mj_forward(m, d)
+
+    # -- measurements
+    def object_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centre of mass [m] and orientation quaternion of the object."""
+        return self.data.xipos[self.object_id].copy(), self.data.xquat[self.object_id].copy()
+
+    def hand_object_contacts(self) -> list[tuple[int, float, np.ndarray, np.ndarray]]:
+        """(hand body id, distance [m], position, force on the object
+        [N, world]) of every hand-object contact."""
+        mujoco = _mujoco()
+        m, d = self.model, self.data
+        out = []
+        f6 = np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            if (b1 == self.object_id) == (b2 == self.object_id):
+                continue
+            mujoco.mj_contactForce(m, d, i, f6)
+            frame = np.asarray(c.frame, float).reshape(3, 3)
+            f_world = frame.T @ f6[:3]   # force on geom2 along the contact frame (normal from geom1 to geom2)
+            if b1 == self.object_id:     # the force on the object (geom1) is the opposite
+                f_world, hb = -f_world, b2
+            else:
+                hb = b1
+            out.append((int(hb), float(c.dist), np.asarray(c.pos, float).copy(), f_world))
+        return out
+
+    def penetration(self) -> float:
+        """Deepest hand-object penetration [m] at the current state."""
+        return max((-dist for _, dist, _, _ in self.hand_object_contacts()), default=0.0)
