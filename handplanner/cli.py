@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 
-from .errors import HandplannerError
+from .errors import HandplannerError, InputError
 
 
 def _fmt(value, width: int) -> str:
@@ -291,12 +291,15 @@ def _cmd_describe_hand(args: argparse.Namespace) -> None:
 
 
 def _sim_kwargs(args: argparse.Namespace) -> dict:
-    return {"mass": args.mass, "mu": args.mu, "bisect": args.bisect, "ows_samples": args.ows, "seed": args.seed}
+    if args.trials and args.pose_noise is None:
+        raise InputError(f"--trials {args.trials} needs --pose-noise MM,DEG")
+    return {"mass": args.mass, "mu": args.mu, "bisect": args.bisect, "ows_samples": args.ows, "seed": args.seed,
+            "pose_noise": _pose_noise(args.pose_noise), "trials": args.trials, "friction_scale": args.friction_scale}
 
 
 def _sim_table_header() -> str:
     return (f"{'rank':>4s} {'QM_BF':>8s} {'held':>5s} {'worst mm':>8s} {'worst deg':>9s} {'closing mm':>10s} "
-            f"{'contacts':>8s} {'max N':>7s} {'OWS':>5s} {'sim s':>6s}  failed directions")
+            f"{'contacts':>8s} {'max N':>7s} {'OWS':>5s} {'trials':>6s} {'sim s':>6s}  failed directions")
 
 
 def _sim_row(rank: int, g, r) -> str:
@@ -305,8 +308,9 @@ def _sim_row(rank: int, g, r) -> str:
     rot = math.degrees(max((d.rotation for d in dirs), default=float("nan")))  # printed in degrees
     md = f"{r.max_disturbance:7.2f}" if r.max_disturbance is not None else f"{'-':>7s}"
     ows = f"{r.ows_share:5.2f}" if r.ows_share is not None else f"{'-':>5s}"
+    trials = f"{sum(t['held'] for t in r.trials):>3d}/{len(r.trials):<2d}" if r.trials else f"{'-':>6s}"
     return (f"{rank:4d} {g.quality:8.4f} {r.held_directions:3d}/6 {min(worst, 99999):8.1f} {min(rot, 999):9.1f} "
-            f"{1000 * r.closing_displacement:10.1f} {r.contacts:8d} {md} {ows} {r.elapsed:6.2f}  {r.reason}")
+            f"{1000 * r.closing_displacement:10.1f} {r.contacts:8d} {md} {ows} {trials} {r.elapsed:6.2f}  {r.reason}")
 
 
 def _cmd_simulate(args: argparse.Namespace) -> None:
@@ -403,7 +407,7 @@ def _cmd_db_query(args: argparse.Namespace) -> None:
 
     with GraspDatabase(args.database) as db:
         rows = db.rows(object=args.object, min_quality=args.min_quality, top=args.top, run=args.run,
-                       held=True if args.held else None)
+                       held=True if args.held else None, min_held_share=args.min_held_share)
     if args.json:
         print(json.dumps(rows, indent=1))
         return
@@ -414,6 +418,8 @@ def _cmd_db_query(args: argparse.Namespace) -> None:
         q = r["qualities"]
         s = r.get("simulation")
         held = "-" if not s else f"{s['held_directions']}/6" + (" yes" if s["held"] else " no")
+        if s and s.get("trials"):
+            held += f", {sum(t['held'] for t in s['trials'])}/{len(s['trials'])} trials"
         print(f"{r['object']['name']:18s} {r['rank']:4d} {q['qm_bf']:8.4f} {_fmt(q.get('inscribed_ball'), 8)} "
               f"{_fmt(q.get('epsilon_l1'), 8)}  {r['preshape']:10s} {held}")
 
@@ -446,7 +452,26 @@ def _sim_arguments(p: argparse.ArgumentParser) -> None:
                    help="also the largest push held in all 6 directions (bisection, about 6x the time)")
     p.add_argument("--ows", type=int, default=0, metavar="N",
                    help="also the share of N random OWS disturbances held (default 0: none)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the OWS disturbances (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the OWS disturbances and pose errors (default 0)")
+    p.add_argument("--pose-noise", default=None, metavar="MM,DEG",
+                   help="with --trials: each trial runs the grasp open loop on the object displaced by MM millimetres "
+                   "in a random direction and turned by DEG degrees about a random axis through its centre of mass "
+                   "(e.g. 5,5)")
+    p.add_argument("--trials", type=int, default=0, metavar="K",
+                   help="noise trials per grasp (with --pose-noise; default 0: the nominal pose only)")
+    p.add_argument("--friction-scale", type=float, default=1.0, metavar="S",
+                   help="the simulated friction as a multiple of the grasp's mu (default 1; e.g. 0.6)")
+
+
+def _pose_noise(text: str | None):
+    """--pose-noise MM,DEG as (metres, radians), or None."""
+    if text is None:
+        return None
+    try:
+        mm, deg = (float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"--pose-noise {text!r}: give millimetres and degrees, e.g. 5,5") from None
+    return (mm / 1000.0, math.radians(deg))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -583,6 +608,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run", type=int, default=None, help="run id (default: the latest run)")
     p.add_argument("--json", action="store_true", help="print JSON rows (Grasp.to_dict() plus rank, run, pose)")
     p.add_argument("--held", action="store_true", help="only grasps that held in simulation (db simulate)")
+    p.add_argument("--min-held-share", type=float, default=None, metavar="S",
+                   help="only grasps that held in at least this share of their noise trials (db simulate --trials)")
     p.set_defaults(func=_cmd_db_query)
     p = dbsub.add_parser("show", help="show an object's stored grasps in meshcat, or write a static page")
     p.add_argument("database", help="SQLite file written by 'handplanner db build'")

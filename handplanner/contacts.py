@@ -97,6 +97,13 @@ class Contacts:
             self.labels,
         )
 
+    def subset(self, rows) -> "Contacts":
+        """The contacts of ``rows`` (indices), with their friction and labels."""
+        rows = [int(i) for i in rows]
+        mu = self.mu if np.ndim(self.mu) == 0 else np.asarray(self.mu)[rows]
+        labels = None if self.labels is None else [self.labels[i] for i in rows]
+        return Contacts(self.positions[rows], self.normals[rows], mu, labels)
+
     def scaled(self, factor: float) -> "Contacts":
         """The same contacts with positions scaled about the frame origin."""
         return Contacts(self.positions * float(factor), self.normals, self.mu, self.labels)

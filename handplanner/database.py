@@ -459,10 +459,12 @@ class GraspDatabase:
             "SELECT path, message FROM failures WHERE run_id=? ORDER BY path", (rid,))]
 
     def rows(self, object: str | None = None, min_quality: float | None = None, top: int | None = None,
-             run: int | None = None, held: bool | None = None) -> list[dict]:
+             run: int | None = None, held: bool | None = None, min_held_share: float | None = None) -> list[dict]:
         """Grasps as dicts: ``Grasp.to_dict()`` plus run, rank, object sha256,
         pose (4x4). ``held=True``: only grasps that held in simulation
-        (:func:`simulate_database`); ``held=False``: simulated ones that did not."""
+        (:func:`simulate_database`); ``held=False``: simulated ones that did
+        not. ``min_held_share``: only grasps simulated with noise trials
+        that held in at least this share of them."""
         rid = self._run_id(run)
         where, args = ["g.run_id = ?"], [rid]
         cols = columns(self._con, "grasps")
@@ -472,6 +474,12 @@ class GraspDatabase:
                 raise DatabaseError(f"{self.path}: no grasp has been simulated (run 'handplanner db simulate')")
             where.append("g.held = ?")
             args.append(int(bool(held)))
+        if min_held_share is not None:
+            if "held_share" not in cols:
+                raise DatabaseError(f"{self.path}: no grasp has been simulated with noise trials "
+                                    "(handplanner db simulate --trials K --pose-noise MM,DEG)")
+            where.append("g.held_share >= ?")
+            args.append(float(min_held_share))
         if object is not None:
             where.append("o.id = ?")
             args.append(self._object_id(object, rid))
@@ -547,6 +555,7 @@ def export(db_path: str | os.PathLike, out: str | os.PathLike, format: str = "js
                  "contacts": json.dumps(r["contacts"]),
                  "execution": json.dumps({k: r.get(k) for k in EXECUTION_FIELDS}),
                  "held": None if not r.get("simulation") else bool(r["simulation"]["held"]),
+                 "held_share": None if not r.get("simulation") else r["simulation"].get("held_share"),
                  "simulation": None if not r.get("simulation") else json.dumps(r["simulation"]),
                  "tws": None if not r.get("tws") else json.dumps(r["tws"])} for r in rows]
         pq.write_table(pa.Table.from_pylist(flat), str(out))
@@ -576,7 +585,9 @@ def simulate_database(db_path: str | os.PathLike, object: str | None = None, top
     query --held``) selects the grasps that hold. Grasps already simulated
     are skipped unless ``again``; ``top`` limits each object to its best N
     ranks; ``simulate_kwargs`` go to :func:`~handplanner.simulate.simulate`
-    (mass, mu, bisect, ows_samples, seed). ``progress(done, total, held)``
+    (mass, mu, bisect, ows_samples, seed, pose_noise, trials,
+    friction_scale: with noise trials the ``held_share`` column holds the
+    share of trials held). ``progress(done, total, held)``
     after each grasp. Returns the run, the counts and the seconds."""
     from .grasp import Grasp
     from .simulate import simulate
@@ -628,8 +639,10 @@ def simulate_database(db_path: str | os.PathLike, object: str | None = None, top
             results = simulate(grasps, obj, hand, progress=step, **simulate_kwargs)
             wcon.execute("BEGIN IMMEDIATE")
             try:
-                wcon.executemany("UPDATE grasps SET simulation=?, held=? WHERE run_id=? AND object_id=? AND rank=?",
-                                 [(json.dumps(r.to_dict()), int(r.held), rid, oid, k) for r, k in zip(results, ranks)])
+                wcon.executemany("UPDATE grasps SET simulation=?, held=?, held_share=? "
+                                 "WHERE run_id=? AND object_id=? AND rank=?",
+                                 [(json.dumps(r.to_dict()), int(r.held), r.held_share, rid, oid, k)
+                                  for r, k in zip(results, ranks)])
                 wcon.execute("COMMIT")
             except BaseException:
                 wcon.execute("ROLLBACK")

@@ -45,7 +45,7 @@ CREATE TABLE IF NOT EXISTS grasps (
     pose TEXT NOT NULL, joint_values TEXT NOT NULL, contacts TEXT NOT NULL, qualities TEXT NOT NULL,
     {", ".join(f"{c} REAL" for c in QUALITY_COLUMNS)},
     force_closure INTEGER NOT NULL, preshape TEXT NOT NULL, stats TEXT NOT NULL, execution TEXT,
-    simulation TEXT, held INTEGER, tws TEXT,
+    simulation TEXT, held INTEGER, tws TEXT, held_share REAL,
     UNIQUE (run_id, object_id, rank));
 CREATE INDEX IF NOT EXISTS grasps_qm_bf ON grasps (qm_bf);
 CREATE INDEX IF NOT EXISTS grasps_object ON grasps (object_id, run_id);
@@ -97,6 +97,8 @@ def connect_for_build(path: str | os.PathLike) -> sqlite3.Connection:
         con.execute("ALTER TABLE grasps ADD COLUMN held INTEGER")
     if "tws" not in cols:  # ... or ranked by a task wrench space
         con.execute("ALTER TABLE grasps ADD COLUMN tws TEXT")
+    if "held_share" not in cols:  # ... or simulated with noise trials
+        con.execute("ALTER TABLE grasps ADD COLUMN held_share REAL")
     con.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
     return con
 

@@ -50,6 +50,7 @@ MuJoCo and CoACD are the optional ``sim`` extra: ``pip install -e ".[sim]"``.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -57,8 +58,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .errors import InputError, SimulationError
+from .errors import InputError, SimulationError, as_number
 from .mujoco_scene import Scene, SimulationOptions, _mujoco
+from .noise import check_pose_noise, hand_poses_under_error, pose_errors
 from .ows import disturbance_samples
 
 #: A recorded trajectory keeps every RECORD_EVERY-th step (every 20 ms).
@@ -105,8 +107,12 @@ class SimulationResult:
             largest s for which the pushes s w and -s w (object frame,
             torque about the centre of mass, for the push time each) both
             held (0 if even a tiny one did not; None if not run).
+        trials, held_share: with noise trials: each trial's outcome
+            ({"held", "held_directions", "reason"}, in order) and the share
+            of the trials that held (None without trials).
         reason: why it failed ("" when it held).
-        elapsed: wall-clock seconds of the pass/fail test (build excluded).
+        elapsed: wall-clock seconds of the pass/fail test and the trials
+            (build excluded).
         trajectory: with ``record``: ``frames``, a list of (time [s], hand
             joint values by name, object position, object rotation, [(contact
             position, force on the object [N])]) every 20 ms of the closing
@@ -128,6 +134,8 @@ class SimulationResult:
     ows_share: float | None = None
     task_wrench: np.ndarray | None = None
     max_task_multiple: float | None = None
+    trials: list[dict] | None = None
+    held_share: float | None = None
     elapsed: float = 0.0
     trajectory: dict | None = field(default=None, repr=False)
 
@@ -155,6 +163,8 @@ class SimulationResult:
             "ows_share": None if self.ows_share is None else float(self.ows_share),
             "task_wrench": None if self.task_wrench is None else [float(x) for x in self.task_wrench],
             "max_task_multiple": None if self.max_task_multiple is None else float(self.max_task_multiple),
+            "trials": None if self.trials is None else [dict(t) for t in self.trials],
+            "held_share": None if self.held_share is None else float(self.held_share),
             "elapsed": float(self.elapsed),
         }
 
@@ -283,7 +293,8 @@ class _Runner:
 def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, mass: float | None = None,
                    mu: float | None = None, bisect: bool = False, ows_samples: int = 0, seed: int = 0,
                    record: bool = False, options: SimulationOptions | None = None,
-                   task_wrench=None) -> SimulationResult:
+                   task_wrench=None, pose_noise=None, trials: int = 0,
+                   friction_scale: float = 1.0) -> SimulationResult:
     """Simulate one grasp (see the module docstring for the protocol).
 
     Args:
@@ -300,11 +311,31 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
             (force [N], torque [N m] about the centre of mass, object
             frame; e.g. (0, 0, 0, 0, 0, 0.01), an axial torque) held in both
             senses (doubling from 1, then 6 bisections): ``max_task_multiple``.
-        seed: seed of the OWS samples.
+        seed: seed of the OWS samples and of the pose errors.
         record: keep the trajectory of the closing and of the 6 pushes
             (for :func:`handplanner.viz.replay_html`).
+        pose_noise, trials: also run ``trials`` noise trials: the same open
+            loop execution (pregrasp -> grasp -> squeeze, the hand's root
+            where the plan put it) on the object displaced by
+            ``pose_noise[0]`` [m] in a random direction and turned by
+            ``pose_noise[1]`` [rad] about a random axis through its centre
+            of mass (:mod:`handplanner.noise`; trial k is the same error for
+            every grasp of one ``seed``), each with the 6-direction test:
+            ``trials`` (each trial's outcome) and ``held_share``.
+        friction_scale: the contacts' friction in the simulation, as a
+            multiple of ``mu`` (default the grasp's): execution friction
+            below the planned one (DexGraspBench's analytic metrics use half).
     """
     _check_grasp(grasp)
+    friction_scale = as_number(friction_scale, "simulate: friction_scale", positive=True)
+    if friction_scale != 1.0:
+        base = float(grasp.contacts.mu) if mu is None else as_number(mu, "simulate: mu", positive=True)
+        mu = base * friction_scale
+    if int(trials) < 0:
+        raise InputError(f"simulate: trials={trials} must be >= 0")
+    if int(trials) and pose_noise is None:
+        raise InputError("simulate: trials need pose_noise=(distance [m], angle [rad])")
+    noise = None if pose_noise is None else check_pose_noise(pose_noise, "simulate: pose_noise")
     if int(ows_samples) < 0:
         raise InputError(f"simulate: ows_samples={ows_samples} must be >= 0")
     if task_wrench is not None:
@@ -316,6 +347,25 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
     if scene is None:
         obj, hand = _resolve(grasp, obj, hand, {})
         scene = Scene(hand, obj, mass=mass, options=options)
+    res = _simulate_once(grasp, scene, mu, bisect, ows_samples, seed, record, task_wrench)
+    if int(trials):
+        t1 = time.perf_counter()
+        R, t = pose_errors(int(trials), noise[0], noise[1], seed=seed)
+        outcomes = []
+        for T in hand_poses_under_error(grasp.transform_hand_to_object, scene.obj.center_of_mass, R, t):
+            displaced = copy.copy(grasp)
+            displaced.transform_hand_to_object = T
+            r = _simulate_once(displaced, scene, mu, False, 0, seed, False, None)
+            outcomes.append({"held": bool(r.held), "held_directions": int(r.held_directions), "reason": r.reason})
+        res.trials = outcomes
+        res.held_share = float(np.mean([o["held"] for o in outcomes]))
+        res.elapsed += time.perf_counter() - t1
+    return res
+
+
+def _simulate_once(grasp, scene: Scene, mu, bisect: bool, ows_samples: int, seed: int, record: bool,
+                   task_wrench) -> SimulationResult:
+    """The protocol at the grasp's pose (:func:`simulate_grasp`)."""
     opt = scene.options
     t0 = time.perf_counter()
     run = _Runner(scene, grasp, mu, record)
@@ -428,7 +478,8 @@ def _bisect(run: _Runner, held_at: float, opt: SimulationOptions, mass: float, k
 
 def simulate(grasps: Sequence | Any, obj=None, hand=None, *, mass: float | None = None, mu: float | None = None,
              bisect: bool = False, ows_samples: int = 0, seed: int = 0, record: bool = False,
-             options: SimulationOptions | None = None, progress=None, task_wrench=None) -> list[SimulationResult]:
+             options: SimulationOptions | None = None, progress=None, task_wrench=None, pose_noise=None,
+             trials: int = 0, friction_scale: float = 1.0) -> list[SimulationResult]:
     """Simulate grasps (a list, or one :class:`Grasp`): one
     :class:`SimulationResult` each, in order. The scene is compiled once per
     hand and object. See :func:`simulate_grasp` for the arguments."""
@@ -450,7 +501,8 @@ def simulate(grasps: Sequence | Any, obj=None, hand=None, *, mass: float | None 
         if key not in scenes:
             scenes[key] = Scene(h, o, mass=mass, options=options)
         out.append(simulate_grasp(g, scene=scenes[key], mu=mu, bisect=bisect, ows_samples=ows_samples,
-                                  seed=seed, record=record, task_wrench=task_wrench))
+                                  seed=seed, record=record, task_wrench=task_wrench, pose_noise=pose_noise,
+                                  trials=trials, friction_scale=friction_scale))
         if progress is not None:
             progress(i, g, out[-1])
     return out
@@ -464,8 +516,14 @@ SIMULATE_POOL = 3
 SIMULATE_ROUNDS = 3
 
 
+#: With noise trials, a replayed grasp counts as holding when it held at
+#: the nominal pose and in at least this share of its trials (6 of 8).
+TRIAL_SHARE = 0.75
+
+
 def rerank(result, n: int | None = None, *, pool: int = SIMULATE_POOL, rounds: int = SIMULATE_ROUNDS,
-           options: SimulationOptions | None = None):
+           options: SimulationOptions | None = None, pose_noise=None, trials: int = 0, friction_scale: float = 1.0,
+           seed: int = 0):
     """Re-rank a :class:`handplanner.planner.PlanResult` in physics, in place.
 
     The best ``pool * n`` distinct grasps the search found
@@ -478,6 +536,11 @@ def rerank(result, n: int | None = None, *, pool: int = SIMULATE_POOL, rounds: i
     ``simulation``; ``result.simulated`` counts the grasps replayed and
     ``result.simulation_time`` their seconds. The object, hand and friction
     are the result's (as planned). Returns ``result``.
+
+    With ``trials`` noise trials (``pose_noise``, ``friction_scale``, ``seed``
+    as :func:`simulate_grasp`'s), the grasps are ranked by their share of
+    trials held first, and a grasp counts as holding for the rounds when it
+    held at the nominal pose and in at least TRIAL_SHARE of its trials.
     """
     n = result.n if n is None else int(n)
     if n < 1 or int(pool) < 1 or int(rounds) < 1:
@@ -487,15 +550,23 @@ def rerank(result, n: int | None = None, *, pool: int = SIMULATE_POOL, rounds: i
     ranked = result.ranked(int(rounds) * size)
     scene = Scene(result.hand, result.obj, options=options) if ranked else None
     chosen = []
+
+    def holds(s: dict) -> bool:
+        return bool(s["held"]) and (not trials or (s.get("held_share") or 0.0) >= TRIAL_SHARE)
+
     for i in range(0, len(ranked), size):
         for g in ranked[i:i + size]:
-            g.simulation = simulate_grasp(g, scene=scene, mu=result.mu).to_dict()
+            extra = dict(pose_noise=pose_noise, trials=trials, seed=seed) if trials else {}
+            if friction_scale != 1.0:
+                extra["friction_scale"] = friction_scale
+            g.simulation = simulate_grasp(g, scene=scene, mu=result.mu, **extra).to_dict()
             chosen.append(g)
-        if sum(g.simulation["held"] for g in chosen) >= n:
+        if sum(holds(g.simulation) for g in chosen) >= n:
             break
     result.simulated = len(chosen)
     measure = result.rank_by
-    chosen.sort(key=lambda g: (-int(g.simulation["held"]), -g.simulation["held_directions"], -g.qualities[measure]))
+    chosen.sort(key=lambda g: (-(g.simulation.get("held_share") or 0.0), -int(g.simulation["held"]),
+                               -g.simulation["held_directions"], -g.qualities[measure]))
     result[:] = chosen[:n]
     result.simulation_time = time.perf_counter() - t1
     return result

@@ -340,6 +340,14 @@ def test_database_stores_the_simulation(tmp_path, capsys):
     assert main(["db", "simulate", db]) == 0
     assert "simulated 1 grasps (1 already simulated)" in capsys.readouterr().out
     assert main(["db", "query", db, "--held"]) == 0
+    # noise trials (without noise: each trial is the nominal test) fill the held_share column
+    assert main(["db", "simulate", db, "--again", "--top", "1", "--trials", "2", "--pose-noise", "0,0"]) == 0
+    con = sqlite3.connect(db)
+    share = con.execute("SELECT held, held_share FROM grasps WHERE rank = 1").fetchone()
+    con.close()
+    assert share[1] == float(share[0])
+    with GraspDatabase(db) as d:
+        assert [r["rank"] for r in d.rows(min_held_share=0.5)] == ([1] if share[0] else [])
 
 
 def test_replay_bar_spans_the_force():
@@ -398,3 +406,29 @@ def test_the_rerank_replays_further_pools_until_n_hold(dlr, cylinder, monkeypatc
         else:
             assert res.simulated == sim.SIMULATE_ROUNDS * size
             assert not any(g.simulation["held"] for g in res) and got == q_ref[:n]
+
+
+def test_noise_trials_displace_the_object_and_scale_the_friction(dlr, cylinder, scene, grasps, capsys, tmp_path):
+    """Noise trials: without noise each trial is the nominal test again
+    (the same outcome, direction for direction); the object 5 cm off puts
+    the hand into it (every trial fails); friction_scale multiplies the
+    grasp's mu in the scene; the CLI prints the trials held."""
+    g = grasps[0]
+    nominal = sim.simulate_grasp(g, scene=scene)
+    r = sim.simulate_grasp(g, scene=scene, pose_noise=(0.0, 0.0), trials=2)
+    assert r.held == nominal.held and len(r.trials) == 2
+    assert all(t["held"] == nominal.held and t["held_directions"] == nominal.held_directions for t in r.trials)
+    assert r.held_share == float(nominal.held)
+    far = sim.simulate_grasp(g, scene=scene, pose_noise=(0.05, 0.0), trials=2)
+    assert far.held == nominal.held and far.held_share == 0.0
+    sim.simulate_grasp(g, scene=scene, friction_scale=0.5)
+    assert scene.mu == pytest.approx(0.5 * float(g.contacts.mu))
+    with pytest.raises(sim.InputError, match="pose_noise"):
+        sim.simulate_grasp(g, scene=scene, trials=2)
+    path = tmp_path / "g.json"
+    path.write_text(json.dumps({"object": {"name": cylinder.name, "path": str(cylinder.path), "scale": 1.0},
+                                "hand": "dlr_hand_ii", "grasps": [g.to_dict()]}))
+    assert main(["simulate", str(path), "--trials", "2", "--pose-noise", "0,0"]) == 0
+    assert f"  {2 * int(nominal.held)}/2 " in capsys.readouterr().out
+    assert main(["simulate", str(path), "--trials", "2"]) == 2
+    assert "--pose-noise" in capsys.readouterr().err

@@ -1,0 +1,137 @@
+"""Benchmark: do the planner's grasps hold when the object is not where it was modelled?
+
+    python benchmarks/bench_robust.py [--library] [--generated 10] [--seed 5000] [--top 5] [--candidates 300]
+        [--trials 8] [--pose-noise 5,5] [--friction-scale 0.6] [--rerank] [--json out.json]
+
+For each object (the bundled library with ``--library``; ``--generated N``
+irregular objects of seeds ``--seed``.., never used for tuning), plan the top
+``--top`` grasps (DLR Hand II, seed 0, ``--candidates`` candidates: the
+machine's speed does not matter; ``--rerank``: then simulate.rerank at the
+nominal pose), and replay each in MuJoCo (DexGraspBench's 6-direction test,
+the object at its own mass):
+
+- at the nominal pose;
+- in ``--trials`` noise trials: the same open-loop execution on the object
+  displaced by MM mm and turned by DEG deg (``--pose-noise MM,DEG``) about a
+  random axis through its centre of mass (handplanner.noise);
+- at the nominal pose with the friction at ``--friction-scale`` x mu.
+
+Then each measure against the share of trials held: QM_BF, the inscribed
+ball, the L1 epsilon, the force optimisation's least force (negated) and the
+kinematic re-close score (handplanner.robustness): the mean within-object
+Spearman rho, and the pooled ROC-AUC for "held in at least 6 of 8 trials".
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+
+from handplanner import GraspObject, Hand
+from handplanner.candidates import Problem
+from handplanner.generated import irregular
+from handplanner.objects import library_objects
+from handplanner.planner import plan
+from handplanner.robustness import robust_score
+from handplanner.simulate import rerank, simulate
+
+MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1", "least_force", "reclose")
+
+
+def _auc(score: np.ndarray, positive: np.ndarray) -> float:
+    """ROC-AUC of ``score`` for the ``positive`` labels (ties count half)."""
+    pos, neg = score[positive], score[~positive]
+    if not len(pos) or not len(neg):
+        return float("nan")
+    return float(np.mean([(p > neg).mean() + 0.5 * (p == neg).mean() for p in pos]))
+
+
+def run_object(hand, obj, args, noise) -> list[dict]:
+    r = plan(obj, hand, args.top, time_budget=1e6, seed=0, evaluations=args.candidates)
+    if args.rerank and r:
+        rerank(r)
+    if not r:
+        return []
+    problem = Problem(obj, hand, r.mu, [r[0].preshape])
+    t0 = time.perf_counter()
+    sims = simulate(list(r), obj, hand, pose_noise=noise, trials=args.trials)
+    low = simulate(list(r), obj, hand, friction_scale=args.friction_scale)
+    seconds = (time.perf_counter() - t0) / len(r)
+    rows = []
+    for g, s, f in zip(r, sims, low):
+        rows.append({"object": obj.name, "qm_bf": g.qualities["qm_bf"], "inscribed_ball": g.qualities["inscribed_ball"],
+                     "epsilon_l1": g.qualities["epsilon_l1"], "least_force": -g.forces["max_force"],
+                     "reclose": robust_score(problem, g, trials=args.trials, pose_noise=noise).score,
+                     "held": bool(s.held), "held_share": float(s.held_share), "held_low_friction": bool(f.held),
+                     "seconds": seconds})
+    return rows
+
+
+def report(rows: list[dict], args) -> None:
+    sets = sorted({r["set"] for r in rows})
+    print(f"\n| set | objects with grasps | grasps | held at the nominal pose | trials held ({args.pose_noise} mm,deg) "
+          f"| grasps held in >= 6/8 | held at friction x {args.friction_scale} |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for s in sets:
+        g = [r for r in rows if r["set"] == s]
+        objs = {r["object"] for r in g}
+        print(f"| {s} | {len(objs)} | {len(g)} | {sum(r['held'] for r in g) / len(g):.0%} | "
+              f"{np.mean([r['held_share'] for r in g]):.0%} | {np.mean([r['held_share'] >= 0.75 for r in g]):.0%} | "
+              f"{np.mean([r['held_low_friction'] for r in g]):.0%} |")
+    from scipy.stats import spearmanr
+
+    print("\n| measure | within-object Spearman rho vs trials held (mean) | objects | pooled ROC-AUC (held >= 6/8) |")
+    print("|---|---:|---:|---:|")
+    share = np.array([r["held_share"] for r in rows])
+    for m in MEASURES:
+        rhos = []
+        for o in sorted({r["object"] for r in rows}):
+            g = [r for r in rows if r["object"] == o]
+            hs, v = np.array([r["held_share"] for r in g]), np.array([r[m] for r in g])
+            if len(set(hs)) > 1 and len(set(v)) > 1:
+                rhos.append(spearmanr(v, hs)[0])
+        auc = _auc(np.array([r[m] for r in rows]), share >= 0.75)
+        print(f"| {m} | {np.mean(rhos) if rhos else float('nan'):+.2f} | {len(rhos)} | {auc:.2f} |")
+    print(f"\nseconds per grasp for the {args.trials} trials, the nominal and the low-friction test: "
+          f"median {np.median([r['seconds'] for r in rows]):.1f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--library", action="store_true")
+    ap.add_argument("--generated", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=5000, help="first seed of the generated objects")
+    ap.add_argument("--top", type=int, default=5)
+    ap.add_argument("--candidates", type=int, default=300)
+    ap.add_argument("--trials", type=int, default=8)
+    ap.add_argument("--pose-noise", default="5,5", help="MM,DEG")
+    ap.add_argument("--friction-scale", type=float, default=0.6)
+    ap.add_argument("--rerank", action="store_true")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    mm, deg = (float(v) for v in args.pose_noise.split(","))
+    noise = (mm / 1000.0, math.radians(deg))
+    hand = Hand.load("dlr_hand_ii")
+    objects = ([("library", GraspObject.load(n)) for n in library_objects()] if args.library else [])
+    objects += [("generated", irregular(args.seed + i)) for i in range(args.generated)]
+    rows = []
+    for label, obj in objects:
+        got = run_object(hand, obj, args, noise)
+        for r in got:
+            r["set"] = label
+        rows += got
+        print(f"{label} {obj.name}: {len(got)} grasps, nominal {sum(r['held'] for r in got)}, trials "
+              f"{np.mean([r['held_share'] for r in got]) if got else float('nan'):.2f}", flush=True)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+    if rows:
+        report(rows, args)
+
+
+if __name__ == "__main__":
+    main()
