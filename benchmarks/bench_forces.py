@@ -4,7 +4,7 @@
         [--calls FILE] [--baseline OLD_FORCES_PY] [--planner-only]
 
 Part 1, the planner's calls: the calls of :func:`optimise_forces` that
-:func:`handplanner.planner.plan` makes (``_Problem.execution``: 3-5 fingertip
+:func:`handplanner.planner.plan` makes (``execution.Execution.synthesise``: 3-5 fingertip
 contacts, the 6 disturbances of ``disturbance_wrenches(mass, 1.5)``,
 f_min = 1 N, f_max = the hand's max_finger_force, contact Jacobians, the
 URDF effort limits as tau_max, joint names), recorded once by planning
@@ -220,10 +220,10 @@ PLANNER_HANDS = ("dlr_hand_ii", "allegro_right")
 def record_planner_calls(objects, evaluations: int) -> list:
     """[(hand, args, kwargs)] of every optimise_forces call of plan() for each hand and object
     (every preshape, then the power preshape alone)."""
-    from handplanner import Hand, planner
+    from handplanner import Hand, execution, planner
 
     calls = []
-    real = planner.optimise_forces
+    real = execution.optimise_forces
     try:
         for hand_name in PLANNER_HANDS:
             hand = Hand.load(hand_name)
@@ -233,11 +233,11 @@ def record_planner_calls(objects, evaluations: int) -> list:
                         calls.append((_hand, a, kw))
                         return real(*a, **kw)
 
-                    planner.optimise_forces = spy
+                    execution.optimise_forces = spy
                     planner.plan(obj, hand, n=5, time_budget=300, seed=0, evaluations=evaluations,
                                  preshapes=preshapes)
     finally:
-        planner.optimise_forces = real
+        execution.optimise_forces = real
     return calls
 
 
