@@ -2,6 +2,7 @@
 
     python benchmarks/bench_robust.py [--library] [--generated 10] [--seed 5000] [--top 5] [--candidates 300]
         [--trials 8] [--pose-noise 5,5] [--friction-scale 0.6] [--rerank] [--json out.json]
+    python benchmarks/bench_robust.py --from-json out.json      # the tables again
 
 For each object (the bundled library with ``--library``; ``--generated N``
 irregular objects of seeds ``--seed``.., never used for tuning), plan the top
@@ -112,7 +113,12 @@ def main() -> None:
     ap.add_argument("--friction-scale", type=float, default=0.6)
     ap.add_argument("--rerank", action="store_true")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--from-json", default=None, help="print the tables of an earlier --json")
     args = ap.parse_args()
+    if args.from_json:
+        with open(args.from_json) as fh:
+            report(json.load(fh), args)
+        return
     mm, deg = (float(v) for v in args.pose_noise.split(","))
     noise = (mm / 1000.0, math.radians(deg))
     hand = Hand.load("dlr_hand_ii")
@@ -126,9 +132,9 @@ def main() -> None:
         rows += got
         print(f"{label} {obj.name}: {len(got)} grasps, nominal {sum(r['held'] for r in got)}, trials "
               f"{np.mean([r['held_share'] for r in got]) if got else float('nan'):.2f}", flush=True)
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=1)
+        if args.json:  # after every object: a long run can be read before it ends (--from-json)
+            with open(args.json, "w") as fh:
+                json.dump(rows, fh, indent=1)
     if rows:
         report(rows, args)
 
