@@ -41,7 +41,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
 
     if args.simulate:
         from . import simulate  # fail fast: a missing sim extra is said before the search
-        simulate._mujoco()
+        simulate.check_available()
     grasps = plan(obj, hand, args.n, time_budget=args.time, evaluations=args.evaluations, seed=args.seed,
                   mu=args.mu, preshapes=args.preshape, progress=progress, rank_by=args.rank_by,
                   options=PlanOptions(exact_hull=args.exact))

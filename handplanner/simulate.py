@@ -63,6 +63,13 @@ from .mujoco_scene import Scene, SimulationOptions, _mujoco
 from .noise import check_pose_noise, hand_poses_under_error, pose_errors
 from .ows import disturbance_samples
 
+def check_available() -> None:
+    """Raise :class:`SimulationError` (saying how to install the ``sim``
+    extra) when MuJoCo cannot be imported: before long work that ends in a
+    simulation."""
+    _mujoco()
+
+
 #: A recorded trajectory keeps every RECORD_EVERY-th step (every 20 ms).
 RECORD_EVERY = 10
 #: The six test directions (object = world frame).

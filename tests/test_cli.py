@@ -107,3 +107,20 @@ def test_tws_command_prints_the_spaces_extent_and_writes_it(tmp_path, capsys):
     assert main(["tws", "mug", "--tws", "torque:z"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("handplanner: error:") and "torque:z" in err
+
+
+def test_plan_simulate_without_mujoco_fails_before_the_search(monkeypatch, capsys):
+    """plan --simulate without the sim extra: one line naming the extra,
+    exit 2, and no search run first (plan() is never called)."""
+    import sys
+
+    import handplanner.planner as planner
+
+    def no_search(*args, **kwargs):
+        raise AssertionError("the search ran before MuJoCo was found missing")
+
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now raises ImportError
+    monkeypatch.setattr(planner, "plan", no_search)
+    assert main(["plan", "cube", "--simulate", "--time", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "MuJoCo" in err and "sim" in err and "Traceback" not in err
