@@ -8,7 +8,9 @@ For each object (the bundled library with ``--library``; ``--generated N``
 irregular objects of seeds ``--seed``.., never used for tuning), plan the top
 ``--top`` grasps (DLR Hand II, seed 0, ``--candidates`` candidates: the
 machine's speed does not matter; ``--rerank``: then simulate.rerank at the
-nominal pose), and replay each in MuJoCo (DexGraspBench's 6-direction test,
+nominal pose; ``--rerank-trials K``: simulate.rerank by the share of K noise
+trials held, on errors of another seed than the measured ones), and replay
+each in MuJoCo (DexGraspBench's 6-direction test,
 the object at its own mass):
 
 - at the nominal pose;
@@ -55,6 +57,8 @@ def run_object(hand, obj, args, noise) -> list[dict]:
     r = plan(obj, hand, args.top, time_budget=1e6, seed=0, evaluations=args.candidates)
     if args.rerank and r:
         rerank(r)
+    if args.rerank_trials and r:  # re-ranked by the share of trials held, on errors of another seed
+        rerank(r, trials=args.rerank_trials, pose_noise=noise, seed=1)
     if not r:
         return []
     problem = Problem(obj, hand, r.mu, [r[0].preshape])
@@ -111,7 +115,9 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=8)
     ap.add_argument("--pose-noise", default="5,5", help="MM,DEG")
     ap.add_argument("--friction-scale", type=float, default=0.6)
-    ap.add_argument("--rerank", action="store_true")
+    ap.add_argument("--rerank", action="store_true", help="simulate.rerank at the nominal pose first")
+    ap.add_argument("--rerank-trials", type=int, default=0, metavar="K",
+                    help="simulate.rerank with K noise trials of seed 1 first (the measured trials are seed 0's)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--from-json", default=None, help="print the tables of an earlier --json")
     args = ap.parse_args()
