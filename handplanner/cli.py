@@ -39,6 +39,8 @@ def _cmd_plan(args: argparse.Namespace) -> None:
         if interactive:
             print(line, end="", file=sys.stderr, flush=True)
 
+    if args.trials and (not args.simulate or args.pose_noise is None):
+        raise InputError(f"--trials {args.trials} needs --simulate and --pose-noise MM,DEG")
     if args.simulate:
         from . import simulate  # fail fast: a missing sim extra is said before the search
         simulate.check_available()
@@ -48,7 +50,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     if interactive:
         print(file=sys.stderr)
     if args.simulate:
-        simulate.rerank(grasps)
+        simulate.rerank(grasps, trials=args.trials, pose_noise=_pose_noise(args.pose_noise))
     if grasps.warmup > 1.0:  # the first run on this installation: numba compiled the kernels
         print(f"(compiled the planner's kernels first: {grasps.warmup:.0f} s, once per installation)")
     print(
@@ -58,7 +60,8 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     )
     if args.simulate:
         print(f"(re-ranked in MuJoCo: {grasps.simulated} grasps replayed in {grasps.simulation_time:.1f} s; "
-              "'held' = held in all 6 push directions)")
+              "'held' = held in all 6 push directions" + (f"; trials: of {args.trials} noise trials" if args.trials
+                                                          else "") + ")")
     if args.verbose:
         _print_search(grasps)
     if not grasps:
@@ -80,6 +83,8 @@ def _cmd_plan(args: argparse.Namespace) -> None:
                 f"{q['epsilon_l1']:8.4f} {g.forces.get('max_force', float('nan')):7.2f}  "
                 f"{g.preshape:10s} {g.stats.get('time', 0.0):7.2f}s  {per}"
                 + (f"  held {g.simulation['held_directions']}/6" if g.simulation else "")
+                + (f", trials {sum(t['held'] for t in g.simulation['trials'])}/{len(g.simulation['trials'])}"
+                   if g.simulation and g.simulation.get("trials") else "")
             )
     if args.out:
         doc = {"object": {"name": obj.name, "path": str(obj.path) if obj.path else None, "scale": obj.scale},
@@ -500,6 +505,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--open", action="store_true", help="with --show: also open the page in a web browser")
     p.add_argument("--simulate", action="store_true",
                    help="re-rank the best grasps in MuJoCo: holding ones first (needs the sim extra)")
+    p.add_argument("--trials", type=int, default=0, metavar="K",
+                   help="with --simulate: rank by the share of K noise trials held (with --pose-noise)")
+    p.add_argument("--pose-noise", default=None, metavar="MM,DEG",
+                   help="with --simulate --trials: the object displaced by MM millimetres and turned by DEG degrees "
+                   "in each trial (e.g. 5,5)")
     p.add_argument("--rank-by", "--tws", "--measure", dest="rank_by", default="qm_bf", metavar="MEASURE_OR_TWS",
                    help="what ranks the grasps: qm_bf (default), inscribed_ball, epsilon_l1, or a task wrench space: "
                    + TWS_HELP + " (--tws and --measure are the same option)")

@@ -432,3 +432,17 @@ def test_noise_trials_displace_the_object_and_scale_the_friction(dlr, cylinder, 
     assert f"  {2 * int(nominal.held)}/2 " in capsys.readouterr().out
     assert main(["simulate", str(path), "--trials", "2"]) == 2
     assert "--pose-noise" in capsys.readouterr().err
+
+
+def test_plan_simulate_ranks_by_noise_trials(capsys):
+    """plan --simulate --trials K --pose-noise: the re-rank replays each
+    grasp K more times and prints the trials held (without noise each trial
+    repeats the nominal test, so the trials held equal the nominal outcome)."""
+    import re
+
+    assert main(["plan", "cylinder", "-n", "1", "--evaluations", "60", "--time", "300", "--simulate",
+                 "--trials", "1", "--pose-noise", "0,0"]) == 0
+    out = capsys.readouterr().out
+    m = re.search(r"held (\d)/6, trials (\d)/1", out)
+    assert m and "noise trials" in out, out
+    assert int(m.group(2)) == int(m.group(1) == "6")
