@@ -75,3 +75,12 @@ def test_the_planner_loads_neither_the_simulator_nor_the_viewer():
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_the_design_document_names_every_module():
+    """docs/design.md's module table lists exactly the package's modules."""
+    import re
+
+    design = (PACKAGE.parent / "docs" / "design.md").read_text()
+    table = design.split("## Modules")[1].split("```mermaid")[0]
+    assert set(re.findall(r"`(\w+)\.py`", table)) == set(LAYER)
