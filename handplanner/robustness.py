@@ -37,7 +37,7 @@ from .quality import qm_bf
 __all__ = ["RobustScore", "robust_score", "ROBUST_TRIALS", "ROBUST_NOISE"]
 
 
-def _finger_of(hand, closure) -> dict[str, str]:
+def _finger_of(hand) -> dict[str, str]:
     """Each contact label's finger: a fingertip's label is its finger, a
     link's the finger whose chain carries it (the palm: none)."""
     out = {f.name: f.name for f in hand.fingers}
@@ -83,6 +83,7 @@ def robust_score(problem, grasp, trials: int = ROBUST_TRIALS, pose_noise=ROBUST_
                   for j in f.joints if base.closing.get(j, 0)]
         reach[f.name] = max(travel, default=0.0)
     R, t = pose_errors(int(trials), float(pose_noise[0]), float(pose_noise[1]), seed=seed)
+    finger_of = _finger_of(hand)
     values, reasons = [], []
     for T in hand_poses_under_error(grasp.transform_hand_to_object, obj.center_of_mass, R, t):
         closure = close_fingers(hand, obj, start, T, problem.mu, distance=problem.distance, use_links=True,
@@ -93,7 +94,6 @@ def robust_score(problem, grasp, trials: int = ROBUST_TRIALS, pose_noise=ROBUST_
         else:
             # the fingers that load the object: those touching before their squeeze target
             loading = {f for f in closure.touching if closure.t.get(f, 0.0) <= reach.get(f, 0.0) + TRAVEL_SLACK}
-            finger_of = _finger_of(hand, closure)
             rows = [i for i, lab in enumerate(closure.contacts.labels) if finger_of.get(lab) in loading]
             if len(rows) < 2:
                 why = "fewer than two fingers load the object"
