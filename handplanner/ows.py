@@ -51,6 +51,22 @@ from .errors import InputError, MeshError, as_number
 EIGENVALUE_FLOOR = 1e-12
 
 
+def _surface_points(points: np.ndarray, normals: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The OWS kernel's input, checked where it is built: finite points with
+    unit normals. A point without a direction (a zero-length normal: an
+    unreferenced vertex, one shared only by degenerate faces; or a
+    non-finite one) is no push point of the surface and is dropped; a mesh
+    left with none is refused (MeshError naming it)."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    normals = np.asarray(normals, dtype=float).reshape(-1, 3)
+    length = np.linalg.norm(normals, axis=1)
+    ok = np.isfinite(length) & (length > 1e-12) & np.all(np.isfinite(points), axis=1)
+    if not ok.any():
+        raise MeshError(f"ObjectWrenchSpace: {name} has no surface point with a defined normal "
+                        f"({len(points)} points, every normal zero or not finite: degenerate faces?)")
+    return np.ascontiguousarray(points[ok]), np.ascontiguousarray(normals[ok] / length[ok, None])
+
+
 @dataclass(frozen=True)
 class ObjectWrenchSpace:
     """A sampled object wrench space and its enclosing 6D ellipsoid.
@@ -152,6 +168,7 @@ class ObjectWrenchSpace:
             if n < 1:
                 raise InputError(f"ObjectWrenchSpace: samples={samples} must be >= 1 or None")
             points, normals = _sample_surface(tri, n, seed)
+        points, normals = _surface_points(points, normals, name)
         from . import _kernels
 
         wrenches = _kernels.ows_wrenches(

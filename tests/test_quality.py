@@ -415,6 +415,22 @@ def test_ows_of_a_bad_mesh_is_refused():
         ObjectWrenchSpace.from_mesh(trimesh.creation.box([0.1, 0.1, 0.1]), mu=-1)
 
 
+
+def test_ows_skips_points_without_a_normal_and_refuses_a_mesh_of_none():
+    # an unreferenced vertex has a zero-length vertex normal (it once reached
+    # the compiled kernel, which divided by it: ZeroDivisionError): it is no
+    # push point, so the OWS is the clean mesh's, sample for sample
+    box = trimesh.creation.box([0.04, 0.05, 0.06])
+    stray = trimesh.Trimesh(np.vstack([box.vertices, [[0.01, 0.0, 0.0]]]), box.faces, process=False)
+    assert np.linalg.norm(stray.vertex_normals[-1]) == 0.0
+    a = ObjectWrenchSpace.from_mesh(stray, reference=box.center_mass)
+    b = ObjectWrenchSpace.from_mesh(box, reference=box.center_mass)
+    assert np.allclose(a.samples, b.samples)
+    # a surface of degenerate (zero-area) faces only
+    flat = trimesh.Trimesh([[0, 0, 0], [0.01, 0, 0], [0.02, 0, 0], [0.03, 0, 0]], [[0, 1, 2], [1, 2, 3]], process=False)
+    with pytest.raises(MeshError, match="mesh"):
+        ObjectWrenchSpace.from_mesh(flat)
+
 # ---------------------------------------------------------------------------
 # QM_BF
 # ---------------------------------------------------------------------------
