@@ -1,8 +1,10 @@
 """Benchmark: do the planner's grasps hold when the object is not where it was modelled?
 
     python benchmarks/bench_robust.py [--library] [--generated 10] [--seed 5000] [--top 5] [--candidates 300]
-        [--trials 8] [--pose-noise 5,5] [--friction-scale 0.6] [--rerank] [--json out.json]
+        [--trials 8] [--pose-noise 5,5] [--friction-scale 0.6] [--mass 0.1|own] [--reclose] [--rerank]
+        [--json out.json]
     python benchmarks/bench_robust.py --from-json out.json      # the tables again
+    python benchmarks/bench_robust.py --library --preshapes power   # the power preshape alone
 
 For each object (the bundled library with ``--library``; ``--generated N``
 irregular objects of seeds ``--seed``.., never used for tuning), plan the top
@@ -10,8 +12,8 @@ irregular objects of seeds ``--seed``.., never used for tuning), plan the top
 machine's speed does not matter; ``--rerank``: then simulate.rerank at the
 nominal pose; ``--rerank-trials K``: simulate.rerank by the share of K noise
 trials held, on errors of another seed than the measured ones), and replay
-each in MuJoCo (DexGraspBench's 6-direction test,
-the object at its own mass):
+each in MuJoCo (DexGraspBench's 6-direction test, the object at ``--mass``:
+0.1 kg as DexGraspBench, the default, or ``own``, the object's own mass):
 
 - at the nominal pose;
 - in ``--trials`` noise trials: the same open-loop execution on the object
@@ -21,7 +23,8 @@ the object at its own mass):
 
 Then each measure against the share of trials held: QM_BF, the inscribed
 ball, the L1 epsilon, the force optimisation's least force (negated) and the
-kinematic re-close score (handplanner.robustness): the mean within-object
+kinematic re-close score (handplanner.robustness) and the rotation under the
+push of a linear compliant-grasp model (rotation_under_push): the mean within-object
 Spearman rho, and the pooled ROC-AUC for "held in at least 6 of 8 trials".
 """
 
@@ -42,7 +45,42 @@ from handplanner.planner import plan
 from handplanner.robustness import robust_score
 from handplanner.simulate import rerank, simulate
 
-MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1", "least_force", "reclose")
+MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1", "least_force", "reclose", "stiff_rotation")
+
+#: Contact compliance [m/N] added to every contact of the compliant-grasp
+#: model (the fingertip's own give; MuJoCo's soft contacts are of this order).
+CONTACT_COMPLIANCE = 1e-5
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def rotation_under_push(hand, obj, g, mass: float | None = None) -> float:
+    """The object's rotation [rad] under the test's push (10 N/kg x mass at
+    the centre of mass, worst of the 3 axes) in the linear compliant-grasp
+    model: contacts stick, each finger a joint spring (the hand's
+    ``joint_stiffness``; a joint pressed into its stop rigid) seen at its
+    contacts through the contact Jacobians, C = J K^-1 J^T + c0 I; the
+    object's stiffness K_o = G C^-1 G^T (G the grasp map about the centre of
+    mass); the displacement under a push w is K_o^-1 w. An analysis measure
+    of this benchmark (negated in the tables: higher is stiffer)."""
+    c = g.contacts
+    cols = np.array([hand.joint_index(j) for j in hand.joint_names])
+    q = hand.configuration(g.joint_values)
+    J = hand.contact_jacobians(q, c.positions, c.labels, g.transform_hand_to_object)[:, :, cols].reshape(3 * len(c), -1)
+    k_inv = np.array([1.0 / hand.joint_stiffness[j] for j in hand.joint_names])
+    tau = np.array([g.joint_torques[j] for j in hand.joint_names])
+    qq, lo, hi = q[cols], hand.lower_q[cols], hand.upper_q[cols]
+    k_inv[((qq >= hi - 1e-6) & (tau > 0)) | ((qq <= lo + 1e-6) & (tau < 0))] = 0.0
+    Kc = np.linalg.inv(J @ np.diag(k_inv) @ J.T + CONTACT_COMPLIANCE * np.eye(3 * len(c)))
+    com = np.asarray(obj.center_of_mass, float)
+    G = np.zeros((6, 3 * len(c)))
+    for i, p in enumerate(c.positions):
+        G[:3, 3 * i:3 * i + 3] = np.eye(3)
+        G[3:, 3 * i:3 * i + 3] = _skew(p - com)
+    compliance = np.linalg.inv(G @ Kc @ G.T)
+    return float(10.0 * (obj.mass if mass is None else mass) * max(np.linalg.norm(compliance[3:, d]) for d in range(3)))
 
 
 def _auc(score: np.ndarray, positive: np.ndarray) -> float:
@@ -54,7 +92,7 @@ def _auc(score: np.ndarray, positive: np.ndarray) -> float:
 
 
 def run_object(hand, obj, args, noise) -> list[dict]:
-    r = plan(obj, hand, args.top, time_budget=1e6, seed=0, evaluations=args.candidates)
+    r = plan(obj, hand, args.top, time_budget=1e6, seed=0, evaluations=args.candidates, preshapes=args.preshapes)
     if args.rerank and r:
         rerank(r)
     if args.rerank_trials and r:  # re-ranked by the share of trials held, on errors of another seed
@@ -63,21 +101,26 @@ def run_object(hand, obj, args, noise) -> list[dict]:
         return []
     problem = Problem(obj, hand, r.mu, [r[0].preshape])
     t0 = time.perf_counter()
-    sims = simulate(list(r), obj, hand, pose_noise=noise, trials=args.trials)
-    low = simulate(list(r), obj, hand, friction_scale=args.friction_scale)
+    mass = None if args.mass == "own" else float(args.mass)
+    sims = simulate(list(r), obj, hand, mass=mass, pose_noise=noise, trials=args.trials)
+    low = simulate(list(r), obj, hand, mass=mass, friction_scale=args.friction_scale)
     seconds = (time.perf_counter() - t0) / len(r)
     rows = []
     for g, s, f in zip(r, sims, low):
         rows.append({"object": obj.name, "qm_bf": g.qualities["qm_bf"], "inscribed_ball": g.qualities["inscribed_ball"],
                      "epsilon_l1": g.qualities["epsilon_l1"], "least_force": -g.forces["max_force"],
-                     "reclose": robust_score(problem, g, trials=args.trials, pose_noise=noise).score,
+                     "stiff_rotation": -rotation_under_push(hand, obj, g, mass), "preshape": g.preshape,
                      "held": bool(s.held), "held_share": float(s.held_share), "held_low_friction": bool(f.held),
-                     "seconds": seconds})
+                     "seconds": seconds, "mass": obj.mass if mass is None else mass})
+        if args.reclose:
+            rows[-1]["reclose"] = robust_score(problem, g, trials=args.trials, pose_noise=noise).score
     return rows
 
 
 def report(rows: list[dict], args) -> None:
     sets = sorted({r["set"] for r in rows})
+    masses = {r.get("mass") for r in rows}
+    print(f"\ntest mass: {masses.pop():g} kg" if len(masses) == 1 and None not in masses else "\ntest mass: the objects' own")
     print(f"\n| set | objects with grasps | grasps | held at the nominal pose | trials held ({args.pose_noise} mm,deg) "
           f"| grasps held in >= 6/8 | held at friction x {args.friction_scale} |")
     print("|---|---:|---:|---:|---:|---:|---:|")
@@ -93,6 +136,8 @@ def report(rows: list[dict], args) -> None:
     print("|---|---:|---:|---:|")
     share = np.array([r["held_share"] for r in rows])
     for m in MEASURES:
+        if not all(m in r for r in rows):  # a measure added after the run
+            continue
         rhos = []
         for o in sorted({r["object"] for r in rows}):
             g = [r for r in rows if r["object"] == o]
@@ -118,6 +163,10 @@ def main() -> None:
     ap.add_argument("--rerank", action="store_true", help="simulate.rerank at the nominal pose first")
     ap.add_argument("--rerank-trials", type=int, default=0, metavar="K",
                     help="simulate.rerank with K noise trials of seed 1 first (the measured trials are seed 0's)")
+    ap.add_argument("--mass", default="0.1", help="test mass [kg], or 'own' (default 0.1, DexGraspBench's)")
+    ap.add_argument("--reclose", action="store_true", help="also the kinematic re-close score (8 closings a grasp)")
+    ap.add_argument("--preshapes", default=None, type=lambda v: v.split(","),
+                    help="comma-separated preshapes to search (default the planner's)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--from-json", default=None, help="print the tables of an earlier --json")
     args = ap.parse_args()
