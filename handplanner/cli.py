@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import math
+import os
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -20,6 +23,21 @@ TWS_HELP = ("task wrench space to rank by: ows, ball, gravity, torque:AXIS:NM (A
             "force:X,Y,Z:N[@PX,PY,PZ] or a .json file (handplanner tws --out)")
 
 
+def _writable(path: str | None, option: str) -> None:
+    """Fail fast: an output file the run could not write is said before the
+    run starts (its directory exists and is writable, it is not a directory)."""
+    if not path:
+        return
+    p = Path(path).expanduser()
+    parent = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        raise InputError(f"{option} {path}: is a directory; give a file name")
+    if not parent.is_dir():
+        raise InputError(f"{option} {path}: the directory {parent} does not exist")
+    if (p.exists() and not os.access(p, os.W_OK)) or not os.access(parent, os.W_OK):
+        raise InputError(f"{option} {path}: not writable")
+
+
 def _cmd_plan(args: argparse.Namespace) -> None:
     import json
 
@@ -27,6 +45,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     from .objects import GraspObject
     from .planner import PlanOptions, plan
 
+    _writable(args.out, "--out")
     obj = GraspObject.load(args.object, scale=args.scale)
     hand = Hand.load(args.hand)
     interactive = sys.stderr.isatty()
@@ -271,7 +290,6 @@ def _cmd_hands(args: argparse.Namespace) -> None:
 
 def _cmd_describe_hand(args: argparse.Namespace) -> None:
     import contextlib
-    from pathlib import Path
 
     from .description import description_toml
     from .hand import Hand
@@ -323,6 +341,9 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
 
     from . import simulate as sim
     from .viz import load_grasps_file
+
+    _writable(args.out, "--out")
+    _writable(args.html, "--html")
 
     obj, hand, grasps = load_grasps_file(args.grasps)
     if args.rank is not None:
@@ -640,9 +661,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _StderrLines(logging.Handler):
+    """The library's INFO lines (a convex decomposition starting, its
+    progress) on the current stderr, one ``handplanner:`` line each."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(f"handplanner: {record.getMessage()}", file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``handplanner`` command; returns the exit status."""
     args = build_parser().parse_args(argv)
+    log = logging.getLogger("handplanner")
+    if not any(isinstance(h, _StderrLines) for h in log.handlers):
+        log.addHandler(_StderrLines(logging.INFO))
+        log.setLevel(logging.INFO)
     try:
         args.func(args)
     except HandplannerError as exc:

@@ -8,8 +8,11 @@ CoACD version, and cached in :func:`cache_dir` by the mesh's hash.
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import tempfile
+import threading
+import time
 import zipfile
 from pathlib import Path
 
@@ -18,6 +21,10 @@ import numpy as np
 from .errors import SimulationError
 
 __all__ = ["cache_dir", "mesh_hash", "convex_parts"]
+
+log = logging.getLogger("handplanner")
+#: Seconds between the progress lines of a running decomposition.
+PROGRESS_EVERY = 30.0
 
 
 def cache_dir() -> Path:
@@ -35,12 +42,16 @@ def mesh_hash(vertices: np.ndarray, faces: np.ndarray) -> str:
     return h.hexdigest()
 
 
-def convex_parts(mesh, threshold: float = 0.05, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+def convex_parts(mesh, threshold: float = 0.05, seed: int = 0, name: str | None = None
+                 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Convex pieces (vertices [m], faces) of a watertight mesh for collision.
 
     A convex mesh is returned as it is; otherwise CoACD's decomposition
     (concavity ``threshold``, ``seed``), cached on disk by mesh hash,
-    threshold and seed. Deterministic for a given seed.
+    threshold and seed. Deterministic for a given seed. A decomposition
+    (seconds to minutes) is announced on the ``handplanner`` logger (INFO,
+    which the CLI prints), naming ``name`` and the cache, with a line every
+    PROGRESS_EVERY seconds while it runs.
     """
     v = np.asarray(mesh.vertices, float)
     f = np.asarray(mesh.faces, np.int64)
@@ -67,7 +78,22 @@ def convex_parts(mesh, threshold: float = 0.05, seed: int = 0) -> list[tuple[np.
         except (OSError, ValueError, KeyError, zipfile.BadZipFile):
             pass  # a damaged cache file: decompose again and replace it
     coacd.set_log_level("error")
-    parts = coacd.run_coacd(coacd.Mesh(v, f), threshold=float(threshold), seed=int(seed))
+    what = f"{name} ({len(f)} faces)" if name else f"the object ({len(f)} faces)"
+    log.info("decomposing %s into convex parts with CoACD, once: cached in %s", what, path.parent)
+    t0 = time.monotonic()
+    done = threading.Event()
+
+    def heartbeat() -> None:  # CoACD releases the GIL while it works
+        while not done.wait(PROGRESS_EVERY):
+            log.info("... still decomposing %s: %.0f s", what, time.monotonic() - t0)
+
+    beat = threading.Thread(target=heartbeat, daemon=True)
+    beat.start()
+    try:
+        parts = coacd.run_coacd(coacd.Mesh(v, f), threshold=float(threshold), seed=int(seed))
+    finally:
+        done.set()
+    log.info("decomposed %s into %d convex parts in %.1f s", what, len(parts), time.monotonic() - t0)
     out = [(np.asarray(pv, float), np.asarray(pf, np.int64)) for pv, pf in parts]
     path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".tmp.npz", delete=False) as fh:

@@ -177,7 +177,7 @@ class Scene:
         body.ipos = com
         body.iquat = _quat(V)
         body.inertia = np.maximum(w, 1e-12)
-        self.parts = convex_parts(obj.mesh, opt.coacd_threshold)
+        self.parts = convex_parts(obj.mesh, opt.coacd_threshold, name=str(getattr(obj, "path", None) or obj.name))
         for i, (pv, pf) in enumerate(self.parts):
             spec.add_mesh(name=f"object_part{i}", uservert=pv.ravel(), userface=pf.astype(np.int32).ravel())
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"object_part{i}", density=0.0,

@@ -50,6 +50,8 @@ __all__ = [
     "DEFAULT_DENSITY",
     "MAX_EXTENT",
     "MIN_EXTENT",
+    "MAX_FACES",
+    "SIMPLIFIED_FACES",
 ]
 
 #: Density (kg/m^3) used when neither a mass nor a density is known: a
@@ -60,6 +62,14 @@ MAX_EXTENT = 1.0
 #: Smallest largest-extent (m) accepted: below it a hand cannot grasp it and
 #: the mesh is most likely in the wrong unit.
 MIN_EXTENT = 0.005
+
+#: A mesh of more faces (a raw scan) is simplified to SIMPLIFIED_FACES by
+#: quadric decimation (fast-simplification) when it loads, with a warning:
+#: the planner's distance queries and closing slow down with the face count
+#: (a 1.3M-face scan: 1.6 s per candidate, 12 x a 20k-face copy), and a
+#: fingertip a centimetre wide does not feel the detail.
+MAX_FACES = 200_000
+SIMPLIFIED_FACES = 100_000
 
 _DEGENERATE_RTOL = 1e-4
 
@@ -273,6 +283,8 @@ class GraspObject:
         m.remove_unreferenced_vertices()
         if len(m.faces) == 0:
             raise MeshError(f"{where}: no non-degenerate triangles")
+        if len(m.faces) > MAX_FACES:
+            m = self._simplified(m)
         if not m.is_winding_consistent:
             trimesh.repair.fix_winding(m)
             self.repairs.append("made the face winding consistent")
@@ -319,6 +331,25 @@ class GraspObject:
             raise MeshError(f"{where}: zero volume ({volume:.3g} m^3); the mesh is flat, "
                             f"open or degenerate")
         return m
+
+    def _simplified(self, m: trimesh.Trimesh) -> trimesh.Trimesh:
+        """``m`` decimated to SIMPLIFIED_FACES faces (quadric error metric,
+        fast-simplification), noted in ``repairs`` and warned about."""
+        import fast_simplification
+
+        n = len(m.faces)
+        v, f = fast_simplification.simplify(np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64),
+                                            target_reduction=1.0 - SIMPLIFIED_FACES / n)
+        out = trimesh.Trimesh(vertices=v, faces=f, process=False)
+        out.merge_vertices()
+        out.remove_unreferenced_vertices()
+        if len(out.faces) == 0:
+            raise MeshError(f"{self._where}: simplifying its {n} faces left no triangle")
+        note = f"simplified from {n} to {len(out.faces)} faces (more than MAX_FACES={MAX_FACES})"
+        self.repairs.append(note)
+        warnings.warn(f"{self._where}: {note}; simplify it yourself to choose the detail", MeshRepairWarning,
+                      stacklevel=5)
+        return out
 
     # -- mass properties ---------------------------------------------------
     @property

@@ -208,9 +208,13 @@ def test_ows_disturbance_samples_are_unit_pushes_in_the_cone(cylinder):
     np.testing.assert_array_equal(W, disturbance_samples(cylinder, 500, mu=0.5, seed=3))
 
 
-def test_convex_parts_cached(tmp_path, monkeypatch):
+def test_convex_parts_cached(tmp_path, monkeypatch, caplog):
+    import logging
+    import time
+
     import trimesh
 
+    from handplanner import decomposition
     from handplanner.decomposition import convex_parts
 
     monkeypatch.setenv("HANDPLANNER_CACHE", str(tmp_path))
@@ -225,16 +229,33 @@ def test_convex_parts_cached(tmp_path, monkeypatch):
     b.apply_translation((0.0, 0.02, 0.0))
     ell = a.union(b)
     assert not ell.is_convex
-    first = convex_parts(ell)
+    import coacd
+
+    slow = coacd.run_coacd
+
+    def slow_coacd(*a, **k):  # a decomposition that takes a while: the heartbeat speaks
+        time.sleep(0.5)
+        return slow(*a, **k)
+
+    monkeypatch.setattr(coacd, "run_coacd", slow_coacd)
+    monkeypatch.setattr(decomposition, "PROGRESS_EVERY", 0.1)
+    with caplog.at_level(logging.INFO, logger="handplanner"):
+        first = convex_parts(ell, name="ell.stl")
+    said = [r.getMessage() for r in caplog.records if r.name == "handplanner"]
+    assert said[0].startswith("decomposing ell.stl (") and str(tmp_path / "coacd") in said[0]
+    assert any(m.startswith("... still decomposing ell.stl") for m in said)
+    assert said[-1].startswith(f"decomposed ell.stl ({len(ell.faces)} faces) into {len(first)} convex parts")
     files = list((tmp_path / "coacd").glob("*.npz"))
     assert len(files) == 1 and len(first) > 1
-    import coacd
+    caplog.clear()
 
     def boom(*a, **k):
         raise AssertionError("CoACD ran again: the cache was not read")
 
     monkeypatch.setattr(coacd, "run_coacd", boom)
-    again = convex_parts(ell)
+    with caplog.at_level(logging.INFO, logger="handplanner"):
+        again = convex_parts(ell, name="ell.stl")
+    assert not [r for r in caplog.records if r.name == "handplanner"]  # read from the cache: nothing to say
     assert len(again) == len(first) and all(np.array_equal(a[0], b[0]) for a, b in zip(first, again))
     # a damaged cache file is decomposed again, not an error
     files[0].write_bytes(b"not an npz")
