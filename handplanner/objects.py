@@ -66,10 +66,12 @@ MIN_EXTENT = 0.005
 #: A mesh of more faces (a raw scan) is simplified to SIMPLIFIED_FACES by
 #: quadric decimation (fast-simplification) when it loads, with a warning:
 #: the planner's distance queries and closing slow down with the face count
-#: (a 1.3M-face scan: 1.6 s per candidate, 12 x a 20k-face copy), and a
-#: fingertip a centimetre wide does not feel the detail.
-MAX_FACES = 200_000
-SIMPLIFIED_FACES = 100_000
+#: (a 1.3M-face scan unsimplified: 1.6 s per candidate, 12 x a 20k-face copy;
+#: at 100k faces 8.6 x; simplified to 20k, 1.2 x after a 3.4 s load,
+#: benchmarks/bench_large_mesh.py), and a fingertip a centimetre wide does
+#: not feel the detail.
+MAX_FACES = 100_000
+SIMPLIFIED_FACES = 20_000
 
 _DEGENERATE_RTOL = 1e-4
 
