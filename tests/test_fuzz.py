@@ -12,6 +12,7 @@ random compositions of defects.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import warnings
@@ -51,9 +52,10 @@ def _finite(value) -> bool:
     return True
 
 
-def _plans_or_refuses(path, name: str, hand, expect_refusal: bool | None) -> str:
+def _plans_or_refuses(path, name: str, hand, expect_refusal: bool | None, simulate: bool = False) -> str:
     """Run one file through the pipeline; 'planned' or 'refused' (asserting
-    the contract of each)."""
+    the contract of each). ``simulate``: the planned grasps also in MuJoCo
+    (when the sim extra is installed)."""
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # repairs are reported as warnings; they are allowed
@@ -71,14 +73,24 @@ def _plans_or_refuses(path, name: str, hand, expect_refusal: bool | None) -> str
     for g in result:
         recheck(g, hand, obj)
         assert _finite(json.loads(json.dumps(g.to_dict()))), name
+    if simulate and importlib.util.find_spec("mujoco") and importlib.util.find_spec("coacd"):
+        from handplanner.simulate import simulate as run
+
+        for r in run(list(result), obj, hand):
+            assert _finite(r.to_dict()), name
     return "planned"
 
 
+#: Named cases whose convex decomposition for MuJoCo takes 10-60 s: simulated in the slow suite.
+SLOW_TO_DECOMPOSE = {"can_like_two_open_shells", "non_manifold_edge"}
+
+
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
-def test_a_users_mesh_plans_or_is_refused_in_one_line(case, tmp_path, dlr):
+def test_a_users_mesh_plans_or_is_refused_in_one_line(case, tmp_path, dlr, monkeypatch):
     name, v, f = case
     path = write(tmp_path, name, v, f)
-    got = _plans_or_refuses(path, name, dlr, name in REFUSED)
+    monkeypatch.setenv("HANDPLANNER_CACHE", str(tmp_path))  # decomposed afresh, not read from a cache
+    got = _plans_or_refuses(path, name, dlr, name in REFUSED, simulate=name not in SLOW_TO_DECOMPOSE)
     if got == "refused":
         with pytest.raises(MeshError, match=REFUSED[name].replace(".", r"\.")):
             GraspObject.load(path)
@@ -117,6 +129,14 @@ def test_a_database_records_a_refused_mesh_as_a_failure_and_nothing_else(tmp_pat
         assert all("\n" not in m and m for m in failed.values())
         stored = {r["object"]["name"] for r in db.rows()}
         assert stored == {"clean_box", "can_like_two_open_shells"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(SLOW_TO_DECOMPOSE))
+def test_the_slow_to_decompose_cases_simulate(name, tmp_path, dlr, monkeypatch):
+    monkeypatch.setenv("HANDPLANNER_CACHE", str(tmp_path))
+    _, v, f = next(c for c in CASES if c[0] == name)
+    assert _plans_or_refuses(write(tmp_path, name, v, f), name, dlr, False, simulate=True) == "planned"
 
 
 @pytest.mark.slow
