@@ -18,8 +18,11 @@ the ranking measure; a rejected candidate scores how far it is from valid
 
 from __future__ import annotations
 
+import logging
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -34,6 +37,8 @@ from .hand import Hand, Preshape
 from .ows import ObjectWrenchSpace
 from .quality import epsilon_l1, inscribed_ball, qm, qm_bf
 from .tws import from_ows as tws_from_ows
+
+log = logging.getLogger("handplanner")
 
 if TYPE_CHECKING:
     from .tws import TaskWrenchSpace
@@ -134,7 +139,12 @@ class Problem:
         closing of one posture per preshape, drawn from a generator of its
         own (the search's random sequence is untouched), and every quality
         on a fixed force-closure grasp (four contacts in a tetrahedron about
-        the centre of mass)."""
+        the centre of mass). Before numba's first compilation (no cache
+        yet) this says so on the ``handplanner`` logger (INFO)."""
+        cache = Path(os.environ.get("NUMBA_CACHE_DIR") or Path(__file__).resolve().parent / "__pycache__")
+        if not any(cache.rglob("*_kernels*.nbi")):
+            log.info("compiling the planner's kernels with numba, once per installation (a minute or two): "
+                     "cached in %s", cache)
         rng = np.random.default_rng(0)
         directions = np.vstack([self.axes.T, -self.axes.T])
         for name in self.preshapes:

@@ -404,6 +404,11 @@ def _cmd_db_simulate(args: argparse.Namespace) -> None:
 def _cmd_db_build(args: argparse.Namespace) -> None:
     from . import database
 
+    if args.simulate:
+        from . import simulate  # fail fast: a missing sim extra is said before the build
+
+        simulate.check_available()
+
     rep = database.build(
         args.objects, args.out, hand=args.hand, n=args.grasps, time_budget=args.time, seed=args.seed,
         evaluations=args.evaluations, workers=args.workers, scale=args.scale, mu=args.mu,

@@ -184,3 +184,38 @@ def test_an_unwritable_output_is_said_before_the_search(tmp_path, capsys):
     assert err.count("\n") == 0 and "does not exist" in err and str(missing) in err
     assert main(["plan", "box", "-n", "1", "--time", "600", "--out", str(tmp_path)]) == 2
     assert "is a directory" in capsys.readouterr().err
+
+
+def test_db_build_says_a_missing_simulator_before_it_builds(tmp_path, monkeypatch, capsys):
+    from handplanner import database, simulate
+    from handplanner.errors import SimulationError
+
+    def missing():
+        raise SimulationError("MuJoCo is not installed (test)")
+
+    def never(*a, **k):
+        raise AssertionError("the build ran before the simulator was checked")
+
+    monkeypatch.setattr(simulate, "check_available", missing)
+    monkeypatch.setattr(database, "build", never)
+    assert main(["db", "build", "box", "--out", str(tmp_path / "db.sqlite"), "--simulate"]) == 2
+    assert "MuJoCo is not installed (test)" in capsys.readouterr().err
+
+
+def test_the_first_compilation_is_announced_with_its_cache(tmp_path, monkeypatch, caplog, dlr, cylinder):
+    import logging
+
+    from handplanner.candidates import Problem
+
+    problem = Problem(cylinder, dlr, 0.5, ["precision4"])
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))  # as numba sees an empty cache
+    with caplog.at_level(logging.INFO, logger="handplanner"):
+        problem.warm_up()
+    said = [r.getMessage() for r in caplog.records if r.name == "handplanner"]
+    assert len(said) == 1 and said[0].startswith("compiling the planner's kernels") and str(tmp_path) in said[0]
+    (tmp_path / "handplanner").mkdir()
+    (tmp_path / "handplanner" / "_kernels.qm-1.py312.nbi").write_bytes(b"")
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="handplanner"):
+        problem.warm_up()
+    assert not [r for r in caplog.records if r.name == "handplanner"]
