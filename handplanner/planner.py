@@ -546,7 +546,8 @@ def plan(
     if not result:
         why = ", ".join(f"{k} {v}" for k, v in list(result.reasons.items())[:4])
         result.message = (
-            f"no valid grasp in {result.evaluated} candidates ({result.elapsed:.1f} s; rejected: {why}): try a longer "
+            f"{obj.name}: no valid grasp in {result.evaluated} candidates ({result.elapsed:.1f} s; rejected: {why}): "
+            "try a longer "
             f"time budget, other preshapes ({', '.join(hand.preshapes)}) or another hand"
         )
     if simulate:  # the deprecated plan(simulate=True): the simulator's re-rank, loaded here only

@@ -53,8 +53,8 @@ def _finite(value) -> bool:
 
 
 def _plans_or_refuses(path, name: str, hand, expect_refusal: bool | None, simulate: bool = False) -> str:
-    """Run one file through the pipeline; 'planned' or 'refused' (asserting
-    the contract of each). ``simulate``: the planned grasps also in MuJoCo
+    """Run one file through the pipeline; 'planned', 'refused' or (a random
+    case, ``expect_refusal`` None) 'no grasp', asserting the contract of each. ``simulate``: the planned grasps also in MuJoCo
     (when the sim extra is installed)."""
     try:
         with warnings.catch_warnings():
@@ -69,6 +69,11 @@ def _plans_or_refuses(path, name: str, hand, expect_refusal: bool | None, simula
     ows = ObjectWrenchSpace.from_mesh(obj, mu=0.5)
     assert np.all(np.isfinite(ows.samples)) and np.all(np.isfinite(ows.torque_semi_axes))
     result = plan(obj, hand, 2, evaluations=20, time_budget=120, seed=0)
+    if not result and expect_refusal is None:
+        # a random case may be too small for the hand or need more than 20
+        # candidates: the planner says so in one line naming the object
+        assert result.message and "\n" not in result.message and obj.name in result.message, result.message
+        return "no grasp"
     assert len(result) >= 1, f"{name}: no grasp in 20 candidates ({result.message})"
     for g in result:
         recheck(g, hand, obj)
