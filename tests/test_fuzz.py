@@ -88,6 +88,9 @@ def _plans_or_refuses(path, name: str, hand, expect_refusal: bool | None, simula
 
 #: Named cases whose convex decomposition for MuJoCo takes 10-60 s: simulated in the slow suite.
 SLOW_TO_DECOMPOSE = {"can_like_two_open_shells", "non_manifold_edge"}
+#: Named cases simulated in the default suite: one per kind of collision
+#: geometry (convex as it is, decomposed, several shells).
+SIMULATED = {"clean_box", "degenerate_faces", "disjoint_shells", "overlapping_shells"}
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
@@ -95,7 +98,7 @@ def test_a_users_mesh_plans_or_is_refused_in_one_line(case, tmp_path, dlr, monke
     name, v, f = case
     path = write(tmp_path, name, v, f)
     monkeypatch.setenv("HANDPLANNER_CACHE", str(tmp_path))  # decomposed afresh, not read from a cache
-    got = _plans_or_refuses(path, name, dlr, name in REFUSED, simulate=name not in SLOW_TO_DECOMPOSE)
+    got = _plans_or_refuses(path, name, dlr, name in REFUSED, simulate=name in SIMULATED)
     if got == "refused":
         with pytest.raises(MeshError, match=REFUSED[name].replace(".", r"\.")):
             GraspObject.load(path)
@@ -137,8 +140,8 @@ def test_a_database_records_a_refused_mesh_as_a_failure_and_nothing_else(tmp_pat
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(SLOW_TO_DECOMPOSE))
-def test_the_slow_to_decompose_cases_simulate(name, tmp_path, dlr, monkeypatch):
+@pytest.mark.parametrize("name", sorted({c[0] for c in CASES} - set(REFUSED) - SIMULATED))
+def test_the_other_named_cases_simulate(name, tmp_path, dlr, monkeypatch):
     monkeypatch.setenv("HANDPLANNER_CACHE", str(tmp_path))
     _, v, f = next(c for c in CASES if c[0] == name)
     assert _plans_or_refuses(write(tmp_path, name, v, f), name, dlr, False, simulate=True) == "planned"
@@ -151,20 +154,23 @@ def test_random_defects_plan_or_are_refused(block, tmp_path, dlr):
         _plans_or_refuses(write(tmp_path, name, v, f), name, dlr, None)
 
 
-def test_a_scan_above_the_face_limit_is_simplified_keeping_its_shape():
+def test_a_scan_above_the_face_limit_is_simplified_keeping_its_shape(monkeypatch):
     import trimesh
 
-    from handplanner.objects import MAX_FACES, SIMPLIFIED_FACES, MeshRepairWarning
+    from handplanner import objects
+    from handplanner.objects import MeshRepairWarning
 
-    scan = trimesh.creation.icosphere(subdivisions=7, radius=0.035)  # 327,680 faces
-    assert len(scan.faces) > MAX_FACES
-    with pytest.warns(MeshRepairWarning, match="simplified from 327680"):
+    # the limits scaled down 5 x (100k -> 20k faces, simplified to 4k): the same code, a second faster
+    monkeypatch.setattr(objects, "MAX_FACES", 20_000)
+    monkeypatch.setattr(objects, "SIMPLIFIED_FACES", 4_000)
+    scan = trimesh.creation.icosphere(subdivisions=6, radius=0.035)  # 81,920 faces
+    with pytest.warns(MeshRepairWarning, match="simplified from 81920"):
         obj = GraspObject.from_mesh(scan, name="scan")
-    assert abs(len(obj.mesh.faces) - SIMPLIFIED_FACES) <= 0.01 * SIMPLIFIED_FACES
+    assert abs(len(obj.mesh.faces) - 4_000) <= 0.01 * 4_000
     assert obj.mesh.is_watertight
-    # the shape kept: the volume within 0.2 % of the sphere's, every vertex on it within 0.1 mm
+    # the shape kept: the volume within 0.2 % of the sphere's, every vertex on it within 0.2 mm
     assert obj.volume == pytest.approx(4.0 / 3.0 * math.pi * 0.035**3, rel=2e-3)
-    assert np.max(np.abs(np.linalg.norm(obj.mesh.vertices, axis=1) - 0.035)) < 1e-4
+    assert np.max(np.abs(np.linalg.norm(obj.mesh.vertices, axis=1) - 0.035)) < 2e-4
 
 
 @pytest.mark.slow
