@@ -1,0 +1,96 @@
+"""Benchmark: DexGraspBench's 4 ms time step against the simulator's 2 ms, grasp for grasp.
+
+    python benchmarks/bench_timestep.py [--library] [--generated 10] [--seed 5000] [--timestep 0.004]
+        [--mass 0.1] [--json out.json]
+    python benchmarks/bench_timestep.py --from-json out.json     # the tables again
+
+For each object a pool of distinct grasps (the DLR Hand II's best 12 of the
+"precision4" preshape and 6 of "power", seed 0, 300 candidates each: the
+pool of bench_robust_pool.py), each replayed in MuJoCo's 6-direction test
+(handplanner.simulate, the object at ``--mass``) with the default options
+and with ``SimulationOptions(timestep=--timestep)``: how many outcomes
+(held / not held) agree, the disagreements with their held directions, and
+the seconds per grasp (median, p90; one core, the scene compiled and the
+decomposition cached outside the clock).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from handplanner import GraspObject, Hand
+from handplanner.generated import irregular
+from handplanner.mujoco_scene import SimulationOptions
+from handplanner.objects import library_objects
+from handplanner.planner import plan
+from handplanner.simulate import Scene, simulate_grasp
+
+
+def run_object(hand, obj, args) -> list[dict]:
+    pool = []
+    for preshape, n in (("precision4", 12), ("power", 6)):
+        if preshape in hand.preshapes:
+            pool += list(plan(obj, hand, n, time_budget=1e6, seed=0, evaluations=300, preshapes=[preshape]))
+    if not pool:
+        return []
+    rows = [{"object": obj.name, "rank": i, "preshape": g.preshape} for i, g in enumerate(pool)]
+    for key, opt in (("default", SimulationOptions()), ("fast", SimulationOptions(timestep=args.timestep))):
+        scene = Scene(hand, obj, mass=args.mass, options=opt)
+        for g, row in zip(pool, rows):
+            t0 = time.perf_counter()
+            r = simulate_grasp(g, scene=scene)
+            row[key] = {"held": bool(r.held), "held_directions": int(r.held_directions),
+                        "seconds": time.perf_counter() - t0}
+    return rows
+
+
+def report(rows: list[dict], timestep: float) -> None:
+    agree = [r for r in rows if r["default"]["held"] == r["fast"]["held"]]
+    print(f"\n{len({r['object'] for r in rows})} objects, {len(rows)} grasps: the outcomes agree for "
+          f"{len(agree)} ({len(agree) / len(rows):.1%})")
+    print("\n| time step | held | s per grasp, median | p90 |")
+    print("|---|---:|---:|---:|")
+    for key, label in (("default", "2 ms (default)"), ("fast", f"{1000 * timestep:g} ms")):
+        t = np.array([r[key]["seconds"] for r in rows])
+        print(f"| {label} | {sum(r[key]['held'] for r in rows)} | {np.median(t):.3f} | {np.percentile(t, 90):.3f} |")
+    for r in rows:
+        if r["default"]["held"] != r["fast"]["held"]:
+            print(f"disagreement: {r['object']} grasp {r['rank']} ({r['preshape']}): held directions "
+                  f"{r['default']['held_directions']}/6 at 2 ms, {r['fast']['held_directions']}/6 at "
+                  f"{1000 * timestep:g} ms")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--library", action="store_true")
+    ap.add_argument("--generated", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=5000)
+    ap.add_argument("--timestep", type=float, default=0.004)
+    ap.add_argument("--mass", type=float, default=0.1)
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--from-json", default=None)
+    args = ap.parse_args()
+    if args.from_json:
+        with open(args.from_json) as fh:
+            report(json.load(fh), args.timestep)
+        return
+    hand = Hand.load("dlr_hand_ii")
+    objects = [GraspObject.load(n) for n in library_objects()] if args.library else []
+    objects += [irregular(args.seed + i) for i in range(args.generated)]
+    rows: list[dict] = []
+    for obj in objects:
+        rows += run_object(hand, obj, args)
+        print(f"{obj.name}: {sum(r['object'] == obj.name for r in rows)} grasps", flush=True)
+        if args.json:
+            with open(args.json, "w") as fh:
+                json.dump(rows, fh, indent=1)
+    if rows:
+        report(rows, args.timestep)
+
+
+if __name__ == "__main__":
+    main()
