@@ -404,6 +404,9 @@ def _cmd_db_simulate(args: argparse.Namespace) -> None:
 def _cmd_db_build(args: argparse.Namespace) -> None:
     from . import database
 
+    if args.trials and (not args.simulate or args.pose_noise is None):
+        raise InputError(f"--trials {args.trials} needs --simulate and --pose-noise MM,DEG")
+    noise = _pose_noise(args.pose_noise) if args.pose_noise is not None else None
     if args.simulate:
         from . import simulate  # fail fast: a missing sim extra is said before the build
 
@@ -421,7 +424,8 @@ def _cmd_db_build(args: argparse.Namespace) -> None:
     print(f"{args.out}: run {rep.run_id}: {rep.objects} meshes, {rep.skipped} already done, {rep.planned} planned "
           f"({rep.grasps} grasps), {rep.failed} failed, {rep.elapsed:.1f} s with {where}")
     if args.simulate:
-        rs = database.simulate_database(args.out, run=rep.run_id, progress=_sim_progress())
+        trials = {"trials": args.trials, "pose_noise": noise} if args.trials else {}
+        rs = database.simulate_database(args.out, run=rep.run_id, progress=_sim_progress(), **trials)
         print(f"{args.out}: run {rep.run_id}: simulated {rs['simulated']} grasps, {rs['held']} held; "
               f"{rs['seconds']:.1f} s")
     if rep.lost:
@@ -627,6 +631,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "object files at the same paths); results stream back to this process")
     p.add_argument("--simulate", action="store_true",
                    help="then simulate every stored grasp in MuJoCo (column 'held'; needs the sim extra)")
+    p.add_argument("--trials", type=int, default=0, metavar="K",
+                   help="with --simulate: also K noise trials per grasp (column 'held_share'; with --pose-noise)")
+    p.add_argument("--pose-noise", default=None, metavar="MM,DEG",
+                   help="with --simulate --trials: the object displaced by MM millimetres and turned by DEG degrees")
     p.set_defaults(func=_cmd_db_build)
     p = dbsub.add_parser("simulate", help="simulate a database's grasps in MuJoCo and store the result per grasp")
     p.add_argument("database", help="SQLite file written by 'handplanner db build'")

@@ -371,6 +371,23 @@ def test_database_stores_the_simulation(tmp_path, capsys):
         assert [r["rank"] for r in d.rows(min_held_share=0.5)] == ([1] if share[0] else [])
 
 
+def test_db_build_simulates_with_noise_trials(tmp_path, capsys):
+    from handplanner.objects import objects_dir
+
+    db = str(tmp_path / "g.sqlite")
+    cyl = str(objects_dir() / "cylinder.stl")
+    # refused before the build: trials need the noise
+    assert main(["db", "build", cyl, "--out", db, "--simulate", "--trials", "2"]) == 2
+    assert "--pose-noise" in capsys.readouterr().err and not os.path.exists(db)
+    # without noise each trial is the nominal test: the share equals the nominal outcome
+    assert main(["db", "build", cyl, "--out", db, "-n", "1", "--evaluations", "60", "--workers", "1",
+                 "--simulate", "--trials", "2", "--pose-noise", "0,0"]) == 0
+    con = sqlite3.connect(db)
+    held, share = con.execute("SELECT held, held_share FROM grasps WHERE rank = 1").fetchone()
+    con.close()
+    assert held is not None and share == float(held)
+
+
 def test_replay_bar_spans_the_force():
     """meshcat animates position, orientation and scale: the bar's rigid
     transform and y scale map the unit cylinder's ends (0, -+1/2, 0) onto
