@@ -49,12 +49,37 @@ MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1", "least_force", "contacts", 
 NOISE = (0.005, math.radians(5.0))
 
 
-def run_object(hand, obj, args) -> list[dict]:
-    mass = None if args.mass == "own" else float(args.mass)
+def plan_pool(hand, obj, precision: int = 12, power: int = 6) -> list:
+    """The pool: the search's best ``precision`` grasps of "precision4" and
+    ``power`` of "power" (seed 0, 300 candidates each)."""
     pool = []
-    for preshape, n in (("precision4", args.precision), ("power", args.power)):
+    for preshape, n in (("precision4", precision), ("power", power)):
         if n and preshape in hand.preshapes:
             pool += list(plan(obj, hand, n, time_budget=1e6, seed=0, evaluations=300, preshapes=[preshape]))
+    return pool
+
+
+def run_objects(args, run_object, report_rows) -> None:
+    """Plan and measure every object of ``args`` (``--library``,
+    ``--generated N`` from ``--seed``) with ``run_object(hand, obj, args)``,
+    saving the rows after each object (``--json``), then ``report_rows``."""
+    hand = Hand.load("dlr_hand_ii")
+    objects = [GraspObject.load(n) for n in library_objects()] if args.library else []
+    objects += [irregular(args.seed + i) for i in range(args.generated)]
+    rows: list[dict] = []
+    for obj in objects:
+        rows += run_object(hand, obj, args)
+        print(f"{obj.name}: {sum(r['object'] == obj.name for r in rows)} grasps", flush=True)
+        if args.json:
+            with open(args.json, "w") as fh:
+                json.dump(rows, fh, indent=1)
+    if rows:
+        report_rows(rows)
+
+
+def run_object(hand, obj, args) -> list[dict]:
+    mass = None if args.mass == "own" else float(args.mass)
+    pool = plan_pool(hand, obj, args.precision, args.power)
     if not pool:
         return []
     sims = simulate(pool, obj, hand, mass=mass, pose_noise=NOISE, trials=8)
@@ -118,19 +143,7 @@ def main() -> None:
         with open(args.from_json) as fh:
             report(json.load(fh))
         return
-    hand = Hand.load("dlr_hand_ii")
-    objects = [GraspObject.load(n) for n in library_objects()] if args.library else []
-    objects += [irregular(args.seed + i) for i in range(args.generated)]
-    rows: list[dict] = []
-    for obj in objects:
-        rows += run_object(hand, obj, args)
-        print(f"{obj.name}: {sum(r['object'] == obj.name for r in rows)} grasps", flush=True)
-        if args.json:
-            with open(args.json, "w") as fh:
-                json.dump(rows, fh, indent=1)
-    if rows:
-        report(rows)
-
+    run_objects(args, run_object, report)
 
 if __name__ == "__main__":
     main()

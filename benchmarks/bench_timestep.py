@@ -4,9 +4,9 @@
         [--mass 0.1] [--json out.json]
     python benchmarks/bench_timestep.py --from-json out.json     # the tables again
 
-For each object a pool of distinct grasps (the DLR Hand II's best 12 of the
-"precision4" preshape and 6 of "power", seed 0, 300 candidates each: the
-pool of bench_robust_pool.py), each replayed in MuJoCo's 6-direction test
+For each object the pool of bench_robust_pool.py (the DLR Hand II's best 12
+grasps of the "precision4" preshape and 6 of "power", seed 0, 300
+candidates each), each replayed in MuJoCo's 6-direction test
 (handplanner.simulate, the object at ``--mass``) with the default options
 and with ``SimulationOptions(timestep=--timestep)``: how many outcomes
 (held / not held) agree, the disagreements with their held directions, and
@@ -18,23 +18,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from handplanner import GraspObject, Hand
-from handplanner.generated import irregular
-from handplanner.mujoco_scene import SimulationOptions
-from handplanner.objects import library_objects
-from handplanner.planner import plan
-from handplanner.simulate import Scene, simulate_grasp
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_robust_pool import plan_pool, run_objects  # noqa: E402
+
+from handplanner.mujoco_scene import SimulationOptions  # noqa: E402
+from handplanner.simulate import Scene, simulate_grasp  # noqa: E402
 
 
 def run_object(hand, obj, args) -> list[dict]:
-    pool = []
-    for preshape, n in (("precision4", 12), ("power", 6)):
-        if preshape in hand.preshapes:
-            pool += list(plan(obj, hand, n, time_budget=1e6, seed=0, evaluations=300, preshapes=[preshape]))
+    pool = plan_pool(hand, obj)
     if not pool:
         return []
     rows = [{"object": obj.name, "rank": i, "preshape": g.preshape} for i, g in enumerate(pool)]
@@ -78,19 +76,7 @@ def main() -> None:
         with open(args.from_json) as fh:
             report(json.load(fh), args.timestep)
         return
-    hand = Hand.load("dlr_hand_ii")
-    objects = [GraspObject.load(n) for n in library_objects()] if args.library else []
-    objects += [irregular(args.seed + i) for i in range(args.generated)]
-    rows: list[dict] = []
-    for obj in objects:
-        rows += run_object(hand, obj, args)
-        print(f"{obj.name}: {sum(r['object'] == obj.name for r in rows)} grasps", flush=True)
-        if args.json:
-            with open(args.json, "w") as fh:
-                json.dump(rows, fh, indent=1)
-    if rows:
-        report(rows, args.timestep)
-
+    run_objects(args, run_object, lambda rows: report(rows, args.timestep))
 
 if __name__ == "__main__":
     main()
