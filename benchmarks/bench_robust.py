@@ -8,7 +8,7 @@
 
 For each object (the bundled library with ``--library``; ``--generated N``
 irregular objects of seeds ``--seed``.., never used for tuning), plan the top
-``--top`` grasps (DLR Hand II, seed 0, ``--candidates`` candidates: the
+``--top`` grasps (``--hand``, default the DLR Hand II; seed 0, ``--candidates`` candidates: the
 machine's speed does not matter; ``--rerank``: then simulate.rerank at the
 nominal pose; ``--rerank-trials K``: simulate.rerank by the share of K noise
 trials held, on errors of another seed than the measured ones), and replay
@@ -152,6 +152,7 @@ def report(rows: list[dict], args) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--hand", default="dlr_hand_ii")
     ap.add_argument("--library", action="store_true")
     ap.add_argument("--generated", type=int, default=0)
     ap.add_argument("--seed", type=int, default=5000, help="first seed of the generated objects")
@@ -176,7 +177,7 @@ def main() -> None:
         return
     mm, deg = (float(v) for v in args.pose_noise.split(","))
     noise = (mm / 1000.0, math.radians(deg))
-    hand = Hand.load("dlr_hand_ii")
+    hand = Hand.load(args.hand)
     objects = ([("library", GraspObject.load(n)) for n in library_objects()] if args.library else [])
     objects += [("generated", irregular(args.seed + i)) for i in range(args.generated)]
     rows = []

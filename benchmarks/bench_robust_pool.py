@@ -63,7 +63,7 @@ def run_objects(args, run_object, report_rows) -> None:
     """Plan and measure every object of ``args`` (``--library``,
     ``--generated N`` from ``--seed``) with ``run_object(hand, obj, args)``,
     saving the rows after each object (``--json``), then ``report_rows``."""
-    hand = Hand.load("dlr_hand_ii")
+    hand = Hand.load(args.hand)
     objects = [GraspObject.load(n) for n in library_objects()] if args.library else []
     objects += [irregular(args.seed + i) for i in range(args.generated)]
     rows: list[dict] = []
@@ -130,6 +130,7 @@ def report(rows: list[dict]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--hand", default="dlr_hand_ii")
     ap.add_argument("--library", action="store_true")
     ap.add_argument("--generated", type=int, default=0)
     ap.add_argument("--seed", type=int, default=5000)

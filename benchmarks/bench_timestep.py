@@ -4,7 +4,7 @@
         [--mass 0.1] [--json out.json]
     python benchmarks/bench_timestep.py --from-json out.json     # the tables again
 
-For each object the pool of bench_robust_pool.py (the DLR Hand II's best 12
+For each object the pool of bench_robust_pool.py (``--hand``, default the DLR Hand II: its best 12
 grasps of the "precision4" preshape and 6 of "power", seed 0, 300
 candidates each), each replayed in MuJoCo's 6-direction test
 (handplanner.simulate, the object at ``--mass``) with the default options
@@ -64,6 +64,7 @@ def report(rows: list[dict], timestep: float) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--hand", default="dlr_hand_ii")
     ap.add_argument("--library", action="store_true")
     ap.add_argument("--generated", type=int, default=0)
     ap.add_argument("--seed", type=int, default=5000)
