@@ -1,6 +1,6 @@
 """Benchmark: do the planner's grasps hold when the object is not where it was modelled?
 
-    python benchmarks/bench_robust.py [--library] [--generated 10] [--seed 5000] [--top 5] [--candidates 300]
+    python benchmarks/bench_robust.py [--hand dlr_hand_ii] [--library] [--generated 10] [--seed 5000] [--top 5] [--candidates 300]
         [--trials 8] [--pose-noise 5,5] [--friction-scale 0.6] [--mass 0.1|own] [--reclose] [--rerank]
         [--json out.json]
     python benchmarks/bench_robust.py --from-json out.json      # the tables again

@@ -1,12 +1,12 @@
 """Benchmark: how far can ranking the search's grasps go toward holding under pose error?
 
-    python benchmarks/bench_robust_pool.py [--library] [--generated 10] [--seed 5000] [--mass 0.1|own]
+    python benchmarks/bench_robust_pool.py [--hand dlr_hand_ii] [--library] [--generated 10] [--seed 5000] [--mass 0.1|own]
         [--precision 12] [--power 6] [--json pool.json]
     python benchmarks/bench_robust_pool.py --from-json pool.json     # the tables again
 
 For each object, a pool of distinct grasps: the search's best ``--precision``
-of the "precision4" preshape and ``--power`` of "power" (DLR Hand II, seed 0,
-300 candidates each). Every grasp of the pool is replayed in MuJoCo in 8
+of the "precision4" preshape and ``--power`` of "power" (``--hand``, default
+the DLR Hand II; seed 0, 300 candidates each). Every grasp of the pool is replayed in MuJoCo in 8
 noise trials at 5 mm / 5 deg (handplanner.noise, seed 0; DexGraspBench's
 6-direction test, the object at ``--mass``). Then, per object, the mean share
 of trials held by the 5 grasps a rule picks from the pool:

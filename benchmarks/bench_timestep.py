@@ -1,6 +1,6 @@
 """Benchmark: DexGraspBench's 4 ms time step against the simulator's 2 ms, grasp for grasp.
 
-    python benchmarks/bench_timestep.py [--library] [--generated 10] [--seed 5000] [--timestep 0.004]
+    python benchmarks/bench_timestep.py [--hand dlr_hand_ii] [--library] [--generated 10] [--seed 5000] [--timestep 0.004]
         [--mass 0.1] [--json out.json]
     python benchmarks/bench_timestep.py --from-json out.json     # the tables again
 
