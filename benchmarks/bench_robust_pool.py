@@ -128,23 +128,31 @@ def report(rows: list[dict]) -> None:
         print(f"| {k} | {np.nanmean(v):.0%} | {int(np.sum(np.isfinite(v)))} |")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def object_arguments(doc: str) -> argparse.ArgumentParser:
+    """The options of run_objects: --hand, --library, --generated, --seed,
+    --json, --from-json."""
+    ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
     ap.add_argument("--hand", default="dlr_hand_ii")
     ap.add_argument("--library", action="store_true")
     ap.add_argument("--generated", type=int, default=0)
-    ap.add_argument("--seed", type=int, default=5000)
+    ap.add_argument("--seed", type=int, default=5000, help="first seed of the generated objects")
+    ap.add_argument("--json", default=None, help="write the rows to this file (after every object)")
+    ap.add_argument("--from-json", default=None, help="print the tables of an earlier --json")
+    return ap
+
+
+def main() -> None:
+    ap = object_arguments(__doc__)
     ap.add_argument("--mass", default="0.1")
     ap.add_argument("--precision", type=int, default=12)
     ap.add_argument("--power", type=int, default=6)
-    ap.add_argument("--json", default=None)
-    ap.add_argument("--from-json", default=None)
     args = ap.parse_args()
     if args.from_json:
         with open(args.from_json) as fh:
             report(json.load(fh))
         return
     run_objects(args, run_object, report)
+
 
 if __name__ == "__main__":
     main()

@@ -16,7 +16,6 @@ decomposition cached outside the clock).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -25,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_robust_pool import plan_pool, run_objects  # noqa: E402
+from bench_robust_pool import object_arguments, plan_pool, run_objects  # noqa: E402
 
 from handplanner.mujoco_scene import SimulationOptions  # noqa: E402
 from handplanner.simulate import Scene, simulate_grasp  # noqa: E402
@@ -63,21 +62,16 @@ def report(rows: list[dict], timestep: float) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--hand", default="dlr_hand_ii")
-    ap.add_argument("--library", action="store_true")
-    ap.add_argument("--generated", type=int, default=0)
-    ap.add_argument("--seed", type=int, default=5000)
+    ap = object_arguments(__doc__)
     ap.add_argument("--timestep", type=float, default=0.004)
     ap.add_argument("--mass", type=float, default=0.1)
-    ap.add_argument("--json", default=None)
-    ap.add_argument("--from-json", default=None)
     args = ap.parse_args()
     if args.from_json:
         with open(args.from_json) as fh:
             report(json.load(fh), args.timestep)
         return
     run_objects(args, run_object, lambda rows: report(rows, args.timestep))
+
 
 if __name__ == "__main__":
     main()
