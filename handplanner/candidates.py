@@ -18,6 +18,7 @@ the ranking measure; a rejected candidate scores how far it is from valid
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import os
@@ -39,6 +40,16 @@ from .quality import epsilon_l1, inscribed_ball, qm, qm_bf
 from .tws import from_ows as tws_from_ows
 
 log = logging.getLogger("handplanner")
+
+
+@functools.lru_cache(maxsize=None)
+def _announce_compilation(cache: str) -> None:
+    """Say on the ``handplanner`` logger (INFO) that numba is about to
+    compile the kernels when its cache ``cache`` has none of them yet;
+    looked at once per process and cache folder, not at every plan()."""
+    if not any(Path(cache).rglob("*_kernels*.nbi")):
+        log.info("compiling the planner's kernels with numba, once per installation (a minute or two): "
+                 "cached in %s", cache)
 
 if TYPE_CHECKING:
     from .tws import TaskWrenchSpace
@@ -141,10 +152,8 @@ class Problem:
         on a fixed force-closure grasp (four contacts in a tetrahedron about
         the centre of mass). Before numba's first compilation (no cache
         yet) this says so on the ``handplanner`` logger (INFO)."""
-        cache = Path(os.environ.get("NUMBA_CACHE_DIR") or Path(__file__).resolve().parent / "__pycache__")
-        if not any(cache.rglob("*_kernels*.nbi")):
-            log.info("compiling the planner's kernels with numba, once per installation (a minute or two): "
-                     "cached in %s", cache)
+        _announce_compilation(os.environ.get("NUMBA_CACHE_DIR")
+                              or str(Path(__file__).resolve().parent / "__pycache__"))
         rng = np.random.default_rng(0)
         directions = np.vstack([self.axes.T, -self.axes.T])
         for name in self.preshapes:

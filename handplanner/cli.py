@@ -29,7 +29,7 @@ def _writable(path: str | None, option: str) -> None:
     if not path:
         return
     p = Path(path).expanduser()
-    parent = p.parent if str(p.parent) else Path(".")
+    parent = p.parent
     if p.is_dir():
         raise InputError(f"{option} {path}: is a directory; give a file name")
     if not parent.is_dir():
@@ -58,8 +58,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
         if interactive:
             print(line, end="", file=sys.stderr, flush=True)
 
-    if args.trials and (not args.simulate or args.pose_noise is None):
-        raise InputError(f"--trials {args.trials} needs --simulate and --pose-noise MM,DEG")
+    noise = _trial_noise(args, with_simulate=True)
     if args.simulate:
         from . import simulate  # fail fast: a missing sim extra is said before the search
         simulate.check_available()
@@ -69,7 +68,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     if interactive:
         print(file=sys.stderr)
     if args.simulate:
-        simulate.rerank(grasps, trials=args.trials, pose_noise=_pose_noise(args.pose_noise))
+        simulate.rerank(grasps, trials=args.trials, pose_noise=noise)
     if grasps.warmup > 1.0:  # the first run on this installation: numba compiled the kernels
         print(f"(compiled the planner's kernels first: {grasps.warmup:.0f} s, once per installation)")
     print(
@@ -314,10 +313,8 @@ def _cmd_describe_hand(args: argparse.Namespace) -> None:
 
 
 def _sim_kwargs(args: argparse.Namespace) -> dict:
-    if args.trials and args.pose_noise is None:
-        raise InputError(f"--trials {args.trials} needs --pose-noise MM,DEG")
     return {"mass": args.mass, "mu": args.mu, "bisect": args.bisect, "ows_samples": args.ows, "seed": args.seed,
-            "pose_noise": _pose_noise(args.pose_noise), "trials": args.trials, "friction_scale": args.friction_scale}
+            "pose_noise": _trial_noise(args), "trials": args.trials, "friction_scale": args.friction_scale}
 
 
 def _sim_table_header() -> str:
@@ -404,9 +401,7 @@ def _cmd_db_simulate(args: argparse.Namespace) -> None:
 def _cmd_db_build(args: argparse.Namespace) -> None:
     from . import database
 
-    if args.trials and (not args.simulate or args.pose_noise is None):
-        raise InputError(f"--trials {args.trials} needs --simulate and --pose-noise MM,DEG")
-    noise = _pose_noise(args.pose_noise) if args.pose_noise is not None else None
+    noise = _trial_noise(args, with_simulate=True)
     if args.simulate:
         from . import simulate  # fail fast: a missing sim extra is said before the build
 
@@ -496,6 +491,16 @@ def _sim_arguments(p: argparse.ArgumentParser) -> None:
                    help="noise trials per grasp (with --pose-noise; default 0: the nominal pose only)")
     p.add_argument("--friction-scale", type=float, default=1.0, metavar="S",
                    help="the simulated friction as a multiple of the grasp's mu (default 1; e.g. 0.6)")
+
+
+def _trial_noise(args: argparse.Namespace, with_simulate: bool = False):
+    """``--pose-noise`` as (metres, radians) or None, checked with
+    ``--trials`` (trials need the noise, and ``--simulate`` where the
+    command only simulates with it)."""
+    if args.trials and ((with_simulate and not args.simulate) or args.pose_noise is None):
+        raise InputError(f"--trials {args.trials} needs " + ("--simulate and " if with_simulate else "")
+                         + "--pose-noise MM,DEG")
+    return _pose_noise(args.pose_noise)
 
 
 def _pose_noise(text: str | None):

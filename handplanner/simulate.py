@@ -63,6 +63,7 @@ from .mujoco_scene import Scene, SimulationOptions, _mujoco
 from .noise import check_pose_noise, hand_poses_under_error, pose_errors
 from .ows import disturbance_samples
 
+
 def check_available() -> None:
     """Raise :class:`SimulationError` (saying how to install the ``sim``
     extra) when MuJoCo cannot be imported: before long work that ends in a
@@ -561,11 +562,11 @@ def rerank(result, n: int | None = None, *, pool: int = SIMULATE_POOL, rounds: i
     def holds(s: dict) -> bool:
         return bool(s["held"]) and (not trials or (s.get("held_share") or 0.0) >= TRIAL_SHARE)
 
+    extra = dict(pose_noise=pose_noise, trials=trials, seed=seed) if trials else {}
+    if friction_scale != 1.0:
+        extra["friction_scale"] = friction_scale
     for i in range(0, len(ranked), size):
         for g in ranked[i:i + size]:
-            extra = dict(pose_noise=pose_noise, trials=trials, seed=seed) if trials else {}
-            if friction_scale != 1.0:
-                extra["friction_scale"] = friction_scale
             g.simulation = simulate_grasp(g, scene=scene, mu=result.mu, **extra).to_dict()
             chosen.append(g)
         if sum(holds(g.simulation) for g in chosen) >= n:

@@ -52,10 +52,13 @@ def _finite(value) -> bool:
     return True
 
 
-def _plans_or_refuses(path, name: str, hand, expect_refusal: bool | None, simulate: bool = False) -> str:
+def _plans_or_refuses(path, name: str, hand, expect_refusal: bool | None, simulate: bool = False,
+                      reason: str | None = None) -> str:
     """Run one file through the pipeline; 'planned', 'refused' or (a random
-    case, ``expect_refusal`` None) 'no grasp', asserting the contract of each. ``simulate``: the planned grasps also in MuJoCo
-    (when the sim extra is installed)."""
+    case, ``expect_refusal`` None) 'no grasp', asserting the contract of
+    each: a refusal is a MeshError saying ``reason`` when one is given.
+    ``simulate``: the planned grasps also in MuJoCo (when the sim extra is
+    installed)."""
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # repairs are reported as warnings; they are allowed
@@ -64,6 +67,7 @@ def _plans_or_refuses(path, name: str, hand, expect_refusal: bool | None, simula
         msg = str(exc)
         assert "\n" not in msg and str(path) in msg, msg
         assert expect_refusal in (None, True), f"{name} was refused: {msg}"
+        assert reason is None or (isinstance(exc, MeshError) and reason in msg), msg
         return "refused"
     assert expect_refusal in (None, False), f"{name} loaded but should have been refused"
     ows = ObjectWrenchSpace.from_mesh(obj, mu=0.5)
@@ -86,10 +90,10 @@ def _plans_or_refuses(path, name: str, hand, expect_refusal: bool | None, simula
     return "planned"
 
 
-#: Named cases whose convex decomposition for MuJoCo takes 10-60 s: simulated in the slow suite.
-SLOW_TO_DECOMPOSE = {"can_like_two_open_shells", "non_manifold_edge"}
 #: Named cases simulated in the default suite: one per kind of collision
-#: geometry (convex as it is, decomposed, several shells).
+#: geometry (convex as it is, decomposed, several shells); the others, among
+#: them two whose convex decomposition takes 10-60 s (the can-like mesh, the
+#: fin), in the slow suite.
 SIMULATED = {"clean_box", "degenerate_faces", "disjoint_shells", "overlapping_shells"}
 
 
@@ -98,10 +102,7 @@ def test_a_users_mesh_plans_or_is_refused_in_one_line(case, tmp_path, dlr, monke
     name, v, f = case
     path = write(tmp_path, name, v, f)
     monkeypatch.setenv("HANDPLANNER_CACHE", str(tmp_path))  # decomposed afresh, not read from a cache
-    got = _plans_or_refuses(path, name, dlr, name in REFUSED, simulate=name in SIMULATED)
-    if got == "refused":
-        with pytest.raises(MeshError, match=REFUSED[name].replace(".", r"\.")):
-            GraspObject.load(path)
+    _plans_or_refuses(path, name, dlr, name in REFUSED, simulate=name in SIMULATED, reason=REFUSED.get(name))
 
 
 def test_the_can_like_mesh_plans_with_its_defects_repaired(tmp_path, dlr):
@@ -216,7 +217,7 @@ def test_db_build_says_a_missing_simulator_before_it_builds(tmp_path, monkeypatc
 def test_the_first_compilation_is_announced_with_its_cache(tmp_path, monkeypatch, caplog, dlr, cylinder):
     import logging
 
-    from handplanner.candidates import Problem
+    from handplanner.candidates import Problem, _announce_compilation
 
     problem = Problem(cylinder, dlr, 0.5, ["precision4"])
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))  # as numba sees an empty cache
@@ -224,9 +225,13 @@ def test_the_first_compilation_is_announced_with_its_cache(tmp_path, monkeypatch
         problem.warm_up()
     said = [r.getMessage() for r in caplog.records if r.name == "handplanner"]
     assert len(said) == 1 and said[0].startswith("compiling the planner's kernels") and str(tmp_path) in said[0]
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="handplanner"):
+        problem.warm_up()  # once per process: the next plan() does not look (nor say it) again
+    assert not [r for r in caplog.records if r.name == "handplanner"]
     (tmp_path / "handplanner").mkdir()
     (tmp_path / "handplanner" / "_kernels.qm-1.py312.nbi").write_bytes(b"")
-    caplog.clear()
+    _announce_compilation.cache_clear()  # a new process, now with the cache filled
     with caplog.at_level(logging.INFO, logger="handplanner"):
         problem.warm_up()
     assert not [r for r in caplog.records if r.name == "handplanner"]
