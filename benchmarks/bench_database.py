@@ -11,6 +11,17 @@ start-up included), valid grasps (before distinctness, as in
 bench_planner.py) and distinct stored grasps per CPU-core-hour, and the
 overhead of the single writer: time in its SQLite transactions against the
 summed planning time. The default run takes about 4 minutes on 2 cores.
+
+    python benchmarks/bench_database.py --verify --generated 10 --grasps 5000 --time 20 --workers 2
+
+``--verify``: what a database of verified grasps costs, as a user builds it:
+``handplanner db build --simulate`` on ``--generated`` irregular objects
+(seeds 5000-, never tuned on; written as STL files) with ``--grasps`` and
+``--time`` per object and ``--workers`` processes for the planning and then
+the simulation (the decompositions made first and not counted: they are
+cached per mesh): planned and verified grasps, the share that holds, and
+verified and holding grasps per CPU-core-hour (wall time x workers, both
+phases), next to BODex's published throughput.
 """
 
 from __future__ import annotations
@@ -33,7 +44,12 @@ def main() -> None:
     ap.add_argument("--time", type=float, default=60.0, help="time cap per object [s]")
     ap.add_argument("--workers", type=int, nargs="*", default=[1, 2])
     ap.add_argument("--dask", type=int, default=2, help="Dask LocalCluster workers (0: no Dask row)")
+    ap.add_argument("--verify", action="store_true", help="db build --simulate on generated objects (see above)")
+    ap.add_argument("--generated", type=int, default=10, help="with --verify: generated objects (default 10)")
     args = ap.parse_args()
+    if args.verify:
+        verify(args)
+        return
     args.objects = args.objects or sorted(p.stem for p in objects_dir().glob("*.stl"))
     paths = [str(objects_dir() / f"{n}.stl") for n in args.objects]
     print(f"{len(paths)} objects ({', '.join(args.objects)}), {args.evaluations} candidates and up to "
@@ -70,6 +86,39 @@ def main() -> None:
                   f"{valid / core_h:,.0f} | {len(rows) / core_h:,.0f} | {rep.plan_seconds:.1f} | "
                   f"{rep.write_seconds:.4f} | {rep.write_seconds / rep.plan_seconds:.2e} | "
                   f"{'yes' if rows == reference else 'NO'} |", flush=True)
+
+
+def verify(args) -> None:
+    from handplanner.database import simulate_database
+    from handplanner.decomposition import convex_parts
+    from handplanner.generated import irregular
+
+    workers = max(args.workers)
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = []
+        for i in range(args.generated):
+            obj = irregular(5000 + i)
+            path = Path(tmp) / f"{obj.name}.stl"
+            obj.mesh.export(path)
+            paths.append(str(path))
+            convex_parts(obj.mesh, name=obj.name)  # cached: a database's meshes are decomposed once
+        out = Path(tmp) / "verified.sqlite"
+        t0 = time.perf_counter()
+        rep = build(paths, out, n=args.grasps, time_budget=args.time, workers=workers)
+        t1 = time.perf_counter()
+        rs = simulate_database(out, run=rep.run_id, workers=workers)
+        t2 = time.perf_counter()
+    plan_core, sim_core = (t1 - t0) * rep.workers, (t2 - t1) * workers
+    core_h = (plan_core + sim_core) / 3600
+    print(f"db build --simulate: {args.generated} generated objects (5000-{5000 + args.generated - 1}), "
+          f"--grasps {args.grasps} --time {args.time:g}, {workers} workers, DLR Hand II\n")
+    print("| stored grasps | planning core-s | verification core-s | verified / core-hour | held | "
+          "holding / core-hour |")
+    print("|---:|---:|---:|---:|---:|---:|")
+    print(f"| {rep.grasps} | {plan_core:.0f} | {sim_core:.0f} | {rs['simulated'] / core_h:,.0f} | "
+          f"{rs['held'] / max(rs['simulated'], 1):.0%} | {rs['held'] / core_h:,.0f} |")
+    print("\nBODex (DexGraspBench, one RTX 3090): 49.8-61.5 grasps/s at 76-80 % success, "
+          "about 180,000-220,000 grasps per GPU-hour")
 
 
 if __name__ == "__main__":

@@ -38,7 +38,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_robust import rotation_under_push  # noqa: E402
 
-from handplanner import GraspObject, Hand  # noqa: E402
+from handplanner import Grasp, GraspObject, Hand  # noqa: E402
 from handplanner.generated import irregular  # noqa: E402
 from handplanner.objects import library_objects  # noqa: E402
 from handplanner.planner import plan  # noqa: E402
@@ -49,13 +49,21 @@ MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1", "least_force", "contacts", 
 NOISE = (0.005, math.radians(5.0))
 
 
-def plan_pool(hand, obj, precision: int = 12, power: int = 6) -> list:
+def plan_pool(hand, obj, precision: int = 12, power: int = 6, cache: str | None = None) -> list:
     """The pool: the search's best ``precision`` grasps of "precision4" and
-    ``power`` of "power" (seed 0, 300 candidates each)."""
+    ``power`` of "power" (seed 0, 300 candidates each). With ``cache`` (a
+    directory, ``--pools``) the pool is read from there when it was planned
+    before and written there otherwise (delete it when the planner changes)."""
+    path = None if cache is None else Path(cache) / f"{hand.name}-{obj.name}-{precision}-{power}.json"
+    if path is not None and path.is_file():
+        return [Grasp.from_dict(d) for d in json.loads(path.read_text())]
     pool = []
     for preshape, n in (("precision4", precision), ("power", power)):
         if n and preshape in hand.preshapes:
             pool += list(plan(obj, hand, n, time_budget=1e6, seed=0, evaluations=300, preshapes=[preshape]))
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps([g.to_dict() for g in pool]))
     return pool
 
 
@@ -79,7 +87,7 @@ def run_objects(args, run_object, report_rows) -> None:
 
 def run_object(hand, obj, args) -> list[dict]:
     mass = None if args.mass == "own" else float(args.mass)
-    pool = plan_pool(hand, obj, args.precision, args.power)
+    pool = plan_pool(hand, obj, args.precision, args.power, cache=args.pools)
     if not pool:
         return []
     sims = simulate(pool, obj, hand, mass=mass, pose_noise=NOISE, trials=8)
@@ -138,6 +146,7 @@ def object_arguments(doc: str) -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=5000, help="first seed of the generated objects")
     ap.add_argument("--json", default=None, help="write the rows to this file (after every object)")
     ap.add_argument("--from-json", default=None, help="print the tables of an earlier --json")
+    ap.add_argument("--pools", default=None, help="a directory caching the planned pools (re-runs only simulate)")
     return ap
 
 

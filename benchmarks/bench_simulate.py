@@ -4,6 +4,7 @@
         [--irregular 20] [--evaluations 400] [--top 5] [--rerank] [--bisect] [--ows 16]
         [--compare-screwdriver] [--json out.json]
     python benchmarks/bench_simulate.py --from-json out.json     # the tables again
+    python benchmarks/bench_simulate.py --speed [--hands dlr_hand_ii allegro_right] [--pools DIR] [--workers 2]
 
 For each hand and object (the bundled library, then ``--irregular N``
 generated objects that the search was not tuned on:
@@ -22,6 +23,16 @@ simulated robustness (the largest push held, and the share of ``--ows``
 random OWS disturbances held). ``--compare-screwdriver``: grasps planned for
 QM_BF against grasps planned for the inscribed ball on the screwdriver, the
 long thin object of the paper's section on the OWS.
+
+``--speed``: the cost of verification. On the pools of bench_robust_pool.py
+(per hand, the library and generated objects 5000-5009; ``--pools DIR``
+keeps them), the object at 0.1 kg, the default protocol: seconds per grasp
+(median, p90; one core, the scene compiled and the decomposition cached
+outside the clock) of the 6-direction test and of the test with 8 noise
+trials (5 mm, 5 deg), and the wall-clock seconds per grasp of the whole set
+in one ``simulate(..., workers=1)`` call against ``workers=--workers``
+(process start-up and scene compilation included), with the results
+compared grasp for grasp.
 """
 
 from __future__ import annotations
@@ -130,7 +141,13 @@ def main() -> None:
     ap.add_argument("--compare-screwdriver", action="store_true")
     ap.add_argument("--json", default=None, help="write every measurement to this file")
     ap.add_argument("--from-json", default=None, help="print the tables of an earlier --json")
+    ap.add_argument("--speed", action="store_true", help="time verification (see above) instead")
+    ap.add_argument("--pools", default=None, help="with --speed: a directory caching the planned pools")
+    ap.add_argument("--workers", type=int, default=2, help="with --speed: worker processes (default 2)")
     args = ap.parse_args()
+    if args.speed:
+        speed(args)
+        return
     if args.from_json:
         doc = json.load(open(args.from_json))
         held_table(doc["data"])
@@ -165,6 +182,49 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"args": vars(args), "data": data, "screwdriver": screw}, fh, indent=1, default=float)
+
+
+def speed(args) -> None:
+    import math
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_robust_pool import plan_pool
+
+    from handplanner.generated import irregular
+
+    noise = (0.005, math.radians(5.0))
+    print("| hand | grasps | what | s per grasp, median | p90 |")
+    print("|---|---:|---|---:|---:|")
+    walls = []
+    for hname in args.hands:
+        hand = Hand.load(hname)
+        objs = [GraspObject.load(n) for n in library_objects()] + [irregular(5000 + i) for i in range(10)]
+        grasps, objects = [], []
+        for obj in objs:
+            pool = plan_pool(hand, obj, cache=args.pools)
+            grasps += pool
+            objects += [obj] * len(pool)
+        rows = {}
+        for label, kw in (("6-direction test", {}), ("with 8 noise trials", dict(pose_noise=noise, trials=8))):
+            rows[label] = [r.elapsed for r in simulate(grasps, objects, hand, mass=0.1, **kw)]
+            t = np.array(rows[label])
+            print(f"| {hname} | {len(grasps)} | {label}, one core | {np.median(t):.3f} | {np.percentile(t, 90):.3f} |",
+                  flush=True)
+        for label, kw in (("6-direction test", {}), ("with 8 noise trials", dict(pose_noise=noise, trials=8))):
+            out = {}
+            for w in (1, args.workers):
+                t0 = time.perf_counter()
+                out[w] = simulate(grasps, objects, hand, mass=0.1, workers=w, **kw)
+                out[w] = (time.perf_counter() - t0, [{**r.to_dict(), "elapsed": 0} for r in out[w]])
+            same = sum(a == b for a, b in zip(out[1][1], out[args.workers][1]))
+            walls.append((hname, len(grasps), label, out[1][0], out[args.workers][0], same))
+    print(f"\n| hand | grasps | what | wall s per grasp, 1 process | {args.workers} processes | speed-up | "
+          "results equal to serial |")
+    print("|---|---:|---|---:|---:|---:|---:|")
+    for hname, n, label, t1, tw, same in walls:
+        print(f"| {hname} | {n} | {label} | {t1 / n:.3f} | {tw / n:.3f} | {t1 / tw:.2f} x | {same} of {n} |")
 
 
 def screwdriver_table(rows: list[dict]) -> None:

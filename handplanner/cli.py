@@ -314,7 +314,8 @@ def _cmd_describe_hand(args: argparse.Namespace) -> None:
 
 def _sim_kwargs(args: argparse.Namespace) -> dict:
     return {"mass": args.mass, "mu": args.mu, "bisect": args.bisect, "ows_samples": args.ows, "seed": args.seed,
-            "pose_noise": _trial_noise(args), "trials": args.trials, "friction_scale": args.friction_scale}
+            "pose_noise": _trial_noise(args), "trials": args.trials, "friction_scale": args.friction_scale,
+            "workers": args.workers}
 
 
 def _sim_table_header() -> str:
@@ -352,9 +353,12 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     if not picked:
         print(f"{args.grasps}: no grasps to simulate")
         return
-    results = sim.simulate([g for _, g in picked[:1]], obj, hand, record=bool(args.html), **_sim_kwargs(args))
-    if len(picked) > 1:  # (only the first is replayed: record it alone)
-        results += sim.simulate([g for _, g in picked[1:]], obj, hand, **_sim_kwargs(args))
+    kwargs = _sim_kwargs(args)
+    if args.html:  # only the first is replayed: record it alone, in this process
+        results = sim.simulate([g for _, g in picked[:1]], obj, hand, record=True, **{**kwargs, "workers": 1})
+        results += sim.simulate([g for _, g in picked[1:]], obj, hand, **kwargs) if len(picked) > 1 else []
+    else:
+        results = sim.simulate([g for _, g in picked], obj, hand, **kwargs)
     r0 = results[0]
     print(f"{obj.name} with {hand.name}: {sum(r.held for r in results)} of {len(results)} grasps held "
           f"(mass {r0.mass:.3f} kg, push {r0.force:.2f} N along +-x, +-y, +-z for "
@@ -420,7 +424,8 @@ def _cmd_db_build(args: argparse.Namespace) -> None:
           f"({rep.grasps} grasps), {rep.failed} failed, {rep.elapsed:.1f} s with {where}")
     if args.simulate:
         trials = {"trials": args.trials, "pose_noise": noise} if args.trials else {}
-        rs = database.simulate_database(args.out, run=rep.run_id, progress=_sim_progress(), **trials)
+        rs = database.simulate_database(args.out, run=rep.run_id, progress=_sim_progress(),
+                                        workers=args.workers or os.cpu_count() or 1, **trials)
         print(f"{args.out}: run {rep.run_id}: simulated {rs['simulated']} grasps, {rs['held']} held; "
               f"{rs['seconds']:.1f} s")
     if rep.lost:
@@ -491,6 +496,8 @@ def _sim_arguments(p: argparse.ArgumentParser) -> None:
                    help="noise trials per grasp (with --pose-noise; default 0: the nominal pose only)")
     p.add_argument("--friction-scale", type=float, default=1.0, metavar="S",
                    help="the simulated friction as a multiple of the grasp's mu (default 1; e.g. 0.6)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="simulation processes (default 1; the results are a serial run's)")
 
 
 def _trial_noise(args: argparse.Namespace, with_simulate: bool = False):

@@ -578,7 +578,7 @@ def progress_printer(stream=None) -> Callable[[dict], None] | None:
 
 def simulate_database(db_path: str | os.PathLike, object: str | None = None, top: int | None = None,
                       run: int | None = None, again: bool = False, progress: Callable[[int, int, int], None] | None = None,
-                      **simulate_kwargs: Any) -> dict:
+                      workers: int = 1, **simulate_kwargs: Any) -> dict:
     """Simulate a run's grasps in MuJoCo (:func:`handplanner.simulate.simulate`)
     and store each result in the ``simulation`` (JSON) and ``held`` (0/1)
     columns, one transaction per object, so that ``rows(held=True)`` (``db
@@ -587,8 +587,9 @@ def simulate_database(db_path: str | os.PathLike, object: str | None = None, top
     ranks; ``simulate_kwargs`` go to :func:`~handplanner.simulate.simulate`
     (mass, mu, bisect, ows_samples, seed, pose_noise, trials,
     friction_scale: with noise trials the ``held_share`` column holds the
-    share of trials held). ``progress(done, total, held)``
-    after each grasp. Returns the run, the counts and the seconds."""
+    share of trials held). ``workers``: simulation processes (the results
+    are a serial run's). ``progress(done, total, held)`` after each grasp.
+    Returns the run, the counts and the seconds."""
     from .grasp import Grasp
     from .simulate import simulate
 
@@ -626,27 +627,37 @@ def simulate_database(db_path: str | os.PathLike, object: str | None = None, top
             work.append((oid, obj, [Grasp.from_dict(rows[k]) for k in ranks], ranks))
     done = held = 0
     total = len(todo)
+    grasps = [g for _, _, gs, _ in work for g in gs]
+    objects = [obj for _, obj, gs, _ in work for _ in gs]
+    keys = [(oid, k) for oid, _, _, ranks in work for k in ranks]
+    left = {oid: len(ranks) for oid, _, _, ranks in work}  # results still due per object
+    results: dict[int, list] = {}
     wcon = connect_for_build(db_path)
-    try:
-        for oid, obj, grasps, ranks in work:
-            def step(i, g, r):
-                nonlocal done, held
-                done += 1
-                held += int(r.held)
-                if progress is not None:
-                    progress(done, total, held)
 
-            results = simulate(grasps, obj, hand, progress=step, **simulate_kwargs)
+    def step(i, g, r):  # one transaction per object, as soon as its last grasp is simulated
+        nonlocal done, held
+        done += 1
+        held += int(r.held)
+        oid, k = keys[i]
+        results.setdefault(oid, []).append((k, r))
+        left[oid] -= 1
+        if not left[oid]:
             wcon.execute("BEGIN IMMEDIATE")
             try:
                 wcon.executemany("UPDATE grasps SET simulation=?, held=?, held_share=? "
                                  "WHERE run_id=? AND object_id=? AND rank=?",
                                  [(json.dumps(r.to_dict()), int(r.held), r.held_share, rid, oid, k)
-                                  for r, k in zip(results, ranks)])
+                                  for k, r in results.pop(oid)])
                 wcon.execute("COMMIT")
             except BaseException:
                 wcon.execute("ROLLBACK")
                 raise
+        if progress is not None:
+            progress(done, total, held)
+
+    try:
+        if grasps:
+            simulate(grasps, objects, hand, progress=step, workers=workers, **simulate_kwargs)
     finally:
         wcon.close()
     return {"run": rid, "simulated": done, "skipped": skipped, "held": held, "seconds": time.perf_counter() - t0}

@@ -29,10 +29,22 @@ class SimulationOptions:
     """The protocol's figures (DexGraspBench's force-closure test).
 
     Attributes:
-        timestep: simulation step [s].
+        timestep: simulation step [s] (DexGraspBench's 4 ms).
         stage_time: duration of each of the stages pregrasp -> grasp and
             grasp -> squeeze [s].
         push_time: duration of each external force [s].
+        settle_time: a push that has settled ends early, from this time on
+            [s] (None: every push lasts ``push_time``). Settled: over the
+            last two windows of ``settle_window`` [s] the object's speed v
+            and its growth a (window to window) project its displacement at
+            the end of the push, x + v r + a r^2 / 2 (r the time left, a
+            counted only when positive), below ``settle_margin`` times
+            ``max_displacement``, and the same for its rotation. An object
+            that creeps at a steady rate or still accelerates runs on; the
+            outcome agrees with :meth:`reference`'s
+            (``benchmarks/bench_protocol.py``). A grasp that holds is
+            tested in about 1/8 of the time.
+        settle_window, settle_margin: see ``settle_time``.
         force_multiple: external force per kg of object mass [N/kg].
         max_displacement: a direction holds below this displacement [m].
         max_rotation: ... and below this rotation [rad] (15 deg).
@@ -47,9 +59,12 @@ class SimulationOptions:
         coacd_threshold: CoACD's concavity threshold (its default 0.05).
     """
 
-    timestep: float = 0.002
+    timestep: float = 0.004
     stage_time: float = 0.4
     push_time: float = 2.0
+    settle_time: float | None = 0.4
+    settle_window: float = 0.1
+    settle_margin: float = 0.25
     force_multiple: float = 10.0
     max_displacement: float = 0.05
     max_rotation: float = math.radians(15.0)
@@ -59,6 +74,13 @@ class SimulationOptions:
     damping_time: float = 0.01
     armature: float = 1e-3
     coacd_threshold: float = 0.05
+
+    @classmethod
+    def reference(cls) -> "SimulationOptions":
+        """The protocol before it was made fast: a 2 ms step and every push
+        the full ``push_time`` (what ``benchmarks/bench_protocol.py``
+        compares the default with)."""
+        return cls(timestep=0.002, settle_time=None)
 
 
 def _mujoco():

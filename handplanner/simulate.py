@@ -21,7 +21,7 @@ ICRA 2025):
   (``Hand.torque_limits``).
 - **Contacts.** condim 3 (point contacts with friction), the grasp's mu,
   elliptic cones, impratio 10, 2 noslip iterations, the implicitfast
-  integrator, time step 2 ms.
+  integrator, time step 4 ms (DexGraspBench's).
 - **Execution.** The joints start at the grasp's ``pregrasp``; the actuator
   targets move linearly pregrasp -> grasp -> squeeze, 0.4 s per stage.
   A grasp whose hand penetrates the object by more than 1 cm at the grasp
@@ -31,7 +31,11 @@ ICRA 2025):
   ``force_multiple * mass`` [N] (default 10 m/s^2 x mass) at the centre of
   mass for 2 s. A direction holds when the object moved less than 5 cm and
   turned less than 15 deg from its pose before the force; the grasp holds
-  when all 6 do.
+  when all 6 do. A push ends early once the object has left those
+  thresholds, or once it has settled (from 0.4 s on, its speed and
+  acceleration project less than a quarter of each threshold at 2 s:
+  ``SimulationOptions.settle_time``); ``SimulationOptions.reference()`` is
+  the slower protocol it agrees with: 2 ms, no push ends settled.
 - **Extras.** ``bisect=True``: the largest force multiple held in all 6
   directions (bisection). ``ows_samples=n``: the share of n random OWS
   disturbances held (the paper's disturbance model: a unit force at a surface
@@ -62,6 +66,7 @@ from .errors import InputError, SimulationError, as_number
 from .mujoco_scene import Scene, SimulationOptions, _mujoco
 from .noise import check_pose_noise, hand_poses_under_error, pose_errors
 from .ows import disturbance_samples
+from .simulate_workers import cached_scene
 
 
 def check_available() -> None:
@@ -71,8 +76,10 @@ def check_available() -> None:
     _mujoco()
 
 
-#: A recorded trajectory keeps every RECORD_EVERY-th step (every 20 ms).
-RECORD_EVERY = 10
+#: A recorded trajectory keeps a frame every RECORD_TIME [s].
+RECORD_TIME = 0.02
+#: A push looks at the object every SAMPLE_TIME [s] (thresholds, settling).
+SAMPLE_TIME = 0.05
 #: The six test directions (object = world frame).
 DIRECTIONS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 
@@ -80,18 +87,21 @@ DIRECTIONS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], 
 @dataclass
 class DirectionResult:
     """One external disturbance: ``wrench`` (force [N], torque [N m] about the
-    centre of mass, object frame), whether it ``held``, and the object's
-    ``displacement`` [m] and ``rotation`` [rad] at the end (or when it
-    first left the thresholds)."""
+    centre of mass, object frame), whether it ``held``, the object's
+    ``displacement`` [m] and ``rotation`` [rad] at the end (when it first
+    left the thresholds, or when it settled), and the push's ``duration``
+    [s] (``push_time`` unless it ended early)."""
 
     wrench: np.ndarray
     held: bool
     displacement: float
     rotation: float
+    duration: float = 0.0
 
     def to_dict(self) -> dict:
         return {"wrench": [float(x) for x in self.wrench], "held": bool(self.held),
-                "displacement": float(self.displacement), "rotation": float(self.rotation)}
+                "displacement": float(self.displacement), "rotation": float(self.rotation),
+                "duration": float(self.duration)}
 
 
 @dataclass
@@ -201,6 +211,24 @@ def _resolve(grasp, obj, hand, cache: dict):
     return obj, hand
 
 
+def _settled(samples: list, lag: int, dt: float, remaining: float, dx: float, dr: float, opt) -> bool:
+    """Whether a push has settled: ``samples`` are the object's (position,
+    quaternion) every ``dt`` [s], ``lag`` samples a window. Over the last two
+    windows the speed v (the later window's) and its growth a project the
+    displacement at the end, ``dx + v r + max(a, 0) r^2 / 2`` with r =
+    ``remaining`` [s], below ``settle_margin * max_displacement``; the same
+    for the rotation."""
+    (p0, q0), (p1, q1), (p2, q2) = samples[-1 - 2 * lag], samples[-1 - lag], samples[-1]
+    w = lag * dt
+    for now, a0, a1, limit in ((dx, float(np.linalg.norm(p1 - p0)), float(np.linalg.norm(p2 - p1)),
+                                opt.max_displacement),
+                               (dr, _rotation_angle(q0, q1), _rotation_angle(q1, q2), opt.max_rotation)):
+        v, a = a1 / w, (a1 - a0) / w**2
+        if now + v * remaining + 0.5 * max(a, 0.0) * remaining**2 >= opt.settle_margin * limit:
+            return False
+    return True
+
+
 def _check_grasp(grasp) -> None:
     missing = [k for k in ("pregrasp", "squeeze") if getattr(grasp, k, None) is None]
     if missing:
@@ -219,6 +247,7 @@ class _Runner:
         opt = scene.options
         self.frames: list | None = [] if record else None
         self.clock = 0.0  # time of the recorded trajectory [s]: the closing, then each push in turn
+        self.record_every = max(1, int(round(RECORD_TIME / opt.timestep)))
         m, d = scene.model, scene.data
         # the start: penetration at the grasp posture
         scene.set_posture(grasp.joint_values)
@@ -234,7 +263,7 @@ class _Runner:
             for k in range(n):
                 d.ctrl[:] = a + (b - a) * (k + 1) / n
                 mujoco.mj_step(m, d)
-                if record and k % RECORD_EVERY == RECORD_EVERY - 1:
+                if record and k % self.record_every == self.record_every - 1:
                     self._record(d.time)
         self.unstable = bool(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
         self.clock = d.time
@@ -259,7 +288,10 @@ class _Runner:
 
     def push(self, wrench: np.ndarray, stop_early: bool = True) -> DirectionResult:
         """Apply ``wrench`` (force, torque about the centre of mass) for the
-        push time from the state after the squeeze."""
+        push time from the state after the squeeze. The object is looked at
+        every SAMPLE_TIME: with ``stop_early`` the push ends when it has
+        left the thresholds, or when it has settled (see
+        :class:`SimulationOptions`' ``settle_time``)."""
         mujoco = _mujoco()
         s, opt = self.scene, self.scene.options
         m, d = s.model, s.data
@@ -269,24 +301,33 @@ class _Runner:
         d.xfrc_applied[:] = 0.0
         d.xfrc_applied[s.object_id] = wrench
         n = int(round(opt.push_time / opt.timestep))
+        every = max(1, int(round(SAMPLE_TIME / opt.timestep)))
+        lag = max(1, int(round(opt.settle_window / (every * opt.timestep))))  # samples per window
+        settle = stop_early and opt.settle_time is not None
         t0 = d.time
         dx = dr = 0.0
+        samples: list[tuple[np.ndarray, np.ndarray]] = [(self.p1, self.q1)]
         for k in range(n):
             mujoco.mj_step(m, d)
-            if self.frames is not None and k % RECORD_EVERY == RECORD_EVERY - 1:
+            if self.frames is not None and k % self.record_every == self.record_every - 1:
                 self._record(self.clock + d.time - t0)
-            if k % 25 == 24 or k == n - 1:
+            if k % every == every - 1 or k == n - 1:
                 p, q = s.object_pose()
                 dx, dr = float(np.linalg.norm(p - self.p1)), _rotation_angle(self.q1, q)
                 if stop_early and (dx >= opt.max_displacement or dr >= opt.max_rotation):
                     break
+                samples.append((p, q))
+                if settle and (k + 1) * opt.timestep >= opt.settle_time - 1e-9 and len(samples) > 2 * lag:
+                    if _settled(samples, lag, every * opt.timestep, (n - k - 1) * opt.timestep, dx, dr, opt):
+                        break
         d.xfrc_applied[:] = 0.0
-        self.clock += opt.push_time
+        duration = d.time - t0
+        self.clock += duration
         if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:  # MuJoCo reset an unstable state
             self.unstable = True
-            return DirectionResult(np.asarray(wrench, float).copy(), False, math.inf, math.inf)
+            return DirectionResult(np.asarray(wrench, float).copy(), False, math.inf, math.inf, duration)
         held = dx < opt.max_displacement and dr < opt.max_rotation
-        return DirectionResult(np.asarray(wrench, float).copy(), bool(held), dx, dr)
+        return DirectionResult(np.asarray(wrench, float).copy(), bool(held), dx, dr, duration)
 
     def six(self, force: float, stop_on_failure: bool = False) -> list[DirectionResult]:
         out = []
@@ -406,7 +447,7 @@ def _simulate_once(grasp, scene: Scene, mu, bisect: bool, ows_samples: int, seed
     res = SimulationResult(all(held), int(sum(held)), dirs, reason=reason, **common)
     res.elapsed = time.perf_counter() - t0
     if record:
-        res.trajectory = {"frames": run.frames, "hand": scene.hand.name, "interval": RECORD_EVERY * opt.timestep}
+        res.trajectory = {"frames": run.frames, "hand": scene.hand.name, "interval": run.record_every * opt.timestep}
     run.frames = None  # the bisection's and the OWS pushes are not recorded
     if bisect:
         res.max_force_multiple = _bisect(run, opt.force_multiple if res.held else 0.0, opt, scene.mass,
@@ -487,10 +528,17 @@ def _bisect(run: _Runner, held_at: float, opt: SimulationOptions, mass: float, k
 def simulate(grasps: Sequence | Any, obj=None, hand=None, *, mass: float | None = None, mu: float | None = None,
              bisect: bool = False, ows_samples: int = 0, seed: int = 0, record: bool = False,
              options: SimulationOptions | None = None, progress=None, task_wrench=None, pose_noise=None,
-             trials: int = 0, friction_scale: float = 1.0) -> list[SimulationResult]:
+             trials: int = 0, friction_scale: float = 1.0, workers: int = 1) -> list[SimulationResult]:
     """Simulate grasps (a list, or one :class:`Grasp`): one
     :class:`SimulationResult` each, in order. The scene is compiled once per
-    hand and object. See :func:`simulate_grasp` for the arguments."""
+    hand and object. See :func:`simulate_grasp` for the arguments.
+
+    ``obj``: the object of every grasp, or a list of one object per grasp
+    (grasps of many objects in one call), or None (each loaded from its
+    grasp's name). ``workers``: processes to spread the grasps over
+    (:mod:`handplanner.simulate_workers`; the results equal a serial run's
+    but for ``elapsed``). ``progress(i, grasp, result)`` after each grasp,
+    in order."""
     from .grasp import Grasp
 
     if isinstance(grasps, Grasp):
@@ -500,17 +548,26 @@ def simulate(grasps: Sequence | Any, obj=None, hand=None, *, mass: float | None 
         if not isinstance(g, Grasp):
             raise InputError(f"simulate: expected Grasp objects, got {type(g).__name__}")
         _check_grasp(g)
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise InputError(f"simulate: workers={workers!r} must be an integer >= 1")
+    objects = list(obj) if isinstance(obj, (list, tuple)) else [obj] * len(grasps)
+    if len(objects) != len(grasps):
+        raise InputError(f"simulate: {len(objects)} objects for {len(grasps)} grasps (one object per grasp, "
+                         "or one for all)")
     cache: dict = {}
+    items = [(g, *_resolve(g, o, hand, cache)) for g, o in zip(grasps, objects)]
+    grasp_kwargs = dict(bisect=bisect, ows_samples=ows_samples, seed=seed, record=record, task_wrench=task_wrench,
+                        pose_noise=pose_noise, trials=trials, friction_scale=friction_scale, mu=mu)
+    if workers > 1 and len(items) > 1:
+        from . import simulate_workers
+
+        return simulate_workers.run(items, min(int(workers), len(items)), simulate_grasp,
+                                    dict(mass=mass, options=options), grasp_kwargs, progress)
     scenes: dict = {}
     out = []
-    for i, g in enumerate(grasps):
-        o, h = _resolve(g, obj, hand, cache)
-        key = (id(o), id(h))
-        if key not in scenes:
-            scenes[key] = Scene(h, o, mass=mass, options=options)
-        out.append(simulate_grasp(g, scene=scenes[key], mu=mu, bisect=bisect, ows_samples=ows_samples,
-                                  seed=seed, record=record, task_wrench=task_wrench, pose_noise=pose_noise,
-                                  trials=trials, friction_scale=friction_scale))
+    for i, (g, o, h) in enumerate(items):
+        scene = cached_scene(scenes, (id(o), id(h)), lambda: Scene(h, o, mass=mass, options=options))
+        out.append(simulate_grasp(g, scene=scene, **grasp_kwargs))
         if progress is not None:
             progress(i, g, out[-1])
     return out
@@ -537,7 +594,7 @@ def rerank(result, n: int | None = None, *, pool: int = SIMULATE_POOL, rounds: i
     The best ``pool * n`` distinct grasps the search found
     (:meth:`~handplanner.planner.PlanResult.ranked`; ``n`` default the
     grasps the plan wanted, ``result.n``) are replayed in MuJoCo (:func:`simulate_grasp`, about
-    0.5 s each), then the next ``pool * n`` while fewer than n of those
+    0.03-0.05 s each), then the next ``pool * n`` while fewer than n of those
     replayed hold, up to ``rounds`` pools; they are ranked by holding first
     (all 6 directions, then the number held), the planner's measure second,
     and the best n replace the result's grasps. Each grasp carries its

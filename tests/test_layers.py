@@ -23,7 +23,7 @@ LAYERS = [
     ["closing", "reach", "proposals"],
     ["grasp"],
     ["execution", "candidates", "starts", "robustness", "planner"],
-    ["decomposition", "mujoco_scene", "simulate"],
+    ["decomposition", "mujoco_scene", "simulate_workers", "simulate"],
     ["viz", "plots", "paper"],
     ["batch", "db_schema", "database"],
     ["cli", "__init__"],

@@ -110,7 +110,8 @@ def test_a_free_object_follows_newton(dlr, cylinder, grasps):
     a = 1.5  # m/s^2
     r = run.push(np.array([a * scene.mass, 0, 0, 0, 0, 0]), stop_early=False)
     x_expected = 0.5 * a * opt.push_time**2
-    assert r.displacement == pytest.approx(x_expected, rel=2e-3)
+    euler = 2 * opt.timestep / opt.push_time  # the integrator's error, of order dt / T
+    assert r.displacement == pytest.approx(x_expected, rel=euler)
     assert r.rotation < 1e-6
     assert not r.held
     # a torque about a principal axis: angle = tau t^2 / (2 I)
@@ -118,8 +119,45 @@ def test_a_free_object_follows_newton(dlr, cylinder, grasps):
     axis, inertia = V[:, 0], w[0]
     alpha = math.radians(3.0) / opt.push_time**2 * 2  # 3 deg over the push
     r = run.push(np.concatenate([np.zeros(3), alpha * inertia * axis]), stop_early=False)
-    assert r.rotation == pytest.approx(math.radians(3.0), rel=2e-3)
+    assert r.rotation == pytest.approx(math.radians(3.0), rel=euler)
     assert r.displacement < 1e-6 and r.held
+    # an accelerating object never counts as settled: a push that would
+    # move it 4 cm (held, but more than the settling margin) runs its full
+    # time, and an object at rest ends the push at the settling time
+    a = 0.02
+    r = run.push(np.array([a * scene.mass, 0, 0, 0, 0, 0]))
+    assert r.held and r.duration == pytest.approx(opt.push_time)
+    assert r.displacement == pytest.approx(0.5 * a * opt.push_time**2, rel=euler)
+    r = run.push(np.zeros(6))
+    assert r.held and r.duration == pytest.approx(opt.settle_time, abs=sim.SAMPLE_TIME)
+
+
+def test_settling_projects_speed_and_acceleration():
+    """sim._settled against hand-made trajectories (samples every 50 ms, a
+    window of 2 samples): the projected displacement at the end of the
+    push, x + v r + max(a, 0) r^2 / 2, must stay below a quarter of 5 cm."""
+    opt = sim.SimulationOptions()
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    dt, lag, r = 0.05, 2, 1.6
+
+    def samples(x):
+        return [(np.array([xi, 0.0, 0.0]), q) for xi in x]
+
+    t = dt * np.arange(9)
+    at_rest = samples(0.002 + 0 * t)
+    assert sim._settled(at_rest, lag, dt, r, 0.002, 0.0, opt)
+    creep = 0.002 + 0.008 * t  # 8 mm/s: 0.52 + 0.8 * 1.6 = 1.8 cm > 1.25 cm
+    assert not sim._settled(samples(creep), lag, dt, r, creep[-1], 0.0, opt)
+    slow = 0.002 + 0.001 * t  # 1 mm/s: 0.4 cm
+    assert sim._settled(samples(slow), lag, dt, r, slow[-1], 0.0, opt)
+    accelerating = 0.002 + 0.5 * 0.01 * t**2  # 1 cm/s^2: + 0.4 * 1.6 + 1.28 cm
+    assert not sim._settled(samples(accelerating), lag, dt, r, accelerating[-1], 0.0, opt)
+    decelerating = 0.004 - 0.5 * 0.01 * (t[-1] - t) ** 2  # slowing to rest
+    assert sim._settled(samples(decelerating), lag, dt, r, decelerating[-1], 0.0, opt)
+    # the rotation the same way: 5 deg/s turns 8 deg more, above 15 / 4 deg
+    turning = [(np.zeros(3), np.array([math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)]))
+               for a in math.radians(5.0) * t]
+    assert not sim._settled(turning, lag, dt, r, 0.0, math.radians(5.0) * t[-1], opt)
 
 
 def test_planned_grasps_hold_and_an_open_hand_does_not(dlr, cylinder, scene, grasps):
@@ -165,6 +203,40 @@ def test_deterministic(dlr, scene, grasps):
     for mimic, (src, mult, off) in dlr.coupled.items():
         q_m, q_s = d.qpos[m.jnt_qposadr[m.joint(mimic).id]], d.qpos[m.jnt_qposadr[m.joint(src).id]]
         assert abs(q_m - (mult * q_s + off)) < 2e-3
+
+
+def test_workers_give_the_serial_results(dlr, cylinder, grasps):
+    kwargs = dict(pose_noise=(0.004, math.radians(4.0)), trials=1, seed=3)
+    serial = sim.simulate(grasps, cylinder, dlr, **kwargs)
+    seen = []
+    parallel = sim.simulate(grasps, [cylinder] * len(grasps), dlr, workers=2,
+                            progress=lambda i, g, r: seen.append((i, g is grasps[i])), **kwargs)
+    assert seen == [(0, True), (1, True)]
+    for a, b in zip(serial, parallel):
+        a, b = a.to_dict(), b.to_dict()
+        a.pop("elapsed"), b.pop("elapsed")
+        assert a == b
+    with pytest.raises(sim.InputError, match="workers=0"):
+        sim.simulate(grasps, cylinder, dlr, workers=0)
+    with pytest.raises(sim.InputError, match="3 objects for 2 grasps"):
+        sim.simulate(grasps, [cylinder] * 3, dlr)
+
+
+def test_workers_in_an_unguarded_script_are_a_clear_error(tmp_path, grasps):
+    """Spawned workers import the main script again: one without
+    ``if __name__ == "__main__":`` gets an error saying so, not a hang."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "grasps.json"
+    path.write_text(json.dumps([g.to_dict() for g in grasps]))
+    script = tmp_path / "unguarded.py"
+    script.write_text("import json\nfrom handplanner import Grasp, simulate\n"
+                      f"gs = [Grasp.from_dict(d) for d in json.load(open({str(path)!r}))]\n"
+                      "simulate.simulate(gs, workers=2)\n")
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert p.returncode != 0
+    assert "SimulationError" in p.stderr and 'if __name__ == "__main__":' in p.stderr
 
 
 def test_task_wrench_multiple_is_where_the_pushes_stop_holding(dlr, scene, grasps):
@@ -326,14 +398,19 @@ def test_cli_simulate_and_replay(tmp_path, grasps, cylinder, capsys):
     assert g.simulation["held_directions"] == 6
     page = html.read_text()
     assert "<title>" in page and len(page) > 100_000
-    # the recorded trajectory: the closing (0.8 s) then the 6 pushes (2 s
-    # each, none stopped early for a grasp that holds), a frame every 20 ms
-    r = sim.simulate_grasp(grasps[0], cylinder, record=True)
-    frames = r.trajectory["frames"]
-    times = np.array([f[0] for f in frames])
-    assert r.held and len(frames) == 1 + 40 + 6 * 100
-    assert np.all(np.diff(times) > 0) and times[-1] == pytest.approx(0.8 + 6 * 2.0)
-    assert all(set(f[1]) == set(grasps[0].joint_values) for f in frames)
+    # the recorded trajectory: the closing (0.8 s) then the 6 pushes, a
+    # frame every 20 ms; a push of a grasp that holds ends once settled
+    # (from 0.4 s on), in the reference protocol after the full 2 s
+    for opt in (sim.SimulationOptions(), sim.SimulationOptions.reference()):
+        r = sim.simulate_grasp(grasps[0], cylinder, record=True, options=opt)
+        frames = r.trajectory["frames"]
+        times = np.array([f[0] for f in frames])
+        durations = [d.duration for d in r.directions]
+        assert r.held and all((opt.settle_time or 2.0) - 1e-9 <= t <= 2.0 + 1e-9 for t in durations)
+        assert len(frames) == 1 + 40 + sum(int(t / 0.02 + 1e-9) for t in durations)
+        assert np.all(np.diff(times) > 0) and 0.8 + sum(durations) - 0.02 * 6 < times[-1] <= 0.8 + sum(durations)
+        assert all(set(f[1]) == set(grasps[0].joint_values) for f in frames)
+    assert durations == [pytest.approx(2.0)] * 6
     assert main(["simulate", str(path), "--rank", "7"]) == 2
     assert "--rank 7" in capsys.readouterr().err
 
