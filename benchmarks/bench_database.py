@@ -108,15 +108,20 @@ def verify(args) -> None:
         t1 = time.perf_counter()
         rs = simulate_database(out, run=rep.run_id, workers=workers)
         t2 = time.perf_counter()
+        con = sqlite3.connect(out)
+        per_object = con.execute("SELECT plan_seconds FROM tasks ORDER BY path").fetchall()
+        con.close()
     plan_core, sim_core = (t1 - t0) * rep.workers, (t2 - t1) * workers
     core_h = (plan_core + sim_core) / 3600
     print(f"db build --simulate: {args.generated} generated objects (5000-{5000 + args.generated - 1}), "
           f"--grasps {args.grasps} --time {args.time:g}, {workers} workers, DLR Hand II\n")
-    print("| stored grasps | planning core-s | verification core-s | verified / core-hour | held | "
-          "holding / core-hour |")
-    print("|---:|---:|---:|---:|---:|---:|")
-    print(f"| {rep.grasps} | {plan_core:.0f} | {sim_core:.0f} | {rs['simulated'] / core_h:,.0f} | "
-          f"{rs['held'] / max(rs['simulated'], 1):.0%} | {rs['held'] / core_h:,.0f} |")
+    print("| stored grasps | planning wall s | planning core-s (the workers' own) | verification wall s | "
+          "verified / core-hour | held | holding / core-hour | planned / core-hour (no verification) |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print(f"| {rep.grasps} | {t1 - t0:.0f} | {plan_core:.0f} ({rep.plan_seconds:.0f}) | {t2 - t1:.0f} | "
+          f"{rs['simulated'] / core_h:,.0f} | {rs['held'] / max(rs['simulated'], 1):.0%} | {rs['held'] / core_h:,.0f} | "
+          f"{rep.grasps / (plan_core / 3600):,.0f} |")
+    print(f"\nseconds per object's planning task: {', '.join(f'{s:.0f}' for (s,) in per_object)}")
     print("\nBODex (DexGraspBench, one RTX 3090): 49.8-61.5 grasps/s at 76-80 % success, "
           "about 180,000-220,000 grasps per GPU-hour")
 

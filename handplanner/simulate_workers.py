@@ -34,6 +34,9 @@ GUARD = ("simulate(workers=k) spawns worker processes, which import the main scr
 _STATE: dict = {}
 
 
+#: Grasps sent to a worker at once (at most).
+CHUNK = 8
+
 #: Compiled scenes kept at once, in a worker or a serial run (a database's
 #: objects come one after another; a scene holds its MuJoCo model and data).
 SCENES_KEPT = 4
@@ -91,9 +94,9 @@ def run(items: Sequence[tuple[object, object, object]], workers: int, simulate_o
             hands.append(h)
             hi = len(hands) - 1
         tasks.append((oi, hi, g))
-    threshold = (scene_kwargs.get("options") or SimulationOptions()).coacd_threshold
+    opt = scene_kwargs.get("options") or SimulationOptions()
     for o in objects:  # decomposed (or read from the cache) once, here
-        convex_parts(o.mesh, threshold, name=str(getattr(o, "path", None) or o.name))
+        convex_parts(o.mesh, opt.coacd_threshold, name=str(getattr(o, "path", None) or o.name))
     ctx = multiprocessing.get_context("spawn")
     out: list = []
     # the workers' data through a file, not the spawn pipe: Python writes a
@@ -110,7 +113,10 @@ def run(items: Sequence[tuple[object, object, object]], workers: int, simulate_o
 def _pool_run(ctx, path: str, workers: int, tasks: list, items, out: list, progress) -> None:
     try:
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init, initargs=(path,)) as pool:
-            for r in pool.map(_run, tasks):
+            # grasps go out in chunks: a 6-direction test is short next to
+            # the round trip of one task
+            chunk = max(1, min(CHUNK, len(tasks) // (4 * workers)))
+            for r in pool.map(_run, tasks, chunksize=chunk):
                 out.append(r)
                 if progress is not None:
                     progress(len(out) - 1, items[len(out) - 1][0], r)
