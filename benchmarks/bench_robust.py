@@ -93,15 +93,15 @@ def _auc(score: np.ndarray, positive: np.ndarray) -> float:
 
 def run_object(hand, obj, args, noise) -> list[dict]:
     r = plan(obj, hand, args.top, time_budget=1e6, seed=0, evaluations=args.candidates, preshapes=args.preshapes)
+    mass = None if args.mass == "own" else float(args.mass)  # re-ranked at the mass it is tested at
     if args.rerank and r:
-        rerank(r)
+        rerank(r, mass=mass)
     if args.rerank_trials and r:  # re-ranked by the share of trials held, on errors of another seed
-        rerank(r, trials=args.rerank_trials, pose_noise=noise, seed=1)
+        rerank(r, trials=args.rerank_trials, pose_noise=noise, seed=1, mass=mass)
     if not r:
         return []
     problem = Problem(obj, hand, r.mu, [r[0].preshape])
     t0 = time.perf_counter()
-    mass = None if args.mass == "own" else float(args.mass)
     sims = simulate(list(r), obj, hand, mass=mass, pose_noise=noise, trials=args.trials)
     low = simulate(list(r), obj, hand, mass=mass, friction_scale=args.friction_scale)
     seconds = (time.perf_counter() - t0) / len(r)

@@ -588,7 +588,7 @@ TRIAL_SHARE = 0.75
 
 def rerank(result, n: int | None = None, *, pool: int = SIMULATE_POOL, rounds: int = SIMULATE_ROUNDS,
            options: SimulationOptions | None = None, pose_noise=None, trials: int = 0, friction_scale: float = 1.0,
-           seed: int = 0):
+           seed: int = 0, mass: float | None = None):
     """Re-rank a :class:`handplanner.planner.PlanResult` in physics, in place.
 
     The best ``pool * n`` distinct grasps the search found
@@ -613,7 +613,7 @@ def rerank(result, n: int | None = None, *, pool: int = SIMULATE_POOL, rounds: i
     t1 = time.perf_counter()
     size = int(pool) * n
     ranked = result.ranked(int(rounds) * size)
-    scene = Scene(result.hand, result.obj, options=options) if ranked else None
+    scene = Scene(result.hand, result.obj, mass=mass, options=options) if ranked else None
     chosen = []
 
     def holds(s: dict) -> bool:

@@ -508,9 +508,11 @@ def test_the_rerank_replays_further_pools_until_n_hold(dlr, cylinder, monkeypatc
             replayed.append(g.qualities["qm_bf"])
             return Scripted(len(replayed) > holding_from)
 
+        masses = []
         monkeypatch.setattr(sim, "simulate_grasp", scripted)
-        monkeypatch.setattr(sim, "Scene", lambda dlr, obj, options=None: None)
-        res = sim.rerank(plan(cylinder, dlr, n=n, time_budget=300, seed=0, evaluations=60))
+        monkeypatch.setattr(sim, "Scene", lambda dlr, obj, mass=None, options=None: masses.append(mass))
+        res = sim.rerank(plan(cylinder, dlr, n=n, time_budget=300, seed=0, evaluations=60), mass=0.1)
+        assert masses == [0.1]  # one scene, at the mass asked for
         q_ref = [g.qualities["qm_bf"] for g in ref]
         assert replayed == q_ref[:res.simulated]  # in QM_BF order, pool by pool
         got = [g.qualities["qm_bf"] for g in res]
