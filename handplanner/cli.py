@@ -630,7 +630,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="build seed; each object's seed derives from it and the "
                    "mesh's sha256 (default 0)")
     p.add_argument("--out", default="grasps.sqlite", help="database file (default grasps.sqlite)")
-    p.add_argument("--workers", type=int, default=None, help="planning processes (default: the CPU count)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="planning processes, and with --simulate simulation processes (default: the CPU count)")
     p.add_argument("--scale", type=float, default=1.0, help="scale of every mesh into metres (default 1)")
     p.add_argument("--mu", type=float, default=None, help="contact friction (default: the object's, else the hand's)")
     p.add_argument("--preshape", action="append", default=None, help="preshape to search (repeatable)")
