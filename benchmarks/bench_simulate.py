@@ -206,20 +206,18 @@ def speed(args) -> None:
             pool = plan_pool(hand, obj, cache=args.pools)
             grasps += pool
             objects += [obj] * len(pool)
-        rows = {}
         for label, kw in (("6-direction test", {}), ("with 8 noise trials", dict(pose_noise=noise, trials=8))):
-            rows[label] = [r.elapsed for r in simulate(grasps, objects, hand, mass=0.1, **kw)]
-            t = np.array(rows[label])
-            print(f"| {hname} | {len(grasps)} | {label}, one core | {np.median(t):.3f} | {np.percentile(t, 90):.3f} |",
-                  flush=True)
-        for label, kw in (("6-direction test", {}), ("with 8 noise trials", dict(pose_noise=noise, trials=8))):
-            out = {}
+            runs = {}
             for w in (1, args.workers):
                 t0 = time.perf_counter()
-                out[w] = simulate(grasps, objects, hand, mass=0.1, workers=w, **kw)
-                out[w] = (time.perf_counter() - t0, [{**r.to_dict(), "elapsed": 0} for r in out[w]])
-            same = sum(a == b for a, b in zip(out[1][1], out[args.workers][1]))
-            walls.append((hname, len(grasps), label, out[1][0], out[args.workers][0], same))
+                results = simulate(grasps, objects, hand, mass=0.1, workers=w, **kw)
+                runs[w] = (time.perf_counter() - t0, results)
+            t = np.array([r.elapsed for r in runs[1][1]])  # the serial run's own seconds per grasp
+            print(f"| {hname} | {len(grasps)} | {label}, one core | {np.median(t):.3f} | {np.percentile(t, 90):.3f} |",
+                  flush=True)
+            same = sum({**a.to_dict(), "elapsed": 0} == {**b.to_dict(), "elapsed": 0}
+                       for a, b in zip(runs[1][1], runs[args.workers][1]))
+            walls.append((hname, len(grasps), label, runs[1][0], runs[args.workers][0], same))
     print(f"\n| hand | grasps | what | wall s per grasp, 1 process | {args.workers} processes | speed-up | "
           "results equal to serial |")
     print("|---|---:|---|---:|---:|---:|---:|")

@@ -100,6 +100,12 @@ def _quat(R: np.ndarray) -> np.ndarray:
     return q
 
 
+def object_parts(obj, options: SimulationOptions) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The object's collision geometry in the scene: the convex pieces of
+    its mesh (:func:`handplanner.decomposition.convex_parts`, cached)."""
+    return convex_parts(obj.mesh, options.coacd_threshold, name=str(getattr(obj, "path", None) or obj.name))
+
+
 def _urdf_text(hand) -> str:
     """The hand's URDF with package:// and relative mesh paths made absolute."""
     text = Path(hand.urdf_path).read_text()
@@ -199,7 +205,7 @@ class Scene:
         body.ipos = com
         body.iquat = _quat(V)
         body.inertia = np.maximum(w, 1e-12)
-        self.parts = convex_parts(obj.mesh, opt.coacd_threshold, name=str(getattr(obj, "path", None) or obj.name))
+        self.parts = object_parts(obj, opt)
         for i, (pv, pf) in enumerate(self.parts):
             spec.add_mesh(name=f"object_part{i}", uservert=pv.ravel(), userface=pf.astype(np.int32).ravel())
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"object_part{i}", density=0.0,

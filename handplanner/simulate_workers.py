@@ -5,8 +5,8 @@
 objects and hands once (objects pickled, hands as their
 :class:`~handplanner.hand_ref.HandRef`, loaded and checked in the worker),
 each compiling one :class:`~handplanner.mujoco_scene.Scene` per hand and
-object it meets. Grasps go out one at a time and their results come back in
-order. A grasp's simulation depends only on the grasp, its scene's model and
+object it meets. Grasps go out in chunks of up to CHUNK and their results
+come back in order. A grasp's simulation depends only on the grasp, its scene's model and
 the arguments (every grasp starts from ``mj_resetData``), so the results are
 those of a serial run; only ``elapsed`` differs. The convex decompositions
 are made (or read from the cache) in the calling process first, so that
@@ -22,9 +22,8 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Callable, Sequence
 
-from .decomposition import convex_parts
 from .errors import SimulationError
-from .mujoco_scene import Scene, SimulationOptions
+from .mujoco_scene import Scene, SimulationOptions, object_parts
 
 GUARD = ("simulate(workers=k) spawns worker processes, which import the main script again: a script that "
          "uses workers must keep its top-level code under 'if __name__ == \"__main__\":' (multiprocessing's "
@@ -81,22 +80,14 @@ def run(items: Sequence[tuple[object, object, object]], workers: int, simulate_o
         # a spawned worker re-running an unguarded script: stop here, before
         # a pool of its own (which would hang this worker and its parent)
         raise SimulationError(GUARD)
-    objects: list = []
-    hands: list = []
-    tasks = []
-    for g, o, h in items:
-        oi = next((i for i, x in enumerate(objects) if x is o), None)
-        if oi is None:
-            objects.append(o)
-            oi = len(objects) - 1
-        hi = next((i for i, x in enumerate(hands) if x is h), None)
-        if hi is None:
-            hands.append(h)
-            hi = len(hands) - 1
-        tasks.append((oi, hi, g))
+    objects = list({id(o): o for _, o, _ in items}.values())  # the distinct ones, in order
+    hands = list({id(h): h for _, _, h in items}.values())
+    oidx = {id(o): i for i, o in enumerate(objects)}
+    hidx = {id(h): i for i, h in enumerate(hands)}
+    tasks = [(oidx[id(o)], hidx[id(h)], g) for g, o, h in items]
     opt = scene_kwargs.get("options") or SimulationOptions()
     for o in objects:  # decomposed (or read from the cache) once, here
-        convex_parts(o.mesh, opt.coacd_threshold, name=str(getattr(o, "path", None) or o.name))
+        object_parts(o, opt)
     ctx = multiprocessing.get_context("spawn")
     out: list = []
     # the workers' data through a file, not the spawn pipe: Python writes a
