@@ -33,18 +33,21 @@ class SimulationOptions:
         stage_time: duration of each of the stages pregrasp -> grasp and
             grasp -> squeeze [s].
         push_time: duration of each external force [s].
-        settle_time: a push that has settled ends early, from this time on
-            [s] (None: every push lasts ``push_time``). Settled: over the
-            last two windows of ``settle_window`` [s] the object's speed v
-            and its growth a (window to window) project its displacement at
-            the end of the push, x + v r + a r^2 / 2 (r the time left, a
-            counted only when positive), below ``settle_margin`` times
-            ``max_displacement``, and the same for its rotation. An object
-            that creeps at a steady rate or still accelerates runs on; the
-            outcome agrees with :meth:`reference`'s
-            (``benchmarks/bench_protocol.py``). A grasp that holds is
-            tested in about 1/8 of the time.
-        settle_window, settle_margin: see ``settle_time``.
+        settle: when a push that has settled ends early: stages (from
+            [s], safety s, margin m). From a stage's time on, a push ends
+            once over the last two windows of ``settle_window`` [s] the
+            object's speed v (the later window's) and its growth a (window
+            to window) project its displacement at the end of the push,
+            x + s (v r + a r^2 / 2) (r the time left, a counted only when
+            positive), below m times ``max_displacement``, and the same for
+            its rotation. The first stage ends a push at rest early (from
+            0.4 s, a quarter of each threshold); the second, from 0.6 s,
+            also one that came to rest further from its start (3/4 of each
+            threshold, the motion still to come counted twice). An object
+            that still moves, at a steady rate or faster and faster, runs
+            on. Empty: every push lasts ``push_time``. The outcome agrees
+            with :meth:`reference`'s (``benchmarks/bench_protocol.py``).
+        settle_window: see ``settle``.
         force_multiple: external force per kg of object mass [N/kg].
         max_displacement: a direction holds below this displacement [m].
         max_rotation: ... and below this rotation [rad] (15 deg).
@@ -62,9 +65,8 @@ class SimulationOptions:
     timestep: float = 0.004
     stage_time: float = 0.4
     push_time: float = 2.0
-    settle_time: float | None = 0.4
+    settle: tuple[tuple[float, float, float], ...] = ((0.4, 1.0, 0.25), (0.6, 2.0, 0.75))
     settle_window: float = 0.1
-    settle_margin: float = 0.25
     force_multiple: float = 10.0
     max_displacement: float = 0.05
     max_rotation: float = math.radians(15.0)
@@ -80,7 +82,7 @@ class SimulationOptions:
         """The protocol before it was made fast: a 2 ms step and every push
         the full ``push_time`` (what ``benchmarks/bench_protocol.py``
         compares the default with)."""
-        return cls(timestep=0.002, settle_time=None)
+        return cls(timestep=0.002, settle=())
 
 
 def _mujoco():

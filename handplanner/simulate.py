@@ -33,8 +33,10 @@ ICRA 2025):
   turned less than 15 deg from its pose before the force; the grasp holds
   when all 6 do. A push ends early once the object has left those
   thresholds, or once it has settled (from 0.4 s on, its speed and
-  acceleration project less than a quarter of each threshold at 2 s:
-  ``SimulationOptions.settle_time``); ``SimulationOptions.reference()`` is
+  acceleration project less than a quarter of each threshold at 2 s; from
+  0.6 s on, its displacement now plus twice what its speed and acceleration
+  add by 2 s less than 3/4 of each: ``SimulationOptions.settle``);
+  ``SimulationOptions.reference()`` is
   the slower protocol it agrees with: 2 ms, no push ends settled.
 - **Extras.** ``bisect=True``: the largest force multiple held in all 6
   directions (bisection). ``ows_samples=n``: the share of n random OWS
@@ -211,20 +213,21 @@ def _resolve(grasp, obj, hand, cache: dict):
     return obj, hand
 
 
-def _settled(samples: list, lag: int, dt: float, remaining: float, dx: float, dr: float, opt) -> bool:
+def _settled(samples: list, lag: int, dt: float, remaining: float, dx: float, dr: float, opt,
+             safety: float, margin: float) -> bool:
     """Whether a push has settled: ``samples`` are the object's (position,
     quaternion) every ``dt`` [s], ``lag`` samples a window. Over the last two
     windows the speed v (the later window's) and its growth a project the
-    displacement at the end, ``dx + v r + max(a, 0) r^2 / 2`` with r =
-    ``remaining`` [s], below ``settle_margin * max_displacement``; the same
-    for the rotation."""
+    displacement at the end, ``dx + safety (v r + max(a, 0) r^2 / 2)`` with
+    r = ``remaining`` [s], below ``margin * max_displacement``; the same for
+    the rotation (one stage of :class:`SimulationOptions`' ``settle``)."""
     (p0, q0), (p1, q1), (p2, q2) = samples[-1 - 2 * lag], samples[-1 - lag], samples[-1]
     w = lag * dt
     for now, a0, a1, limit in ((dx, float(np.linalg.norm(p1 - p0)), float(np.linalg.norm(p2 - p1)),
                                 opt.max_displacement),
                                (dr, _rotation_angle(q0, q1), _rotation_angle(q1, q2), opt.max_rotation)):
         v, a = a1 / w, (a1 - a0) / w**2
-        if now + v * remaining + 0.5 * max(a, 0.0) * remaining**2 >= opt.settle_margin * limit:
+        if now + safety * (v * remaining + 0.5 * max(a, 0.0) * remaining**2) >= margin * limit:
             return False
     return True
 
@@ -291,7 +294,7 @@ class _Runner:
         push time from the state after the squeeze. The object is looked at
         every SAMPLE_TIME: with ``stop_early`` the push ends when it has
         left the thresholds, or when it has settled (see
-        :class:`SimulationOptions`' ``settle_time``)."""
+        :class:`SimulationOptions`' ``settle``)."""
         mujoco = _mujoco()
         s, opt = self.scene, self.scene.options
         m, d = s.model, s.data
@@ -303,7 +306,7 @@ class _Runner:
         n = int(round(opt.push_time / opt.timestep))
         every = max(1, int(round(SAMPLE_TIME / opt.timestep)))
         lag = max(1, int(round(opt.settle_window / (every * opt.timestep))))  # samples per window
-        settle = stop_early and opt.settle_time is not None
+        stages = opt.settle if stop_early else ()
         t0 = d.time
         dx = dr = 0.0
         samples: list[tuple[np.ndarray, np.ndarray]] = [(self.p1, self.q1)]
@@ -317,9 +320,11 @@ class _Runner:
                 if stop_early and (dx >= opt.max_displacement or dr >= opt.max_rotation):
                     break
                 samples.append((p, q))
-                if settle and (k + 1) * opt.timestep >= opt.settle_time - 1e-9 and len(samples) > 2 * lag:
-                    if _settled(samples, lag, every * opt.timestep, (n - k - 1) * opt.timestep, dx, dr, opt):
-                        break
+                t, left = (k + 1) * opt.timestep, (n - k - 1) * opt.timestep
+                if len(samples) > 2 * lag and any(t >= start - 1e-9 and _settled(
+                        samples, lag, every * opt.timestep, left, dx, dr, opt, safety, margin)
+                        for start, safety, margin in stages):
+                    break
         d.xfrc_applied[:] = 0.0
         duration = d.time - t0
         self.clock += duration

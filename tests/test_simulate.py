@@ -129,35 +129,51 @@ def test_a_free_object_follows_newton(dlr, cylinder, grasps):
     assert r.held and r.duration == pytest.approx(opt.push_time)
     assert r.displacement == pytest.approx(0.5 * a * opt.push_time**2, rel=euler)
     r = run.push(np.zeros(6))
-    assert r.held and r.duration == pytest.approx(opt.settle_time, abs=sim.SAMPLE_TIME)
+    assert r.held and r.duration == pytest.approx(opt.settle[0][0], abs=sim.SAMPLE_TIME)
 
 
 def test_settling_projects_speed_and_acceleration():
     """sim._settled against hand-made trajectories (samples every 50 ms, a
-    window of 2 samples): the projected displacement at the end of the
-    push, x + v r + max(a, 0) r^2 / 2, must stay below a quarter of 5 cm."""
+    window of 2 samples, 1.6 s left), for the default's two stages: the
+    displacement now plus s times what the speed and acceleration add by the
+    end, x + s (v r + max(a, 0) r^2 / 2), below m times 5 cm (and 15 deg):
+    (s, m) = (1, 1/4) and (2, 3/4)."""
     opt = sim.SimulationOptions()
+    assert [(s, m) for _, s, m in opt.settle] == [(1.0, 0.25), (2.0, 0.75)]
     q = np.array([1.0, 0.0, 0.0, 0.0])
     dt, lag, r = 0.05, 2, 1.6
 
-    def samples(x):
+    def settled(traj, dx, dr, stage):
+        return sim._settled(traj, lag, dt, r, dx, dr, opt, *opt.settle[stage][1:])
+
+    def moved(x):
         return [(np.array([xi, 0.0, 0.0]), q) for xi in x]
 
+    def turned(angles):
+        return [(np.zeros(3), np.array([math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)])) for a in angles]
+
     t = dt * np.arange(9)
-    at_rest = samples(0.002 + 0 * t)
-    assert sim._settled(at_rest, lag, dt, r, 0.002, 0.0, opt)
-    creep = 0.002 + 0.008 * t  # 8 mm/s: 0.52 + 0.8 * 1.6 = 1.8 cm > 1.25 cm
-    assert not sim._settled(samples(creep), lag, dt, r, creep[-1], 0.0, opt)
-    slow = 0.002 + 0.001 * t  # 1 mm/s: 0.4 cm
-    assert sim._settled(samples(slow), lag, dt, r, slow[-1], 0.0, opt)
-    accelerating = 0.002 + 0.5 * 0.01 * t**2  # 1 cm/s^2: + 0.4 * 1.6 + 1.28 cm
-    assert not sim._settled(samples(accelerating), lag, dt, r, accelerating[-1], 0.0, opt)
+    at_rest = moved(0.002 + 0 * t)
+    assert settled(at_rest, 0.002, 0.0, 0) and settled(at_rest, 0.002, 0.0, 1)
+    slow = 0.002 + 0.001 * t  # 1 mm/s: 0.24 + 0.16 = 0.4 cm < 1.25 cm; 0.24 + 0.32 < 3.75 cm
+    assert settled(moved(slow), slow[-1], 0.0, 0) and settled(moved(slow), slow[-1], 0.0, 1)
+    creep = 0.002 + 0.008 * t  # 8 mm/s: 0.52 + 1.28 = 1.8 cm > 1.25 cm; 0.52 + 2.56 = 3.1 cm < 3.75 cm
+    assert not settled(moved(creep), creep[-1], 0.0, 0) and settled(moved(creep), creep[-1], 0.0, 1)
+    faster = 0.002 + 0.012 * t  # 12 mm/s: 0.68 + 2 * 1.92 = 4.5 cm > 3.75 cm
+    assert not settled(moved(faster), faster[-1], 0.0, 1)
+    accelerating = 0.002 + 0.5 * 0.01 * t**2  # 1 cm/s^2: 0.28 + 0.56 + 1.28 = 2.1 cm > 1.25 cm
+    assert not settled(moved(accelerating), accelerating[-1], 0.0, 0)
+    accelerating = 0.002 + 0.5 * 0.02 * t**2  # 2 cm/s^2: 0.36 + 2 * (0.7 * 1.6 + 2.56) = 7.7 cm
+    assert not settled(moved(accelerating), accelerating[-1], 0.0, 1)
     decelerating = 0.004 - 0.5 * 0.01 * (t[-1] - t) ** 2  # slowing to rest
-    assert sim._settled(samples(decelerating), lag, dt, r, decelerating[-1], 0.0, opt)
-    # the rotation the same way: 5 deg/s turns 8 deg more, above 15 / 4 deg
-    turning = [(np.zeros(3), np.array([math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)]))
-               for a in math.radians(5.0) * t]
-    assert not sim._settled(turning, lag, dt, r, 0.0, math.radians(5.0) * t[-1], opt)
+    assert settled(moved(decelerating), decelerating[-1], 0.0, 0)
+    # the rotation the same way: at rest after turning 8 deg, more than a
+    # quarter of 15 deg but less than 3/4, only the second stage; turning on
+    # at 1 deg/s, 8.4 + 2 * 1.6 deg > 11.25 deg, neither
+    still = math.radians(8.0) + 0 * t
+    assert not settled(turned(still), 0.0, still[-1], 0) and settled(turned(still), 0.0, still[-1], 1)
+    turning = still + math.radians(1.0) * t
+    assert not settled(turned(turning), 0.0, turning[-1], 1)
 
 
 def test_planned_grasps_hold_and_an_open_hand_does_not(dlr, cylinder, scene, grasps):
@@ -406,7 +422,8 @@ def test_cli_simulate_and_replay(tmp_path, grasps, cylinder, capsys):
         frames = r.trajectory["frames"]
         times = np.array([f[0] for f in frames])
         durations = [d.duration for d in r.directions]
-        assert r.held and all((opt.settle_time or 2.0) - 1e-9 <= t <= 2.0 + 1e-9 for t in durations)
+        first = min((start for start, *_ in opt.settle), default=opt.push_time)
+        assert r.held and all(first - 1e-9 <= t <= 2.0 + 1e-9 for t in durations)
         assert len(frames) == 1 + 40 + sum(int(t / 0.02 + 1e-9) for t in durations)
         assert np.all(np.diff(times) > 0) and 0.8 + sum(durations) - 0.02 * 6 < times[-1] <= 0.8 + sum(durations)
         assert all(set(f[1]) == set(grasps[0].joint_values) for f in frames)
