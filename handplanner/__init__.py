@@ -10,7 +10,11 @@ The public API is small; everything else lives in its own module:
   gravity, tool forces, torques, unions) for ``quality.qm``.
 - :class:`Hand` (``handplanner.hand``): a URDF hand loaded with Pinocchio;
   its distances to an object in ``handplanner.distance``.
-- :class:`GraspObject` (``handplanner.objects``): an object mesh with mass properties.
+- :class:`GraspObject` (``handplanner.objects``): an object mesh with mass properties
+  and its stable poses.
+- :class:`World` (``handplanner.world``): a table, obstacles and the object's pose in
+  them (``World.on_table(obj, pose_index)``); ``handplanner.clearance`` measures
+  a hand's distance to them.
 - :func:`plan` (``handplanner.planner``): ranked, distinct, valid grasps -> :class:`Grasp`
   (a :class:`PlanResult`; the search's internals in :class:`PlanOptions`).
 - :func:`optimise_forces` (``handplanner.forces``): contact forces over the
@@ -44,6 +48,7 @@ _LAZY = {
     "PlanOptions": "handplanner.planner",
     "rerank": "handplanner.simulate",
     "GraspObject": "handplanner.objects",
+    "World": "handplanner.world",
     "optimise_forces": "handplanner.forces",
     "ForceResult": "handplanner.forces",
     "SimulationResult": "handplanner.simulate",
@@ -55,7 +60,7 @@ _LAZY = {
     "HandDescriptionError": "handplanner.errors",
     "SimulationError": "handplanner.errors",
 }
-_SUBMODULES = {"contacts", "wrench", "quality", "ows", "tws", "forces", "errors", "objects", "generated",
+_SUBMODULES = {"world", "clearance", "stable_poses", "contacts", "wrench", "quality", "ows", "tws", "forces", "errors", "objects", "generated",
                "urdf", "description", "describe", "hand", "hand_ref", "distance", "closing", "reach", "proposals",
                "grasp", "candidates", "starts", "execution", "planner", "decomposition", "simulate", "viz", "plots",
                "paper", "batch", "database"}

@@ -459,6 +459,21 @@ class GraspObject:
         """Axis-aligned bounds (2, 3): min and max corner, m."""
         return np.asarray(self.mesh.bounds, dtype=float)
 
+    def stable_poses(self, merge_angle: float = 12.0, max_faces: int = 400) -> list:
+        """How the object rests on a horizontal support, most probable first:
+        a list of :class:`~handplanner.stable_poses.StablePose` (a (4, 4)
+        ``transform_object_to_world`` with the support at z = 0, and its
+        probability), trimesh's estimate with the facets of a curved side
+        merged (:func:`handplanner.stable_poses.stable_poses`). Cached per
+        arguments."""
+        from .stable_poses import stable_poses
+
+        cache = self.__dict__.setdefault("_stable_poses_cache", {})
+        key = (float(merge_angle), int(max_faces))
+        if key not in cache:
+            cache[key] = stable_poses(self, merge_angle, max_faces)
+        return list(cache[key])
+
     # -- coal geometry -----------------------------------------------------
     @cached_property
     def collision_geometry(self) -> Any:

@@ -1,0 +1,126 @@
+"""Stable poses, the World (table, obstacles, the object's pose) and a hand's clearance from it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import trimesh
+
+from handplanner.clearance import clearance
+from handplanner.errors import InputError
+from handplanner.objects import GraspObject
+from handplanner.world import World, translation
+
+
+def _placed(obj, T):
+    return obj.mesh.vertices @ T[:3, :3].T + T[:3, 3]
+
+
+def test_stable_poses_of_a_box_rest_on_its_faces():
+    # a 6 x 4 x 2 cm box: six poses, one per face, opposite faces equally
+    # likely, the largest face the likeliest; each pose puts the lowest
+    # vertex at z = 0 and the centre of mass above the support polygon
+    box = GraspObject.from_mesh(trimesh.creation.box((0.06, 0.04, 0.02)), name="box")
+    poses = box.stable_poses()
+    assert len(poses) == 6 and sum(p.probability for p in poses) == pytest.approx(1.0)
+    assert [p.probability for p in poses] == sorted((p.probability for p in poses), reverse=True)
+    ups = np.array([p.up for p in poses])
+    assert np.allclose(np.abs(ups).max(axis=1), 1.0, atol=1e-9)  # a principal axis up
+    assert np.allclose(np.abs(ups[0]), [0, 0, 1], atol=1e-9)  # the 6 x 4 face down
+    for i in (0, 2, 4):
+        assert np.allclose(ups[i], -ups[i + 1]) and poses[i].probability == pytest.approx(poses[i + 1].probability)
+    for p in poses:
+        v = _placed(box, p.transform_object_to_world)
+        com = p.transform_object_to_world[:3, :3] @ box.center_of_mass + p.transform_object_to_world[:3, 3]
+        assert v[:, 2].min() == pytest.approx(0.0, abs=1e-12)
+        assert com[:2] == pytest.approx([0.0, 0.0], abs=1e-12)
+        foot = v[v[:, 2] < 1e-9, :2]
+        assert np.all(foot.min(axis=0) < com[:2]) and np.all(com[:2] < foot.max(axis=0))
+        # the centre of mass at half the box's extent along the upward axis
+        assert com[2] == pytest.approx(0.5 * box.extents @ np.abs(p.up), abs=1e-9)
+
+
+def test_a_cylinder_lies_on_its_side(cylinder):
+    # trimesh gives one pose per facet of the tessellated side; merged,
+    # lying down is one pose, more probable than both caps together, with
+    # the axis (the extent unlike the other two) horizontal
+    poses = cylinder.stable_poses()
+    e = cylinder.extents
+    axis = np.eye(3)[int(np.argmax(np.abs(e - np.median(e))))]
+    assert abs(poses[0].up @ axis) < 0.05 and poses[0].probability > 0.5
+    assert len(poses) == 3 and sum(p.probability for p in poses) == pytest.approx(1.0)
+    assert all(abs(abs(p.up @ axis) - 1) < 0.05 for p in poses[1:])  # the caps
+
+
+def test_on_table_places_the_object_and_its_plane(mug):
+    w = World.on_table(mug, pose_index=1, table_height=0.7, x=0.1, y=-0.2)
+    assert w.stable_pose == 1 and w.stable_probability == pytest.approx(mug.stable_poses()[1].probability)
+    v = _placed(mug, w.transform_object_to_world)
+    assert v[:, 2].min() == pytest.approx(0.7, abs=1e-12)
+    com = w.transform_object_to_world[:3, :3] @ mug.center_of_mass + w.transform_object_to_world[:3, 3]
+    assert com[:2] == pytest.approx([0.1, -0.2], abs=1e-12)
+    # the plane in the object frame: every vertex on its free side, the lowest on it
+    n, d = w.plane_in_object_frame()
+    s = mug.mesh.vertices @ n - d
+    assert s.min() == pytest.approx(0.0, abs=1e-12) and np.linalg.norm(n) == pytest.approx(1.0)
+    assert n == pytest.approx(w.transform_object_to_world[:3, :3].T @ [0, 0, 1])
+    w.add_box((0.1, 0.1, 0.2), translation(0.3, 0, 0.8)).add_sphere(0.02, (0, 0.3, 0.72))
+    back = World.from_dict(w.to_dict())
+    assert np.allclose(back.transform_object_to_world, w.transform_object_to_world)
+    assert [o.name for o in back.obstacles] == ["box0", "sphere1"] and back.stable_pose == 1
+    with pytest.raises(InputError, match="pose_index=99"):
+        World.on_table(mug, pose_index=99)
+    with pytest.raises(InputError, match="size"):
+        w.add_box((0.1, -0.1, 0.1), np.eye(4))
+    with pytest.raises(InputError, match="rotation"):
+        World(transform_object_to_world=np.diag([2.0, 1.0, 1.0, 1.0]))
+
+
+def _plane_gap(hand, q, T_ho, n, d):
+    """Closed-form distance of every primitive collision geometry to the
+    plane n . x = d (object frame), minimum over the hand."""
+    import coal
+
+    pin.forwardKinematics(hand.model, hand.data, q)
+    gd = pin.GeometryData(hand.collision_model)
+    pin.updateGeometryPlacements(hand.model, hand.data, hand.collision_model, gd)
+    gaps = []
+    for g, M in zip(hand.collision_model.geometryObjects, gd.oMg):
+        T = T_ho.homogeneous @ M.homogeneous
+        R, c = T[:3, :3], T[:3, 3]
+        a = R.T @ n
+        s = g.geometry
+        if isinstance(s, coal.Sphere):
+            ext = s.radius
+        elif isinstance(s, coal.Cylinder):
+            ext = s.halfLength * abs(a[2]) + s.radius * math.sqrt(max(0.0, 1 - a[2] ** 2))
+        elif isinstance(s, coal.Capsule):
+            ext = s.halfLength * abs(a[2]) + s.radius
+        elif isinstance(s, coal.Box):
+            ext = np.abs(a) @ s.halfSide
+        else:
+            pytest.skip(f"{type(s).__name__} geometry: no closed form here")
+        gaps.append(n @ c - ext - d)
+    return min(gaps)
+
+
+@pytest.mark.parametrize("hand_name", ["dlr", "allegro"])
+def test_clearance_from_the_table_and_a_box_matches_a_closed_form(hand_name, request, cylinder):
+    hand = request.getfixturevalue(hand_name)
+    w = World.on_table(cylinder)
+    n, d = w.plane_in_object_frame()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = pin.randomConfiguration(hand.model)
+        R = pin.exp3(rng.normal(size=3))
+        T_ho = pin.SE3(R, n * rng.uniform(0.12, 0.2) + rng.normal(scale=0.02, size=3))
+        got = clearance(hand, w, q, T_ho)
+        assert got["table"] == pytest.approx(_plane_gap(hand, q, T_ho, n, d), abs=1e-7)
+    # a 10 m slab whose top is 2 cm above the table, under the hand: the
+    # same distance less 2 cm
+    slab = World.on_table(cylinder).add_box((10.0, 10.0, 1.0), translation(0, 0, 0.02 - 0.5))
+    got = clearance(hand, slab, q, T_ho)
+    assert got["box0"] == pytest.approx(_plane_gap(hand, q, T_ho, n, d + 0.02), abs=1e-6)
