@@ -80,6 +80,15 @@ WRAP_STAGES = 2
 #: Measures the search can maximise and rank by (besides a task wrench space).
 MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1")
 
+#: In a scene (``plan(scene=world)``) every link keeps this distance from
+#: the table and the obstacles [m] at every checked posture.
+SCENE_CLEARANCE = 0.005
+
+#: Postures checked between the pregrasp and the grasp, besides both.
+SWEEP = 3
+
+SCENE_REASON = "a link within 5 mm of the scene (table or obstacle)"
+
 
 @dataclass
 class Candidate:
@@ -98,12 +107,21 @@ class Candidate:
 class Problem:
     """Everything the search needs about one hand and one object."""
 
-    def __init__(self, obj, hand: Hand, mu: float, preshapes: list[str], rank_by: "str | TaskWrenchSpace" = "qm_bf"):
+    def __init__(self, obj, hand: Hand, mu: float, preshapes: list[str], rank_by: "str | TaskWrenchSpace" = "qm_bf",
+                 world=None):
         """``obj`` (:class:`handplanner.GraspObject`), ``hand``, the contact
         friction ``mu`` (resolved by the caller), the preshapes searched and
         what ranks the grasps: a measure of MEASURES or a resolved
         :class:`handplanner.tws.TaskWrenchSpace` (about the object's centre
-        of mass; :func:`resolve_rank_by`)."""
+        of mass; :func:`resolve_rank_by`). ``world``: a
+        :class:`handplanner.world.World` every link keeps SCENE_CLEARANCE
+        from (at the open preshape, the pregrasp, the sweep to the grasp,
+        the grasp and the squeeze)."""
+        self.world = world
+        # the world's parts: a distance query each, and the transform that
+        # puts the hand in the part's frame (the query's geometry at identity)
+        self.world_parts = [] if world is None else [
+            (HandObjectDistance(hand, geom), pin.SE3(np.linalg.inv(T_po))) for _, geom, T_po in world.collision_geometries()]
         self.obj = obj
         self.hand = hand
         self.mu = mu
@@ -273,6 +291,20 @@ class Problem:
         # the preshape's grasp centre lands on the target point
         return pin.SE3(T.rotation, target - T.rotation @ self.centre(name, x[8]))
 
+    def world_gap(self, q: np.ndarray, T: pin.SE3) -> float:
+        """The smallest distance [m] from any hand geometry (at ``q``, placed
+        by ``T`` = transform_hand_to_object) to the world's table and
+        obstacles (inf without a world; negative: penetration)."""
+        return min((float(np.min(dist.compute(q, T_po_inv * T))) for dist, T_po_inv in self.world_parts),
+                   default=math.inf)
+
+    def _clipped(self, values: dict) -> np.ndarray:
+        """q of joint values clipped to the joint limits (a squeeze's targets lie past them)."""
+        m, hand = self.hand.model, self.hand
+        v = {j: float(np.clip(x, m.lowerPositionLimit[hand.joint_index(j)], m.upperPositionLimit[hand.joint_index(j)]))
+             for j, x in values.items()}
+        return hand.configuration(v)
+
     def evaluate(self, name: str, x: np.ndarray) -> Candidate:
         hand, obj = self.hand, self.obj
         ps = self.preshape_for(name, x)
@@ -282,6 +314,10 @@ class Problem:
         d0 = self.distance.compute(ps.q(), T, max_distance=0.005)
         if np.min(d0) <= 0.0:
             return Candidate(x, name, -10.0 + float(np.min(d0)), False, "preshape collides")
+        if self.world_parts:
+            gap = self.world_gap(ps.q(), T)
+            if gap < SCENE_CLEARANCE:
+                return Candidate(x, name, -10.0 + min(gap, 0.0) - SCENE_CLEARANCE, False, SCENE_REASON)
         power = self.preshapes[name].kind == "power"
         closure = close_fingers(hand, obj, ps, T, self.mu, distance=self.distance, use_links=power,
                                 wrap=WRAP_STAGES if power else 0)
@@ -309,6 +345,10 @@ class Problem:
             return Candidate(x, name, -4.0 + float(np.min(d[free])) - clearance, False, f"a link {what}")
         if hand.self_collision(closure.q):
             return Candidate(x, name, -4.0, False, "self-collision")
+        if self.world_parts:
+            gap = self.world_gap(closure.q, T)
+            if gap < SCENE_CLEARANCE:
+                return Candidate(x, name, -4.0 + min(gap, 0.0) - SCENE_CLEARANCE, False, SCENE_REASON)
         q_bf = qm_bf(closure.contacts, self.ows, tol=1e-4)
         if not q_bf.force_closure:
             return Candidate(x, name, -3.0 + q_bf.value, False, "not force closure")
@@ -327,6 +367,13 @@ class Problem:
             # force (or torque) that the hand's limit covers, in (0, 1]
             reason, covered = execution
             return Candidate(x, name, -2.0 + 0.5 * covered + 0.5 * min(q_bf.lower, 1.0), False, reason)
+        if self.world_parts:
+            # the pregrasp, SWEEP postures on the way from it to the grasp, the squeeze
+            q_pre, q_sq = self._clipped(execution["pregrasp"]), self._clipped(execution["squeeze"])
+            postures = [q_pre, q_sq] + [q_pre + (closure.q - q_pre) * (k + 1) / (SWEEP + 1) for k in range(SWEEP)]
+            gap = min(self.world_gap(q, T) for q in postures)
+            if gap < SCENE_CLEARANCE:
+                return Candidate(x, name, -2.0 + min(gap, 0.0) - SCENE_CLEARANCE, False, SCENE_REASON)
         grasp = Grasp(
             object_name=obj.name,
             hand_name=hand.name,

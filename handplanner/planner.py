@@ -79,6 +79,10 @@ PRESHAPE_JOIN = 200
 #: Search strategies (PlanOptions.strategy).
 STRATEGIES = ("multistart", "anneal")
 
+#: In a scene, the palm's approach direction rises at most this much (the
+#: sine of 30 deg above the horizontal): no grasp from below the table.
+SCENE_MAX_RISE = 0.5
+
 
 @dataclass(frozen=True)
 class PlanOptions:
@@ -427,6 +431,7 @@ def plan(
     rank_by: str | TaskWrenchSpace | dict | None = "qm_bf",
     progress: Callable[[dict], None] | None = None,
     options: PlanOptions = PlanOptions(),
+    scene=None,
     **deprecated,
 ) -> PlanResult:
     """Plan up to ``n`` distinct valid grasps, best first.
@@ -466,6 +471,12 @@ def plan(
         progress: called after every round with a dict (evaluated, valid,
             distinct, best, elapsed).
         options: :class:`PlanOptions`, the search's internals.
+        scene: a :class:`handplanner.World` (the object on a table, among
+            obstacles): every link keeps 5 mm from it
+            (``candidates.SCENE_CLEARANCE``) at the open preshape, the
+            pregrasp, three postures on the way to the grasp, the grasp and
+            the squeeze, and the search starts no approach from below.
+            Grasps stay in the object frame.
 
     Returns:
         :class:`PlanResult`, a list of :class:`Grasp` (best first) that also
@@ -522,7 +533,9 @@ def plan(
     result.message = _unfit(obj, hand, preshapes)
     if result.message:
         return result
-    problem = Problem(obj, hand, mu, preshapes, _rank_by(rank_by, obj))
+    if scene is not None and not hasattr(scene, "collision_geometries"):
+        raise InputError(f"plan: scene={scene!r} is not a handplanner.World")
+    problem = Problem(obj, hand, mu, preshapes, _rank_by(rank_by, obj), world=scene)
     result.rank_by = measure = problem.measure
     starts = Starts(problem)
     problem.warm_up()
@@ -530,6 +543,8 @@ def plan(
         starts.prepare(seed=int(rng.integers(2**31)))
     result.warmup = time.perf_counter() - t0
     directions = np.vstack([fibonacci_sphere(64), problem.axes.T, -problem.axes.T])
+    if scene is not None:  # no approach from below: the palm moves at most 30 deg upward
+        directions = directions[directions @ scene.up_in_object_frame <= SCENE_MAX_RISE]
     search = _Search(problem, starts, result, n, evaluations, time_budget, options.exact_hull)  # the clock starts
     names = list(preshapes)
     if options.strategy == "anneal":

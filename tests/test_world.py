@@ -124,3 +124,24 @@ def test_clearance_from_the_table_and_a_box_matches_a_closed_form(hand_name, req
     slab = World.on_table(cylinder).add_box((10.0, 10.0, 1.0), translation(0, 0, 0.02 - 0.5))
     got = clearance(hand, slab, q, T_ho)
     assert got["box0"] == pytest.approx(_plane_gap(hand, q, T_ho, n, d + 0.02), abs=1e-6)
+
+
+def test_plan_on_a_table_keeps_every_link_clear(dlr, mug):
+    """plan(scene=...): the grasps of the mug standing on a table, checked
+    by clearance() (coal, independent of the planner's own queries) at the
+    grasp, the pregrasp and the squeeze (its targets clipped to the joint
+    limits): every link at least 5 mm from the table."""
+    from handplanner import plan
+    from handplanner.candidates import SCENE_CLEARANCE
+
+    world = World.on_table(mug, 0)
+    res = plan(mug, dlr, 3, evaluations=100, time_budget=1e6, seed=0, scene=world)
+    assert len(res) >= 1
+    m = dlr.model
+    for g in res:
+        squeeze = {j: float(np.clip(v, m.lowerPositionLimit[dlr.joint_index(j)], m.upperPositionLimit[dlr.joint_index(j)]))
+                   for j, v in g.squeeze.items()}
+        for values in (g.joint_values, g.pregrasp, squeeze):
+            assert clearance(dlr, world, values, g.transform_hand_to_object)["table"] >= SCENE_CLEARANCE - 1e-6
+    with pytest.raises(InputError, match="scene"):
+        plan(mug, dlr, 1, evaluations=5, scene="table")
