@@ -87,7 +87,7 @@ SCENE_CLEARANCE = 0.005
 #: Postures checked between the pregrasp and the grasp, besides both.
 SWEEP = 3
 
-SCENE_REASON = "a link within 5 mm of the scene (table or obstacle)"
+SCENE_REASON = f"a link within {SCENE_CLEARANCE * 1e3:g} mm of the scene (table or obstacle)"
 
 
 @dataclass
@@ -117,7 +117,6 @@ class Problem:
         :class:`handplanner.world.World` every link keeps SCENE_CLEARANCE
         from (at the open preshape, the pregrasp, the sweep to the grasp,
         the grasp and the squeeze)."""
-        self.world = world
         # the world's parts: a distance query each, and the transform that
         # puts the hand in the part's frame (the query's geometry at identity)
         self.world_parts = [] if world is None else [
@@ -298,12 +297,19 @@ class Problem:
         return min((float(np.min(dist.compute(q, T_po_inv * T))) for dist, T_po_inv in self.world_parts),
                    default=math.inf)
 
+    def scene_penalty(self, postures: list, T: pin.SE3) -> float | None:
+        """None when every posture keeps SCENE_CLEARANCE from the world (or
+        there is none), else how far the worst one falls short [m] (> 0)."""
+        if not self.world_parts:
+            return None
+        gap = min(self.world_gap(q, T) for q in postures)
+        return None if gap >= SCENE_CLEARANCE else SCENE_CLEARANCE - min(gap, 0.0)
+
     def _clipped(self, values: dict) -> np.ndarray:
         """q of joint values clipped to the joint limits (a squeeze's targets lie past them)."""
-        m, hand = self.hand.model, self.hand
-        v = {j: float(np.clip(x, m.lowerPositionLimit[hand.joint_index(j)], m.upperPositionLimit[hand.joint_index(j)]))
-             for j, x in values.items()}
-        return hand.configuration(v)
+        hand = self.hand
+        return hand.configuration({j: float(np.clip(x, hand.lower_q[hand.joint_index(j)], hand.upper_q[hand.joint_index(j)]))
+                                   for j, x in values.items()})
 
     def evaluate(self, name: str, x: np.ndarray) -> Candidate:
         hand, obj = self.hand, self.obj
@@ -314,10 +320,9 @@ class Problem:
         d0 = self.distance.compute(ps.q(), T, max_distance=0.005)
         if np.min(d0) <= 0.0:
             return Candidate(x, name, -10.0 + float(np.min(d0)), False, "preshape collides")
-        if self.world_parts:
-            gap = self.world_gap(ps.q(), T)
-            if gap < SCENE_CLEARANCE:
-                return Candidate(x, name, -10.0 + min(gap, 0.0) - SCENE_CLEARANCE, False, SCENE_REASON)
+        short = self.scene_penalty([ps.q()], T)
+        if short is not None:
+            return Candidate(x, name, -10.0 - short, False, SCENE_REASON)
         power = self.preshapes[name].kind == "power"
         closure = close_fingers(hand, obj, ps, T, self.mu, distance=self.distance, use_links=power,
                                 wrap=WRAP_STAGES if power else 0)
@@ -345,10 +350,9 @@ class Problem:
             return Candidate(x, name, -4.0 + float(np.min(d[free])) - clearance, False, f"a link {what}")
         if hand.self_collision(closure.q):
             return Candidate(x, name, -4.0, False, "self-collision")
-        if self.world_parts:
-            gap = self.world_gap(closure.q, T)
-            if gap < SCENE_CLEARANCE:
-                return Candidate(x, name, -4.0 + min(gap, 0.0) - SCENE_CLEARANCE, False, SCENE_REASON)
+        short = self.scene_penalty([closure.q], T)
+        if short is not None:
+            return Candidate(x, name, -4.0 - short, False, SCENE_REASON)
         q_bf = qm_bf(closure.contacts, self.ows, tol=1e-4)
         if not q_bf.force_closure:
             return Candidate(x, name, -3.0 + q_bf.value, False, "not force closure")
@@ -370,10 +374,10 @@ class Problem:
         if self.world_parts:
             # the pregrasp, SWEEP postures on the way from it to the grasp, the squeeze
             q_pre, q_sq = self._clipped(execution["pregrasp"]), self._clipped(execution["squeeze"])
-            postures = [q_pre, q_sq] + [q_pre + (closure.q - q_pre) * (k + 1) / (SWEEP + 1) for k in range(SWEEP)]
-            gap = min(self.world_gap(q, T) for q in postures)
-            if gap < SCENE_CLEARANCE:
-                return Candidate(x, name, -2.0 + min(gap, 0.0) - SCENE_CLEARANCE, False, SCENE_REASON)
+            short = self.scene_penalty(
+                [q_pre, q_sq] + [q_pre + (closure.q - q_pre) * (k + 1) / (SWEEP + 1) for k in range(SWEEP)], T)
+            if short is not None:
+                return Candidate(x, name, -2.0 - short, False, SCENE_REASON)
         grasp = Grasp(
             object_name=obj.name,
             hand_name=hand.name,

@@ -514,6 +514,8 @@ def plan(
     time_budget = _positive_seconds(time_budget)
     if int(n) < 1:
         raise InputError(f"plan: n={n} must be >= 1")
+    if scene is not None and not hasattr(scene, "collision_geometries"):
+        raise InputError(f"plan: scene={scene!r} is not a handplanner.World")
     if evaluations is not None and int(evaluations) < 1:
         raise InputError(f"plan: evaluations={evaluations} must be >= 1 (or None: the time budget alone)")
     if not isinstance(obj, GraspObject):
@@ -533,8 +535,6 @@ def plan(
     result.message = _unfit(obj, hand, preshapes)
     if result.message:
         return result
-    if scene is not None and not hasattr(scene, "collision_geometries"):
-        raise InputError(f"plan: scene={scene!r} is not a handplanner.World")
     problem = Problem(obj, hand, mu, preshapes, _rank_by(rank_by, obj), world=scene)
     result.rank_by = measure = problem.measure
     starts = Starts(problem)
