@@ -87,6 +87,11 @@ SCENE_CLEARANCE = 0.005
 #: Postures checked between the pregrasp and the grasp, besides both.
 SWEEP = 3
 
+#: In a scene, a random posture is drawn again up to this many times while
+#: its open preshape comes within SCENE_CLEARANCE of the world (draws, not
+#: evaluations: proposals that put the hand through the table are not made).
+SCENE_TRIES = 16
+
 SCENE_REASON = f"a link within {SCENE_CLEARANCE * 1e3:g} mm of the scene (table or obstacle)"
 
 
@@ -117,6 +122,9 @@ class Problem:
         :class:`handplanner.world.World` every link keeps SCENE_CLEARANCE
         from (at the open preshape, the pregrasp, the sweep to the grasp,
         the grasp and the squeeze)."""
+        # the table as (n, d) in the object frame (free: n . x >= d), for the
+        # proposals' cheap checks; None without one
+        self.plane = None if world is None else world.plane_in_object_frame()
         # the world's parts: a distance query each, and the transform that
         # puts the hand in the part's frame (the query's geometry at identity)
         self.world_parts = [] if world is None else [
@@ -152,6 +160,17 @@ class Problem:
     # posture vector: [d (3), roll, x offset (3), depth, aperture, abduction offsets (n_fingers),
     #                  start offsets (one per joint, hand.joint_names)]
     def random_posture(self, rng: np.random.Generator, directions: np.ndarray, name: str) -> np.ndarray:
+        """A random posture about one of ``directions``; in a scene, the first
+        of up to SCENE_TRIES draws whose open preshape keeps SCENE_CLEARANCE
+        from the world (the last one drawn when none does)."""
+        x = self._draw(rng, directions, name)
+        for _ in range(SCENE_TRIES - 1 if self.world_parts else 0):
+            if self.world_gap(self.preshape_for(name, x).q(), self.pose(name, x)) >= SCENE_CLEARANCE:
+                break
+            x = self._draw(rng, directions, name)
+        return x
+
+    def _draw(self, rng: np.random.Generator, directions: np.ndarray, name: str) -> np.ndarray:
         d = directions[rng.integers(len(directions))] + 0.15 * rng.normal(size=3)
         d /= np.linalg.norm(d)
         roll = rng.uniform(-math.pi, math.pi)

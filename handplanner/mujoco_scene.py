@@ -5,7 +5,11 @@ protocol (see there): the hand's URDF through ``mujoco.MjSpec`` with its
 root placed per grasp, position actuators at the hand's joint stiffness,
 coupled joints as equalities, the object a free body whose collision
 geometry is its convex decomposition (:mod:`handplanner.decomposition`).
-:class:`SimulationOptions` holds the protocol's figures. MuJoCo is the
+With a :class:`handplanner.world.World` the model is in the world frame
+instead: gravity on, the table and the obstacles static geoms, the object
+resting at its pose, and the hand's root on three slide joints along the
+world axes (position actuated, the hand's weight compensated) so that it can
+lift. :class:`SimulationOptions` holds the protocol's figures. MuJoCo is the
 optional ``sim`` extra.
 """
 
@@ -19,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .decomposition import convex_parts
-from .errors import SimulationError, as_number
+from .errors import InputError, SimulationError, as_number
 
 __all__ = ["Scene", "SimulationOptions"]
 
@@ -60,6 +64,16 @@ class SimulationOptions:
             proportion: without it a coupled distal joint strayed 0.2 rad
             from its medial joint under a squeeze.
         coacd_threshold: CoACD's concavity threshold (its default 0.05).
+        gravity: gravity's magnitude in a world [m/s^2] (along -z; free
+            space has none).
+        lift_height, lift_time, hold_time: in a world, the hand's root rises
+            ``lift_height`` [m] over ``lift_time`` [s] (a smooth step, at
+            rest at both ends) and holds ``hold_time`` [s].
+        min_lift: the lift succeeds when the object rose at least this [m]
+            (and stayed within ``max_displacement`` and ``max_rotation`` of
+            its pose relative to the hand at the end of the squeeze).
+        root_stiffness, root_damping: the root's slide actuators in a world
+            [N/m], [N s/m] (damping ratio 1.3 on the DLR Hand II's 1.1 kg).
     """
 
     timestep: float = 0.004
@@ -76,6 +90,13 @@ class SimulationOptions:
     damping_time: float = 0.01
     armature: float = 1e-3
     coacd_threshold: float = 0.05
+    gravity: float = 9.81
+    lift_height: float = 0.10
+    lift_time: float = 1.0
+    hold_time: float = 2.0
+    min_lift: float = 0.08
+    root_stiffness: float = 2e4
+    root_damping: float = 400.0
 
     @classmethod
     def reference(cls) -> "SimulationOptions":
@@ -108,6 +129,18 @@ def object_parts(obj, options: SimulationOptions) -> list[tuple[np.ndarray, np.n
     return convex_parts(obj.mesh, options.coacd_threshold, name=str(getattr(obj, "path", None) or obj.name))
 
 
+def as_world(world, what: str = "simulate"):
+    """``world`` as a :class:`handplanner.world.World` (a World, or its
+    :meth:`~handplanner.world.World.to_dict`), None for None."""
+    from .world import World
+
+    if world is None or isinstance(world, World):
+        return world
+    if isinstance(world, dict):
+        return World.from_dict(world)
+    raise InputError(f"{what}: world={world!r} is not a handplanner.World (nor its to_dict())")
+
+
 def _urdf_text(hand) -> str:
     """The hand's URDF with package:// and relative mesh paths made absolute."""
     text = Path(hand.urdf_path).read_text()
@@ -134,13 +167,27 @@ class Scene:
 
     Args:
         hand: a :class:`handplanner.Hand`.
-        obj: a :class:`handplanner.GraspObject` (object frame = world).
+        obj: a :class:`handplanner.GraspObject` (without a world: object
+            frame = MuJoCo's world, no gravity, the hand's root fixed).
         mass: object mass [kg]; default the object's.
         options: :class:`SimulationOptions`.
+        world: a :class:`handplanner.world.World` (or its ``to_dict()``):
+            MuJoCo's world is its frame; gravity (0, 0, -``options.gravity``);
+            the table a plane at ``table_height`` (none when None); each
+            obstacle a static geom (box, sphere, or a mesh's convex pieces)
+            at its pose; the object's free body at
+            ``transform_object_to_world``; the hand's root at
+            ``transform_object_to_world * transform_hand_to_object`` (per
+            grasp) on three slide joints along the world's x, y, z (its
+            orientation fixed), driven by position actuators
+            (``root_stiffness``, ``root_damping``), every hand body
+            gravity-compensated.
     """
 
-    def __init__(self, hand, obj, mass: float | None = None, options: SimulationOptions | None = None) -> None:
+    def __init__(self, hand, obj, mass: float | None = None, options: SimulationOptions | None = None,
+                 world=None) -> None:
         mujoco = _mujoco()
+        self.world = world = as_world(world, "Scene")
         self.hand, self.obj = hand, obj
         self.options = opt = options or SimulationOptions()
         self.mass = float(obj.mass) if mass is None else as_number(mass, "simulate: mass", positive=True)
@@ -156,10 +203,16 @@ class Scene:
         spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
         spec.option.impratio = opt.impratio
         spec.option.noslip_iterations = int(opt.noslip_iterations)
-        spec.option.gravity = [0.0, 0.0, 0.0]
+        spec.option.gravity = [0.0, 0.0, 0.0] if world is None else [0.0, 0.0, -float(opt.gravity)]
         root = spec.body(hand.root_frame)
         if root is None:
             raise SimulationError(f"{hand.urdf_path}: MuJoCo's model has no body {hand.root_frame!r} (the root link)")
+        if world is not None:  # the hand's bodies, before the object's and the world's are added
+            for b in spec.bodies:
+                if b.name != "world":
+                    b.gravcomp = 1.0
+            for k, axis in enumerate(np.eye(3)):  # axes set per grasp: the world's, in the root's frame
+                root.add_joint(name=f"root_slide{k}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=list(axis))
         for j in spec.joints:  # URDF joint friction and damping ignored; the drives' inertia
             j.damping = np.zeros_like(np.asarray(j.damping)) if np.ndim(j.damping) else 0.0
             j.frictionloss = 0.0
@@ -222,6 +275,12 @@ class Scene:
                 a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
                 a.forcerange = [-tl, tl]
             a.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+        if world is not None:
+            for k in range(3):
+                a = spec.add_actuator(name=f"root_slide{k}", target=f"root_slide{k}", trntype=mujoco.mjtTrn.mjTRN_JOINT)
+                a.set_to_position(kp=float(opt.root_stiffness), kv=float(opt.root_damping))
+                a.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+            self._add_world(spec, world)
         try:
             self.model = spec.compile()
         except Exception as exc:
@@ -234,14 +293,64 @@ class Scene:
         self.hand_qadr = {jn: int(m.jnt_qposadr[m.joint(jn).id]) for jn in self.joint_names}
         self.mimic_qadr = {mj: int(m.jnt_qposadr[m.joint(mj).id]) for mj in hand.coupled}
         self.object_qadr = int(m.jnt_qposadr[m.joint("object_free").id])
+        self.hand_ctrl = slice(0, len(self.joint_names))  # the hand's actuators (the root's follow in a world)
+        self.hand_bodies = np.array([b != 0 and b != self.object_id for b in range(m.nbody)])
+        if world is not None:
+            self.slide_jnt = np.array([m.joint(f"root_slide{k}").id for k in range(3)])
+            self.slide_qadr = m.jnt_qposadr[self.slide_jnt].copy()
+            self.slide_ctrl = np.array([m.actuator(f"root_slide{k}").id for k in range(3)])
+            self.transform_object_to_world = np.asarray(world.transform_object_to_world, float)
+            self.object_qpos0 = np.concatenate([self.transform_object_to_world[:3, 3],
+                                                _quat(self.transform_object_to_world[:3, :3])])
+        else:
+            self.object_qpos0 = np.array([0, 0, 0, 1, 0, 0, 0], float)
+
+    def _add_world(self, spec, world) -> None:
+        """The table and the obstacles: static geoms of MuJoCo's world body."""
+        mujoco = _mujoco()
+        contact = dict(contype=1, conaffinity=1, condim=3)
+        if world.table_height is not None:
+            spec.worldbody.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 0.01],
+                                    pos=[0.0, 0.0, float(world.table_height)], **contact)
+        used = {"table"}
+        for i, o in enumerate(world.obstacles):
+            T = np.asarray(o.transform_obstacle_to_world, float)
+            pose = dict(pos=T[:3, 3].tolist(), quat=_quat(T[:3, :3]).tolist())
+            name = o.name or f"obstacle{i}"
+            name = name if name not in used else f"{name}_{i}"  # geom names are unique in MuJoCo
+            used.add(name)
+            if o.kind == "box":
+                spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX,
+                                        size=(0.5 * np.asarray(o.size, float)).tolist(), **pose, **contact)
+            elif o.kind == "sphere":
+                spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[float(o.radius), 0, 0],
+                                        **pose, **contact)
+            elif o.kind == "mesh":  # MuJoCo collides convex hulls: a concave mesh as its convex pieces
+                import trimesh
+
+                mesh = trimesh.Trimesh(np.asarray(o.vertices, float), np.asarray(o.faces, np.int64), process=False)
+                for k, (pv, pf) in enumerate(convex_parts(mesh, self.options.coacd_threshold, name=o.name or name)):
+                    spec.add_mesh(name=f"world_{name}_part{k}", uservert=pv.ravel(),
+                                  userface=pf.astype(np.int32).ravel())
+                    spec.worldbody.add_geom(name=f"{name}_part{k}", type=mujoco.mjtGeom.mjGEOM_MESH,
+                                            meshname=f"world_{name}_part{k}", **pose, **contact)
+            else:
+                raise InputError(f"Scene: obstacle {o.name!r} has kind {o.kind!r}, not box, sphere or mesh")
 
     # -- grasp set-up
     def set_grasp(self, grasp, mu: float | None = None) -> None:
-        """Place the hand's root at ``transform_hand_to_object`` and set every
-        geometry's sliding friction to the grasp's mu."""
+        """Place the hand's root at ``transform_hand_to_object`` (in a world:
+        at ``transform_object_to_world * transform_hand_to_object``, the
+        root's slide axes the world's) and set every geometry's sliding
+        friction to the grasp's mu."""
         T = grasp.transform_hand_to_object
-        self.model.body_pos[self.root_id] = np.asarray(T.translation, float)
-        self.model.body_quat[self.root_id] = _quat(np.asarray(T.rotation, float))
+        R, p = np.asarray(T.rotation, float), np.asarray(T.translation, float)
+        if self.world is not None:
+            Tow = self.transform_object_to_world
+            R, p = Tow[:3, :3] @ R, Tow[:3, :3] @ p + Tow[:3, 3]
+            self.model.jnt_axis[self.slide_jnt] = R  # row k of R: the world's axis k in the root's frame
+        self.model.body_pos[self.root_id] = p
+        self.model.body_quat[self.root_id] = _quat(R)
         mu = float(grasp.contacts.mu) if mu is None else as_number(mu, "simulate: mu", positive=True)
         self.model.geom_friction[:, 0] = mu
         self.mu = mu
@@ -253,7 +362,9 @@ class Scene:
         return np.array([float(values[j]) for j in self.joint_names])
 
     def set_posture(self, values: dict[str, float]) -> None:
-        """Reset to the hand at ``values`` (rad), the object at rest at its pose."""
+        """Reset to the hand at ``values`` (rad), the object at rest at its
+        pose (in a world: ``transform_object_to_world``; the root's slides
+        at 0)."""
         mujoco = _mujoco()
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
@@ -261,8 +372,8 @@ class Scene:
             d.qpos[self.hand_qadr[jn]] = v
         for mj, v in self.hand.mimic_values(self.hand.configuration(values)).items():
             d.qpos[self.mimic_qadr[mj]] = v
-        d.qpos[self.object_qadr:self.object_qadr + 7] = [0, 0, 0, 1, 0, 0, 0]
-        d.ctrl[:] = self.targets(values)
+        d.qpos[self.object_qadr:self.object_qadr + 7] = self.object_qpos0
+        d.ctrl[self.hand_ctrl] = self.targets(values)
         mujoco.mj_forward(m, d)
 
     # -- measurements
@@ -295,3 +406,32 @@ class Scene:
     def penetration(self) -> float:
         """Deepest hand-object penetration [m] at the current state."""
         return max((-dist for _, dist, _, _ in self.hand_object_contacts()), default=0.0)
+
+    def hand_world_contacts(self) -> list[tuple[int, int, float]]:
+        """(hand body id, world geom id, distance [m]) of every contact of
+        the hand with the table or an obstacle (none without a world)."""
+        m, d = self.model, self.data
+        out = []
+        for i in range(d.ncon):
+            c = d.contact[i]
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            if b1 == 0 and self.hand_bodies[b2]:
+                out.append((int(b2), int(c.geom1), float(c.dist)))
+            elif b2 == 0 and self.hand_bodies[b1]:
+                out.append((int(b1), int(c.geom2), float(c.dist)))
+        return out
+
+    def world_penetration(self) -> tuple[float, str]:
+        """Deepest penetration of the hand into the table or an obstacle [m]
+        at the current state, and the hand body and world geom of it ("" when
+        none)."""
+        deepest, where = 0.0, ""
+        for b, g, dist in self.hand_world_contacts():
+            if -dist > deepest:
+                deepest = -dist
+                where = f"{self.model.body(b).name} into the {self.model.geom(g).name}"
+        return deepest, where
+
+    def root_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Position [m] and rotation matrix of the hand's root (MuJoCo's world frame)."""
+        return self.data.xpos[self.root_id].copy(), self.data.xmat[self.root_id].reshape(3, 3).copy()

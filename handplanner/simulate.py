@@ -8,7 +8,7 @@ ICRA 2025):
   at its pose (mass :attr:`GraspObject.mass` or ``mass``, its centre of mass
   and inertia from the mesh), its collision geometry the convex decomposition
   of the mesh (CoACD, cached by mesh hash in :func:`handplanner.decomposition.cache_dir`; a convex mesh
-  is used as it is). Gravity is off.
+  is used as it is). Gravity is off (in a world it is on: see below).
 - **Hand.** The hand's URDF through ``mujoco.MjSpec``, its root fixed at
   ``transform_hand_to_object``; coupled (mimic) joints as joint equalities
   (as stiff as the time step allows); self-collision off between a body and
@@ -38,6 +38,23 @@ ICRA 2025):
   add by 2 s less than 3/4 of each: ``SimulationOptions.settle``);
   ``SimulationOptions.reference()`` is
   the slower protocol it agrees with: 2 ms, no push ends settled.
+- **In a world** (``world=``, a :class:`handplanner.world.World`): the
+  lift protocol of DexGraspBench's tabletop mode instead of the pushes.
+  MuJoCo's world is the world's frame, gravity (0, 0, -9.81), the table a
+  plane at ``table_height``, the obstacles static geoms, the object resting
+  at ``transform_object_to_world``. The hand's root sits at
+  ``transform_object_to_world * transform_hand_to_object`` on three slide
+  joints along x, y, z (its orientation fixed; position actuators, 2e4 N/m,
+  400 N s/m; every hand body gravity-compensated, the arm's job).
+  A grasp whose hand penetrates the table or an obstacle (or the object) by
+  more than 1 cm at the grasp posture fails before it starts. Pregrasp ->
+  grasp -> squeeze as above, then the root rises 10 cm over 1 s (a smooth
+  step) and holds 2 s. The grasp ``lifted`` (and ``held``) when the object
+  rose at least 8 cm and, relative to the hand's root, moved less than 5 cm
+  and turned less than 15 deg from its pose at the end of the squeeze (the
+  lift ends early once it has left those thresholds). The 6-direction test,
+  ``bisect``, ``ows_samples`` and ``task_wrench`` are not run in a world;
+  noise trials are (each a lift).
 - **Extras.** ``bisect=True``: the largest force multiple held in all 6
   directions (bisection). ``ows_samples=n``: the share of n random OWS
   disturbances held (the paper's disturbance model: a unit force at a surface
@@ -65,7 +82,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .errors import InputError, SimulationError, as_number
-from .mujoco_scene import Scene, SimulationOptions, _mujoco
+from .mujoco_scene import Scene, SimulationOptions, _mujoco, as_world
 from .noise import check_pose_noise, hand_poses_under_error, pose_errors
 from .ows import disturbance_samples
 from .simulate_workers import cached_scene
@@ -111,9 +128,11 @@ class SimulationResult:
     """The outcome of one simulated grasp (like qpsolvers' ``Solution``).
 
     Attributes:
-        held: all 6 directions held (and the start was not penetrating).
+        held: all 6 directions held (and the start was not penetrating);
+            in a world: ``lifted``.
         held_directions: how many of the 6 held.
-        directions: the 6 :class:`DirectionResult` (empty when the start failed).
+        directions: the 6 :class:`DirectionResult` (empty when the start
+            failed, and in a world).
         penetration: deepest hand-object penetration at the grasp posture [m].
         closing_displacement, closing_rotation: how far the object moved
             [m] / turned [rad] while the hand closed and squeezed.
@@ -131,12 +150,26 @@ class SimulationResult:
             ({"held", "held_directions", "reason"}, in order) and the share
             of the trials that held (None without trials).
         reason: why it failed ("" when it held).
+        lifted: in a world, the lift succeeded (None in free space).
+        lift_height: in a world, how far the object's centre of mass rose
+            during the lift and hold [m] (None in free space or when the
+            lift did not run).
+        lift_displacement, lift_rotation: ... and how far it moved [m] and
+            turned [rad] relative to the hand's root, from its pose relative
+            to the root at the end of the squeeze (at the end of the hold,
+            or when it left the thresholds).
+        world_penetration: in a world, the hand's deepest penetration into
+            the table or an obstacle at the grasp posture [m].
         elapsed: wall-clock seconds of the pass/fail test and the trials
             (build excluded).
         trajectory: with ``record``: ``frames``, a list of (time [s], hand
             joint values by name, object position, object rotation, [(contact
             position, force on the object [N])]) every 20 ms of the closing
-            and of the 6 pushes in turn (see :func:`handplanner.viz.replay_html`).
+            and of the 6 pushes in turn (see :func:`handplanner.viz.replay_html`);
+            in a world, of the closing and the lift, the object and the
+            contacts drawn relative to the hand as planned (its root at
+            ``transform_hand_to_object``), ``root`` the root's world
+            position at each frame and ``world`` the world's ``to_dict()``.
     """
 
     held: bool
@@ -158,6 +191,11 @@ class SimulationResult:
     held_share: float | None = None
     elapsed: float = 0.0
     trajectory: dict | None = field(default=None, repr=False)
+    lifted: bool | None = None
+    lift_height: float | None = None
+    lift_displacement: float | None = None
+    lift_rotation: float | None = None
+    world_penetration: float | None = None
 
     @property
     def max_displacement(self) -> float:
@@ -186,7 +224,21 @@ class SimulationResult:
             "trials": None if self.trials is None else [dict(t) for t in self.trials],
             "held_share": None if self.held_share is None else float(self.held_share),
             "elapsed": float(self.elapsed),
+            "lifted": None if self.lifted is None else bool(self.lifted),
+            "lift_height": _optional(self.lift_height),
+            "lift_displacement": _optional(self.lift_displacement),
+            "lift_rotation": _optional(self.lift_rotation),
+            "world_penetration": _optional(self.world_penetration),
         }
+
+
+def _optional(x: float | None) -> float | None:
+    return None if x is None else float(x)
+
+
+def _smoothstep(u: float) -> float:
+    u = min(1.0, max(0.0, u))
+    return u * u * (3.0 - 2.0 * u)
 
 
 def _rotation_angle(q0: np.ndarray, q1: np.ndarray) -> float:
@@ -252,9 +304,11 @@ class _Runner:
         self.clock = 0.0  # time of the recorded trajectory [s]: the closing, then each push in turn
         self.record_every = max(1, int(round(RECORD_TIME / opt.timestep)))
         m, d = scene.model, scene.data
+        self.roots: list | None = [] if record and scene.world is not None else None
         # the start: penetration at the grasp posture
         scene.set_posture(grasp.joint_values)
         self.start_penetration = scene.penetration()
+        self.world_penetration, self.world_where = scene.world_penetration()
         scene.set_posture(grasp.pregrasp)
         c_pre, c_gr, c_sq = (scene.targets(x, w) for x, w in ((grasp.pregrasp, "pregrasp"),
                                                                 (grasp.joint_values, "joint_values"),
@@ -264,7 +318,7 @@ class _Runner:
         self._record(0.0)
         for a, b in ((c_pre, c_gr), (c_gr, c_sq)):
             for k in range(n):
-                d.ctrl[:] = a + (b - a) * (k + 1) / n
+                d.ctrl[scene.hand_ctrl] = a + (b - a) * (k + 1) / n
                 mujoco.mj_step(m, d)
                 if record and k % self.record_every == self.record_every - 1:
                     self._record(d.time)
@@ -287,6 +341,13 @@ class _Runner:
         p = d.xpos[s.object_id].copy()
         R = d.xmat[s.object_id].reshape(3, 3).copy()
         forces = [(pos, f) for _, _, pos, f in s.hand_object_contacts()]
+        if self.roots is not None:  # in a world: relative to the hand, its root where the plan put it
+            pr, Rr = s.root_pose()
+            T = self.grasp.transform_hand_to_object
+            A, b = np.asarray(T.rotation, float) @ Rr.T, np.asarray(T.translation, float)
+            p, R = A @ (p - pr) + b, A @ R
+            forces = [(A @ (pos - pr) + b, A @ f) for pos, f in forces]
+            self.roots.append(pr)
         self.frames.append((float(t), q, p, R, forces))
 
     def push(self, wrench: np.ndarray, stop_early: bool = True) -> DirectionResult:
@@ -334,6 +395,60 @@ class _Runner:
         held = dx < opt.max_displacement and dr < opt.max_rotation
         return DirectionResult(np.asarray(wrench, float).copy(), bool(held), dx, dr, duration)
 
+    def lift(self) -> tuple[bool, float, float, float, str]:
+        """In a world, from the state after the squeeze: the root rises
+        ``lift_height`` over ``lift_time`` (a smooth step) and holds
+        ``hold_time``; the object is looked at every SAMPLE_TIME and the lift
+        ends once it has left the thresholds relative to the root. Returns
+        (lifted, the object's rise [m], its displacement [m] and rotation
+        [rad] relative to the root, the reason when it failed)."""
+        mujoco = _mujoco()
+        s, opt = self.scene, self.scene.options
+        m, d = s.model, s.data
+        mujoco.mj_setState(m, d, self.state, self.kind)
+        mujoco.mj_forward(m, d)
+        d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 0
+
+        def relative():
+            pr, Rr = s.root_pose()
+            po, Ro = d.xipos[s.object_id], d.xmat[s.object_id].reshape(3, 3)
+            return Rr.T @ (po - pr), Rr.T @ Ro, float(po[2])
+
+        p0, R0, z0 = relative()
+        n_lift = max(1, int(round(opt.lift_time / opt.timestep)))
+        n = n_lift + int(round(opt.hold_time / opt.timestep))
+        every = max(1, int(round(SAMPLE_TIME / opt.timestep)))
+        zc = int(s.slide_ctrl[2])
+        t0 = d.time
+        dx = dr = rise = 0.0
+        for k in range(n):
+            d.ctrl[zc] = opt.lift_height * _smoothstep((k + 1) / n_lift)
+            mujoco.mj_step(m, d)
+            if self.frames is not None and k % self.record_every == self.record_every - 1:
+                self._record(self.clock + d.time - t0)
+            if k % every == every - 1 or k == n - 1:
+                p, R, z = relative()
+                dx, rise = float(np.linalg.norm(p - p0)), z - z0
+                dr = math.acos(min(1.0, max(-1.0, 0.5 * (float(np.trace(R0.T @ R)) - 1.0))))
+                if dx >= opt.max_displacement or dr >= opt.max_rotation:
+                    break
+        t = d.time - t0
+        self.clock += t
+        if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:  # MuJoCo reset an unstable state
+            self.unstable = True
+            return False, rise, math.inf, math.inf, "the simulation was unstable during the lift"
+        if dx >= opt.max_displacement or dr >= opt.max_rotation:
+            up = 100 * opt.lift_height * _smoothstep(t / opt.lift_time)
+            what = "not lifted" if rise < 0.1 * opt.min_lift else "dropped"
+            return False, rise, dx, dr, (
+                f"{what}: {t:.2f} s into the lift, the hand {up:.1f} cm up and the object {100 * rise:.1f} cm, it had "
+                f"moved {100 * dx:.1f} cm and turned {math.degrees(dr):.0f} deg relative to the hand (thresholds "
+                f"{100 * opt.max_displacement:.0f} cm, {math.degrees(opt.max_rotation):.0f} deg)")
+        if rise < opt.min_lift:
+            return False, rise, dx, dr, (f"the object rose {100 * rise:.1f} cm (< {100 * opt.min_lift:.0f} cm) with "
+                                         f"the hand")
+        return True, rise, dx, dr, ""
+
     def six(self, force: float, stop_on_failure: bool = False) -> list[DirectionResult]:
         out = []
         for u in DIRECTIONS:
@@ -348,7 +463,7 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
                    mu: float | None = None, bisect: bool = False, ows_samples: int = 0, seed: int = 0,
                    record: bool = False, options: SimulationOptions | None = None,
                    task_wrench=None, pose_noise=None, trials: int = 0,
-                   friction_scale: float = 1.0) -> SimulationResult:
+                   friction_scale: float = 1.0, world=None) -> SimulationResult:
     """Simulate one grasp (see the module docstring for the protocol).
 
     Args:
@@ -356,6 +471,10 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
         obj, hand: its object and hand (default: loaded from the grasp's
             names); or ``scene``, a :class:`Scene` built for them (reused
             across grasps of the same hand and object).
+        world: a :class:`handplanner.world.World` (or its ``to_dict()``):
+            the lift protocol on the table and among the obstacles instead
+            of the free-space pushes (the module docstring); with ``scene``,
+            the scene's world.
         mass: object mass [kg] (default the object's).
         mu: friction coefficient (default the grasp's).
         bisect: also find the largest force multiple [N/kg] held in all 6
@@ -396,11 +515,16 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
         task_wrench = np.asarray(task_wrench, dtype=float).reshape(-1)
         if task_wrench.shape != (6,) or not np.all(np.isfinite(task_wrench)) or not np.any(task_wrench):
             raise InputError(f"simulate: task_wrench={task_wrench.tolist()} must be 6 finite numbers, not all zero")
-    if scene is not None and (mass is not None or options is not None):
-        raise InputError("simulate_grasp: mass and options belong to the scene; give them to Scene(), not with scene=")
+    if scene is not None and (mass is not None or options is not None or world is not None):
+        raise InputError("simulate_grasp: mass, options and world belong to the scene; give them to Scene(), "
+                         "not with scene=")
     if scene is None:
+        world = as_world(world, "simulate_grasp")
         obj, hand = _resolve(grasp, obj, hand, {})
-        scene = Scene(hand, obj, mass=mass, options=options)
+        scene = Scene(hand, obj, mass=mass, options=options, world=world)
+    if scene.world is not None and (bisect or int(ows_samples) or task_wrench is not None):
+        raise InputError("simulate_grasp: bisect, ows_samples and task_wrench are the free-space pushes; in a world "
+                         "the grasp is lifted instead (simulate without world= for them)")
     res = _simulate_once(grasp, scene, mu, bisect, ows_samples, seed, record, task_wrench)
     if int(trials):
         t1 = time.perf_counter()
@@ -411,6 +535,8 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
             displaced.transform_hand_to_object = T
             r = _simulate_once(displaced, scene, mu, False, 0, seed, False, None)
             outcomes.append({"held": bool(r.held), "held_directions": int(r.held_directions), "reason": r.reason})
+            if scene.world is not None:
+                outcomes[-1]["lifted"] = bool(r.lifted)
         res.trials = outcomes
         res.held_share = float(np.mean([o["held"] for o in outcomes]))
         res.elapsed += time.perf_counter() - t1
@@ -433,6 +559,8 @@ def _simulate_once(grasp, scene: Scene, mu, bisect: bool, ows_samples: int, seed
         res.max_force_multiple = 0.0 if bisect else None
         if task_wrench is not None:
             res.task_wrench, res.max_task_multiple = task_wrench, 0.0
+        if scene.world is not None:
+            res.lifted, res.world_penetration = False, run.world_penetration
         res.elapsed = time.perf_counter() - t0
         return res
     if run.start_penetration > opt.max_penetration:
@@ -442,8 +570,12 @@ def _simulate_once(grasp, scene: Scene, mu, bisect: bool, ows_samples: int, seed
         res.max_force_multiple = 0.0 if bisect else None
         if task_wrench is not None:
             res.task_wrench, res.max_task_multiple = task_wrench, 0.0
+        if scene.world is not None:
+            res.lifted, res.world_penetration = False, run.world_penetration
         res.elapsed = time.perf_counter() - t0
         return res
+    if scene.world is not None:
+        return _lift_once(run, scene, common, record, t0)
     dirs = run.six(force)
     held = [r.held for r in dirs]
     reason = "" if all(held) else ("the simulation was unstable; " if run.unstable else "") + "moved under " + ", ".join(
@@ -470,6 +602,26 @@ def _simulate_once(grasp, scene: Scene, mu, bisect: bool, ows_samples: int, seed
         w = np.concatenate([R1 @ task_wrench[:3], R1 @ task_wrench[3:]])
         res.task_wrench = task_wrench
         res.max_task_multiple = _bisect_multiple(run, w)
+    return res
+
+
+def _lift_once(run: _Runner, scene: Scene, common: dict, record: bool, t0: float) -> SimulationResult:
+    """The lift protocol in a world, after the closing (:func:`_simulate_once`)."""
+    opt = scene.options
+    if run.world_penetration > opt.max_penetration:
+        res = SimulationResult(False, 0, [], reason=f"the grasp posture penetrates the world by "
+                               f"{1000 * run.world_penetration:.1f} mm (> {1000 * opt.max_penetration:.0f} mm; "
+                               f"{run.world_where})", **common)
+        lifted, res.lift_height = False, None
+    else:
+        lifted, rise, dx, dr, reason = run.lift()
+        res = SimulationResult(lifted, 0, [], reason=reason, **common)
+        res.lift_height, res.lift_displacement, res.lift_rotation = rise, dx, dr
+    res.lifted, res.world_penetration = lifted, run.world_penetration
+    res.elapsed = time.perf_counter() - t0
+    if record:
+        res.trajectory = {"frames": run.frames, "hand": scene.hand.name, "interval": run.record_every * opt.timestep,
+                          "root": run.roots, "world": scene.world.to_dict()}
     return res
 
 
@@ -533,14 +685,16 @@ def _bisect(run: _Runner, held_at: float, opt: SimulationOptions, mass: float, k
 def simulate(grasps: Sequence | Any, obj=None, hand=None, *, mass: float | None = None, mu: float | None = None,
              bisect: bool = False, ows_samples: int = 0, seed: int = 0, record: bool = False,
              options: SimulationOptions | None = None, progress=None, task_wrench=None, pose_noise=None,
-             trials: int = 0, friction_scale: float = 1.0, workers: int = 1) -> list[SimulationResult]:
+             trials: int = 0, friction_scale: float = 1.0, workers: int = 1, world=None) -> list[SimulationResult]:
     """Simulate grasps (a list, or one :class:`Grasp`): one
     :class:`SimulationResult` each, in order. The scene is compiled once per
     hand and object. See :func:`simulate_grasp` for the arguments.
 
     ``obj``: the object of every grasp, or a list of one object per grasp
     (grasps of many objects in one call), or None (each loaded from its
-    grasp's name). ``workers``: processes to spread the grasps over
+    grasp's name). ``world``: a :class:`handplanner.world.World` for
+    every grasp (the lift protocol; one object then). ``workers``:
+    processes to spread the grasps over
     (:mod:`handplanner.simulate_workers`; the results equal a serial run's
     but for ``elapsed``). ``progress(i, grasp, result)`` after each grasp,
     in order."""
@@ -559,19 +713,26 @@ def simulate(grasps: Sequence | Any, obj=None, hand=None, *, mass: float | None 
     if len(objects) != len(grasps):
         raise InputError(f"simulate: {len(objects)} objects for {len(grasps)} grasps (one object per grasp, "
                          "or one for all)")
+    world = as_world(world, "simulate")
     cache: dict = {}
     items = [(g, *_resolve(g, o, hand, cache)) for g, o in zip(grasps, objects)]
+    if world is not None and (bisect or int(ows_samples) or task_wrench is not None):
+        raise InputError("simulate: bisect, ows_samples and task_wrench are the free-space pushes; in a world the "
+                         "grasps are lifted instead (simulate without world= for them)")
+    if world is not None and len({id(o) for _, o, _ in items}) > 1:
+        raise InputError("simulate: a world places one object; grasps of several objects need one call each")
+    scene_kwargs = dict(mass=mass, options=options) if world is None else dict(mass=mass, options=options, world=world)
     grasp_kwargs = dict(bisect=bisect, ows_samples=ows_samples, seed=seed, record=record, task_wrench=task_wrench,
                         pose_noise=pose_noise, trials=trials, friction_scale=friction_scale, mu=mu)
     if workers > 1 and len(items) > 1:
         from . import simulate_workers
 
         return simulate_workers.run(items, min(int(workers), len(items)), simulate_grasp,
-                                    dict(mass=mass, options=options), grasp_kwargs, progress)
+                                    scene_kwargs, grasp_kwargs, progress)
     scenes: dict = {}
     out = []
     for i, (g, o, h) in enumerate(items):
-        scene = cached_scene(scenes, (id(o), id(h)), lambda: Scene(h, o, mass=mass, options=options))
+        scene = cached_scene(scenes, (id(o), id(h)), lambda: Scene(h, o, **scene_kwargs))
         out.append(simulate_grasp(g, scene=scene, **grasp_kwargs))
         if progress is not None:
             progress(i, g, out[-1])

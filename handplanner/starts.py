@@ -25,7 +25,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from .candidates import FRAGILE_SHIFT, MAX_CONTACT_SPREAD, MIN_QUALITY, PRECISION_CLEARANCE, Candidate
+from .candidates import FRAGILE_SHIFT, MAX_CONTACT_SPREAD, MIN_QUALITY, PRECISION_CLEARANCE, SCENE_CLEARANCE, Candidate
 from .closing import _rotation_between, contact_normals, contact_spread, link_spheres, slide_off_edges
 from .contacts import Contacts
 from .grasp import Grasp
@@ -81,6 +81,10 @@ PROPOSAL_MIN_QUALITY = 0.01
 #: fingertip radii at the best roll angle (the inverse kinematics then
 #: moves them; the links' clearance is checked after it).
 PROPOSAL_OVERLAP = 1.0
+
+#: On a table, a proposal's rolls about its chord lie within this angle of
+#: the roll that turns the palm's approach most downward [rad].
+SCENE_ROLL = math.radians(60.0)
 #: Sphere-object gaps below this [m] are computed exactly (see Starts._sphere_gaps).
 SPHERE_GAP_EXACT = 0.02
 #: The slide of fragile contacts (:meth:`Starts.slide`): shift directions
@@ -184,6 +188,13 @@ class Starts:
         # each preshape's chords: those its thumb and partners span (the
         # chords of a narrower width range are the same, in the same order)
         self.chord_rows = {name: np.flatnonzero(self.chords.width <= w - 2 * r) for name, w in widest.items()}
+        plane = self.problem.plane
+        if plane is not None:  # on a table: both fingertip spheres keep SCENE_CLEARANCE above it
+            n, d = plane
+            c1 = self.chords.start + r * self.chords.start_normals
+            c2 = self.chords.end + r * self.chords.end_normals
+            clear = np.minimum(c1 @ n, c2 @ n) - d >= r + SCENE_CLEARANCE
+            self.chord_rows = {name: rows[clear[rows]] for name, rows in self.chord_rows.items()}
 
     def propose(self, rng: np.random.Generator, name: str) -> np.ndarray | None:
         """A posture from a contact-first proposal, or None (no chords, or
@@ -498,13 +509,25 @@ class Starts:
         a = (c2 - c1) / w
         R0 = _rotation_between(o_h / np.linalg.norm(o_h), a)
         mid_h = 0.5 * (tips[s, k] + tips[s, th])
-        phi0 = rng.uniform(0.0, 2.0 * math.pi)
-        rotations = [pin.exp3(phi * a) @ R0 for phi in phi0 + 2.0 * math.pi * np.arange(PROPOSAL_ROLLS) / PROPOSAL_ROLLS]
+        plane = self.problem.plane
+        if plane is None:  # rolls all round the chord
+            phis = rng.uniform(0.0, 2.0 * math.pi) + 2.0 * math.pi * np.arange(PROPOSAL_ROLLS) / PROPOSAL_ROLLS
+        else:  # on a table: rolls within SCENE_ROLL of the one whose approach points most downward
+            v = R0 @ (hand.approach / np.linalg.norm(hand.approach))
+            v_perp = v - (v @ a) * a
+            phi_star = math.atan2(float(np.cross(a, v_perp) @ -plane[0]), float(v_perp @ -plane[0]))
+            spread = SCENE_ROLL * np.linspace(-1.0, 1.0, PROPOSAL_ROLLS)
+            phis = phi_star + spread + rng.uniform(-0.5, 0.5) * 2.0 * SCENE_ROLL / PROPOSAL_ROLLS
+        rotations = [pin.exp3(phi * a) @ R0 for phi in phis]
         shifts = [0.5 * (c1 + c2) - R @ mid_h for R in rotations]
         gaps = self._sphere_gaps(np.vstack([points[s] @ R.T + p for R, p in zip(rotations, shifts)]),
                                  np.tile(self._radii, PROPOSAL_ROLLS))
         clearance = np.min(gaps.reshape(PROPOSAL_ROLLS, -1), axis=1, initial=np.inf)
         fits = clearance > -PROPOSAL_OVERLAP * r  # (the inverse kinematics moves the links: checked after it)
+        if plane is not None:  # on a table: every link sphere keeps SCENE_CLEARANCE above it
+            n, d = plane
+            centres = np.array([points[s] @ R.T + p for R, p in zip(rotations, shifts)])  # (rolls, spheres, 3)
+            fits &= np.min(centres @ n - self._radii, axis=1, initial=np.inf) - d >= SCENE_CLEARANCE
         if not fits.any():
             return None
         # the neighbours' predicted contacts at every roll: each neighbour's

@@ -145,3 +145,25 @@ def test_plan_on_a_table_keeps_every_link_clear(dlr, mug):
             assert clearance(dlr, world, values, g.transform_hand_to_object)["table"] >= SCENE_CLEARANCE - 1e-6
     with pytest.raises(InputError, match="scene"):
         plan(mug, dlr, 1, evaluations=5, scene="table")
+
+
+def test_plan_between_two_neighbours_clears_them(dlr, cylinder):
+    """The cluttered case: the cylinder standing on the table between two
+    6 x 6 x 12 cm boxes, 3 cm from it on either side; the grasps clear both
+    boxes and the table by 5 mm (clearance(), coal)."""
+    from handplanner import plan
+    from handplanner.candidates import SCENE_CLEARANCE
+
+    axis = np.eye(3)[int(np.argmax(cylinder.extents))]
+    k = max(range(len(cylinder.stable_poses())), key=lambda i: abs(cylinder.stable_poses()[i].up @ axis))
+    world = World.on_table(cylinder, k)
+    radius = 0.5 * float(np.sort(cylinder.extents)[0])
+    for side in (-1.0, 1.0):
+        world.add_box((0.06, 0.06, 0.12), translation(side * (radius + 0.03 + 0.03), 0.0, 0.06))
+    assert min(clearance(dlr, world, dlr.neutral(), pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.5]))).values()) > 0.1
+    res = plan(cylinder, dlr, 3, evaluations=120, time_budget=1e6, seed=0, scene=world)
+    assert len(res) >= 1
+    for g in res:
+        gaps = clearance(dlr, world, g.joint_values, g.transform_hand_to_object)
+        assert set(gaps) == {"table", "box0", "box1"}
+        assert min(gaps.values()) >= SCENE_CLEARANCE - 1e-6
