@@ -1,7 +1,7 @@
 """Benchmark: planning on a table (issue 35): prints markdown tables.
 
     python benchmarks/bench_scene.py [--library] [--generated 30] [--seed 5000] [--poses 3]
-        [--evaluations 200] [--hand dlr_hand_ii] [--json out.json]
+        [--evaluations 200] [--hand dlr_hand_ii] [--simulate] [--json out.json]
 
 For each object (the bundled library and/or ``--generated`` irregular
 objects from ``--seed``, never tuned on) in each of its ``--poses`` most
@@ -12,7 +12,10 @@ seconds per candidate in the scene against free space, and an independent
 check of every returned grasp (``handplanner.clearance``: coal distances
 from every collision geometry to the table at the grasp, the pregrasp, the
 squeeze with its targets clipped to the joint limits, and 5 postures
-between pregrasp and grasp) against the 5 mm clearance. Then the
+between pregrasp and grasp) against the 5 mm clearance. With
+``--simulate``, each returned grasp replayed in MuJoCo in the same world
+(``simulate(..., world=)``: gravity, the table, the object at its own mass;
+the hand lifts 10 cm and holds 2 s): the share that lifts and holds. Then the
 cluttered case: the cylinder standing between two 6 x 6 x 12 cm boxes 3 cm
 from it on either side.
 """
@@ -56,7 +59,12 @@ def run(hand, obj, args) -> list[dict]:
         world = World.on_table(obj, k)
         res = plan(obj, hand, 5, evaluations=args.evaluations, time_budget=1e6, seed=0, scene=world)
         gaps = [worst_gap(hand, world, g) for g in res]
-        rows.append({"object": obj.name, "pose": k, "probability": pose.probability, "grasps": len(res),
+        lifted = None
+        if args.simulate and len(res):
+            from handplanner.simulate import simulate
+
+            lifted = [bool(r.held) for r in simulate(list(res), obj, hand, world=world)]
+        rows.append({"object": obj.name, "pose": k, "probability": pose.probability, "grasps": len(res), "lifted": lifted,
                      "free_grasps": len(free), "s_per_candidate": res.elapsed / max(res.evaluated, 1),
                      "free_s_per_candidate": free_s, "worst_gap": min(gaps, default=None),
                      "violations": sum(g < SCENE_CLEARANCE - 1e-6 for g in gaps)})
@@ -86,13 +94,15 @@ def report(rows: list[dict], clutter: dict | None) -> None:
         found = sum(r["grasps"] > 0 for r in rs)
         ratio = np.median([r["s_per_candidate"] / r["free_s_per_candidate"] for r in rs])
         worst = min((r["worst_gap"] for r in rs if r["worst_gap"] is not None), default=float("nan"))
+        lifts = [x for r in rs for x in (r.get("lifted") or [])]
+        lifted = f"{sum(lifts)}/{len(lifts)} ({sum(lifts) / len(lifts):.0%})" if lifts else "-"
         print(f"| {name} | {len({r['object'] for r in rs})} | {len(rs)} | {found} ({found / len(rs):.0%}) | "
               f"{sum(r['grasps'] for r in rs) / len(rs):.1f} | {ratio:.2f} x | {1000 * worst:.1f} | "
-              f"{sum(r['violations'] for r in rs)} |")
+              f"{sum(r['violations'] for r in rs)} | {lifted} |")
 
     print("\n| set | objects | object-poses | with a valid grasp | grasps per pose (of 5) | s per candidate, "
-          "scene / free (median) | smallest clearance found [mm] | violations of 5 mm |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+          "scene / free (median) | smallest clearance found [mm] | violations of 5 mm | top 5 lift and hold |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     lib = [r for r in rows if not r["object"].startswith("irregular-")]
     gen = [r for r in rows if r["object"].startswith("irregular-")]
     line("library", lib)
@@ -115,6 +125,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=5000)
     ap.add_argument("--poses", type=int, default=3)
     ap.add_argument("--evaluations", type=int, default=200)
+    ap.add_argument("--simulate", action="store_true", help="replay the grasps: lift 10 cm in MuJoCo")
     ap.add_argument("--json", default=None)
     ap.add_argument("--from-json", default=None)
     args = ap.parse_args()
@@ -130,7 +141,7 @@ def main() -> None:
         rows += run(hand, obj, args)
         if args.json:
             json.dump({"rows": rows}, open(args.json, "w"), indent=1)
-    clutter = cluttered(hand, args)
+    clutter = cluttered(hand, args) if args.library else None
     if args.json:
         json.dump({"rows": rows, "cluttered": clutter}, open(args.json, "w"), indent=1)
     report(rows, clutter)

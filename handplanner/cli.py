@@ -59,12 +59,25 @@ def _cmd_plan(args: argparse.Namespace) -> None:
             print(line, end="", file=sys.stderr, flush=True)
 
     noise = _trial_noise(args, with_simulate=True)
+    world = None
+    if args.pose is not None and not args.on_table:
+        raise InputError("--pose K: give --on-table too (the object's stable pose on the table)")
+    if args.on_table:
+        from .world import World
+
+        if args.simulate:
+            raise InputError("--simulate with --on-table: re-ranking on the table is not there yet; plan with --out "
+                             "and run 'handplanner simulate FILE' (it lifts the grasps off the table)")
+        world = World.on_table(obj, 0 if args.pose is None else args.pose)
     if args.simulate:
         from . import simulate  # fail fast: a missing sim extra is said before the search
         simulate.check_available()
     grasps = plan(obj, hand, args.n, time_budget=args.time, evaluations=args.evaluations, seed=args.seed,
                   mu=args.mu, preshapes=args.preshape, progress=progress, rank_by=args.rank_by,
-                  options=PlanOptions(exact_hull=args.exact))
+                  options=PlanOptions(exact_hull=args.exact), scene=world)
+    if world is not None:
+        print(f"on a table in its stable pose {world.stable_pose} (probability {world.stable_probability:.2f}): "
+              "every link 5 mm clear of the table")
     if interactive:
         print(file=sys.stderr)
     if args.simulate:
@@ -107,6 +120,8 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     if args.out:
         doc = {"object": {"name": obj.name, "path": str(obj.path) if obj.path else None, "scale": obj.scale},
                "hand": hand.name, "hand_ref": hand.ref.to_dict(), "seed": args.seed, "grasps": [g.to_dict() for g in grasps]}
+        if world is not None:
+            doc["world"] = world.to_dict()
         with open(args.out, "w") as fh:
             json.dump(doc, fh, indent=1)
         print(f"wrote {len(grasps)} grasps to {args.out}")
@@ -324,13 +339,20 @@ def _sim_table_header() -> str:
 
 
 def _sim_row(rank: int, g, r) -> str:
+    """One grasp's row; in a world, the held column says whether it lifted and
+    the worst columns are the object's displacement and rotation in the hand."""
     dirs = r.directions
     worst = max((d.displacement for d in dirs), default=float("nan")) * 1000
     rot = math.degrees(max((d.rotation for d in dirs), default=float("nan")))  # printed in degrees
+    held = f"{r.held_directions:3d}/6"
+    if r.lifted is not None:
+        held = " lift" if r.lifted else "   no"
+        worst = 1000 * (r.lift_displacement if r.lift_displacement is not None else float("nan"))
+        rot = math.degrees(r.lift_rotation) if r.lift_rotation is not None else float("nan")
     md = f"{r.max_disturbance:7.2f}" if r.max_disturbance is not None else f"{'-':>7s}"
     ows = f"{r.ows_share:5.2f}" if r.ows_share is not None else f"{'-':>5s}"
     trials = f"{sum(t['held'] for t in r.trials):>3d}/{len(r.trials):<2d}" if r.trials else f"{'-':>6s}"
-    return (f"{rank:4d} {g.quality:8.4f} {r.held_directions:3d}/6 {min(worst, 99999):8.1f} {min(rot, 999):9.1f} "
+    return (f"{rank:4d} {g.quality:8.4f} {held} {min(worst, 99999):8.1f} {min(rot, 999):9.1f} "
             f"{1000 * r.closing_displacement:10.1f} {r.contacts:8d} {md} {ows} {trials} {r.elapsed:6.2f}  {r.reason}")
 
 
@@ -354,20 +376,30 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
         print(f"{args.grasps}: no grasps to simulate")
         return
     kwargs = _sim_kwargs(args)
+    doc = json.load(open(args.grasps, encoding="utf-8"))
+    if doc.get("world") is not None:  # planned with --on-table: the lift off the table
+        from .world import World
+
+        kwargs["world"] = World.from_dict(doc["world"])
     if args.html:  # only the first is replayed: record it alone, in this process
         results = sim.simulate([g for _, g in picked[:1]], obj, hand, record=True, **{**kwargs, "workers": 1})
         results += sim.simulate([g for _, g in picked[1:]], obj, hand, **kwargs) if len(picked) > 1 else []
     else:
         results = sim.simulate([g for _, g in picked], obj, hand, **kwargs)
     r0 = results[0]
-    print(f"{obj.name} with {hand.name}: {sum(r.held for r in results)} of {len(results)} grasps held "
-          f"(mass {r0.mass:.3f} kg, push {r0.force:.2f} N along +-x, +-y, +-z for "
-          f"{sim.SimulationOptions().push_time:.0f} s; held = moved < 5 cm and turned < 15 deg)")
+    if "world" in kwargs:
+        opt = sim.SimulationOptions()
+        print(f"{obj.name} with {hand.name} on the table: {sum(r.held for r in results)} of {len(results)} grasps "
+              f"lifted {100 * opt.lift_height:.0f} cm and held {opt.hold_time:.0f} s (mass {r0.mass:.3f} kg, gravity on;"
+              f" lifted = rose >= {100 * opt.min_lift:.0f} cm, moved < 5 cm and turned < 15 deg in the hand)")
+    else:
+        print(f"{obj.name} with {hand.name}: {sum(r.held for r in results)} of {len(results)} grasps held "
+              f"(mass {r0.mass:.3f} kg, push {r0.force:.2f} N along +-x, +-y, +-z for "
+              f"{sim.SimulationOptions().push_time:.0f} s; held = moved < 5 cm and turned < 15 deg)")
     print(_sim_table_header())
     for (rank, g), r in zip(picked, results):
         print(_sim_row(rank, g, r))
     if args.out:
-        doc = json.load(open(args.grasps, encoding="utf-8"))
         for (rank, g), r in zip(picked, results):
             doc["grasps"][rank - 1]["simulation"] = r.to_dict()
         with open(args.out, "w") as fh:
@@ -552,6 +584,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pose-noise", default=None, metavar="MM,DEG",
                    help="with --simulate --trials: the object displaced by MM millimetres and turned by DEG degrees "
                    "in each trial (e.g. 5,5)")
+    p.add_argument("--on-table", action="store_true",
+                   help="the object rests on a table (z = 0) in its most probable stable pose (or --pose K): "
+                   "every link keeps 5 mm from the table")
+    p.add_argument("--pose", type=int, default=None, metavar="K",
+                   help="with --on-table: the object's stable pose, 0 the most probable (handplanner.World.on_table)")
     p.add_argument("--rank-by", "--tws", "--measure", dest="rank_by", default="qm_bf", metavar="MEASURE_OR_TWS",
                    help="what ranks the grasps: qm_bf (default), inscribed_ball, epsilon_l1, or a task wrench space: "
                    + TWS_HELP + " (--tws and --measure are the same option)")

@@ -124,3 +124,23 @@ def test_plan_simulate_without_mujoco_fails_before_the_search(monkeypatch, capsy
     assert main(["plan", "cube", "--simulate", "--time", "1"]) == 2
     err = capsys.readouterr().err
     assert "MuJoCo" in err and "sim" in err and "Traceback" not in err
+
+
+def test_plan_on_a_table_and_simulate_its_lift(tmp_path, capsys):
+    """plan --on-table writes the world with the grasps; simulate reads it and
+    lifts the grasps off the table (each row says whether it lifted)."""
+    import json
+
+    out = tmp_path / "cyl.json"
+    assert main(["plan", "cylinder", "--on-table", "--pose", "0", "-n", "2", "--evaluations", "80", "--time", "100",
+                 "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["world"]["stable_pose"] == 0 and len(doc["grasps"]) >= 1
+    capsys.readouterr()
+    assert main(["simulate", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "on the table" in text and "lifted 10 cm" in text
+    rows = [line for line in text.splitlines() if line.strip()[:1].isdigit() and ("lift" in line or " no " in line)]
+    assert len(rows) == len(doc["grasps"])
+    assert main(["plan", "cylinder", "--pose", "1", "--evaluations", "5"]) == 2
+    assert "--on-table" in capsys.readouterr().err
