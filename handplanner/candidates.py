@@ -113,7 +113,7 @@ class Problem:
     """Everything the search needs about one hand and one object."""
 
     def __init__(self, obj, hand: Hand, mu: float, preshapes: list[str], rank_by: "str | TaskWrenchSpace" = "qm_bf",
-                 world=None):
+                 world=None, approach=None):
         """``obj`` (:class:`handplanner.GraspObject`), ``hand``, the contact
         friction ``mu`` (resolved by the caller), the preshapes searched and
         what ranks the grasps: a measure of MEASURES or a resolved
@@ -121,7 +121,13 @@ class Problem:
         of mass; :func:`resolve_rank_by`). ``world``: a
         :class:`handplanner.world.World` every link keeps SCENE_CLEARANCE
         from (at the open preshape, the pregrasp, the sweep to the grasp,
-        the grasp and the squeeze)."""
+        the grasp and the squeeze); ``approach``: with a world, the
+        :class:`handplanner.approach.Approach` the hand's approach axis
+        (world frame) must lie in."""
+        self.approach = approach
+        # the hand's approach axis in the object frame is R @ approach_axis;
+        # in the world frame R_ow @ R @ approach_axis
+        self.rotation_object_to_world = None if world is None else np.asarray(world.transform_object_to_world)[:3, :3]
         # the table as (n, d) in the object frame (free: n . x >= d), for the
         # proposals' cheap checks; None without one
         self.plane = None if world is None else world.plane_in_object_frame()
@@ -151,6 +157,7 @@ class Problem:
         self.com = np.asarray(obj.center_of_mass, float)
         self.centres = {n: self._centre_table(n) for n in self.preshapes}
         self.q_index = np.array([hand.joint_index(j) for j in hand.joint_names])
+        self.approach_axis = np.asarray(hand.approach, float) / np.linalg.norm(hand.approach)
         self.execution = Execution(obj, hand, self.distance, self.q_index, self.tws)
         # the thumb's joints, and the links with geometry it carries (its link contacts' labels)
         k = self.thumb_index = next((k for k, f in enumerate(hand.fingers) if f.name == hand.thumb), None)
@@ -165,10 +172,18 @@ class Problem:
         from the world (the last one drawn when none does)."""
         x = self._draw(rng, directions, name)
         for _ in range(SCENE_TRIES - 1 if self.world_parts else 0):
-            if self.world_gap(self.preshape_for(name, x).q(), self.pose(name, x)) >= SCENE_CLEARANCE:
+            if self.approach_allowed(x[:3] / np.linalg.norm(x[:3])) and \
+                    self.world_gap(self.preshape_for(name, x).q(), self.pose(name, x)) >= SCENE_CLEARANCE:
                 break
             x = self._draw(rng, directions, name)
         return x
+
+    def approach_allowed(self, d: np.ndarray) -> bool:
+        """Whether approach direction ``d`` (object frame) is one the
+        approach allows (always without one)."""
+        if self.approach is None:
+            return True
+        return bool(self.approach.contains(self.rotation_object_to_world @ d))
 
     def _draw(self, rng: np.random.Generator, directions: np.ndarray, name: str) -> np.ndarray:
         d = directions[rng.integers(len(directions))] + 0.15 * rng.normal(size=3)
@@ -334,6 +349,8 @@ class Problem:
         hand, obj = self.hand, self.obj
         ps = self.preshape_for(name, x)
         T = self.pose(name, x)
+        if self.approach is not None and not self.approach_allowed(T.rotation @ self.approach_axis):
+            return Candidate(x, name, -11.0, False, "approach outside the allowed directions")
         # the open preshape must not touch the object anywhere (on a non-convex
         # mesh a negative distance is a witness of contact, not a depth)
         d0 = self.distance.compute(ps.q(), T, max_distance=0.005)

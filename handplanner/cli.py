@@ -62,6 +62,8 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     world = None
     if args.pose is not None and not args.on_table:
         raise InputError("--pose K: give --on-table too (the object's stable pose on the table)")
+    if args.approach is not None and not args.on_table:
+        raise InputError("--approach: give --on-table too (approach directions are in the table's frame)")
     if args.on_table:
         from .world import World
 
@@ -74,7 +76,8 @@ def _cmd_plan(args: argparse.Namespace) -> None:
         simulate.check_available()
     grasps = plan(obj, hand, args.n, time_budget=args.time, evaluations=args.evaluations, seed=args.seed,
                   mu=args.mu, preshapes=args.preshape, progress=progress, rank_by=args.rank_by,
-                  options=PlanOptions(exact_hull=args.exact), scene=world)
+                  options=PlanOptions(exact_hull=args.exact), scene=world,
+                  approach=args.approach if world is not None else None)
     if world is not None:
         print(f"on a table in its stable pose {world.stable_pose} (probability {world.stable_probability:.2f}): "
               "every link 5 mm clear of the table")
@@ -589,6 +592,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "every link keeps 5 mm from the table")
     p.add_argument("--pose", type=int, default=None, metavar="K",
                    help="with --on-table: the object's stable pose, 0 the most probable (handplanner.World.on_table)")
+    p.add_argument("--approach", default=None, metavar="top|side|X,Y,Z:DEG",
+                   help="with --on-table: where the hand may come from (world frame, z up): top (within 60 deg of "
+                   "straight down), side (within 30 deg of the horizontal), top|side (default), or within DEG "
+                   "of the direction X,Y,Z")
     p.add_argument("--rank-by", "--tws", "--measure", dest="rank_by", default="qm_bf", metavar="MEASURE_OR_TWS",
                    help="what ranks the grasps: qm_bf (default), inscribed_ball, epsilon_l1, or a task wrench space: "
                    + TWS_HELP + " (--tws and --measure are the same option)")

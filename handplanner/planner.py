@@ -79,10 +79,6 @@ PRESHAPE_JOIN = 200
 #: Search strategies (PlanOptions.strategy).
 STRATEGIES = ("multistart", "anneal")
 
-#: In a scene, the palm's approach direction rises at most this much (the
-#: sine of 30 deg above the horizontal): no grasp from below the table.
-SCENE_MAX_RISE = 0.5
-
 
 @dataclass(frozen=True)
 class PlanOptions:
@@ -432,6 +428,7 @@ def plan(
     progress: Callable[[dict], None] | None = None,
     options: PlanOptions = PlanOptions(),
     scene=None,
+    approach=None,
     **deprecated,
 ) -> PlanResult:
     """Plan up to ``n`` distinct valid grasps, best first.
@@ -475,8 +472,12 @@ def plan(
             obstacles): every link keeps 5 mm from it
             (``candidates.SCENE_CLEARANCE``) at the open preshape, the
             pregrasp, three postures on the way to the grasp, the grasp and
-            the squeeze, and the search starts no approach from below.
-            Grasps stay in the object frame.
+            the squeeze. Grasps stay in the object frame.
+        approach: with a scene, the directions the hand may come from, in
+            the world frame (:mod:`handplanner.approach`): "top", "side",
+            "top|side" (default: not rising more than 30 deg above the
+            horizontal) or "X,Y,Z:DEG"; the search starts inside them and
+            every grasp's approach axis lies in them.
 
     Returns:
         :class:`PlanResult`, a list of :class:`Grasp` (best first) that also
@@ -516,6 +517,12 @@ def plan(
         raise InputError(f"plan: n={n} must be >= 1")
     if scene is not None and not hasattr(scene, "collision_geometries"):
         raise InputError(f"plan: scene={scene!r} is not a handplanner.World")
+    if approach is not None and scene is None:
+        raise InputError(f"plan: approach={approach!r} is in a scene's world frame: give scene= too")
+    if scene is not None:
+        from .approach import parse as parse_approach
+
+        approach = parse_approach(approach)
     if evaluations is not None and int(evaluations) < 1:
         raise InputError(f"plan: evaluations={evaluations} must be >= 1 (or None: the time budget alone)")
     if not isinstance(obj, GraspObject):
@@ -535,7 +542,7 @@ def plan(
     result.message = _unfit(obj, hand, preshapes)
     if result.message:
         return result
-    problem = Problem(obj, hand, mu, preshapes, _rank_by(rank_by, obj), world=scene)
+    problem = Problem(obj, hand, mu, preshapes, _rank_by(rank_by, obj), world=scene, approach=approach)
     result.rank_by = measure = problem.measure
     starts = Starts(problem)
     problem.warm_up()
@@ -543,8 +550,10 @@ def plan(
         starts.prepare(seed=int(rng.integers(2**31)))
     result.warmup = time.perf_counter() - t0
     directions = np.vstack([fibonacci_sphere(64), problem.axes.T, -problem.axes.T])
-    if scene is not None:  # no approach from below: the palm moves at most 30 deg upward
-        directions = directions[directions @ scene.up_in_object_frame <= SCENE_MAX_RISE]
+    if scene is not None:  # the search starts inside the approach directions
+        directions = directions[approach.contains(directions @ problem.rotation_object_to_world.T)]
+        if len(directions) == 0:
+            raise InputError(f"plan: approach={approach.spec!r} leaves no start direction")
     search = _Search(problem, starts, result, n, evaluations, time_budget, options.exact_hull)  # the clock starts
     names = list(preshapes)
     if options.strategy == "anneal":

@@ -16,7 +16,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "handplanner"
 LAYERS = [
     ["errors"],
     ["_kernels", "_mesh_kernels", "_distance_kernels", "_reach_kernels"],
-    ["contacts", "wrench", "quality", "ows", "tws", "forces", "force_solvers", "noise"],
+    ["contacts", "wrench", "quality", "ows", "tws", "forces", "force_solvers", "noise", "approach"],
     ["mesh_io", "stable_poses", "objects", "generated", "world"],
     ["urdf", "description", "fingertips", "describe", "hand_ref", "fingers", "geometry_kinematics", "hand",
      "distance", "clearance"],

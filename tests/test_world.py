@@ -167,3 +167,31 @@ def test_plan_between_two_neighbours_clears_them(dlr, cylinder):
         gaps = clearance(dlr, world, g.joint_values, g.transform_hand_to_object)
         assert set(gaps) == {"table", "box0", "box1"}
         assert min(gaps.values()) >= SCENE_CLEARANCE - 1e-6
+
+
+def test_approach_directions_parse_and_bound_the_plan(dlr, mug):
+    """Approach sets against their definitions, and plan(approach="top"):
+    every grasp's approach axis (the hand's, in the world frame) within
+    60 deg of straight down."""
+    from handplanner import plan
+    from handplanner.approach import parse
+
+    top, side, both = parse("top"), parse("side"), parse(None)
+    d = np.array([[0, 0, -1.0], [1, 0, 0], [0, 0, 1.0], [math.sin(0.9), 0, -math.cos(0.9)]])
+    assert top.contains(d).tolist() == [True, False, False, math.degrees(0.9) <= 60]
+    assert side.contains(d).tolist() == [False, True, False, False]
+    assert both.contains(d).tolist() == [True, True, False, True]
+    cone = parse("1,0,-1:20")
+    assert cone.contains(np.array([1.0, 0, -1.0]) / math.sqrt(2)) and not cone.contains(np.array([1.0, 0, 0]))
+    for bad in ("up", "1,0:30", "0,0,0:10", "1,0,0:0"):
+        with pytest.raises(InputError, match="approach"):
+            parse(bad)
+    world = World.on_table(mug, 0)
+    res = plan(mug, dlr, 3, evaluations=100, time_budget=1e6, seed=0, scene=world, approach="top")
+    assert len(res) >= 1
+    axis = np.asarray(dlr.approach, float) / np.linalg.norm(dlr.approach)
+    for g in res:
+        d_world = world.transform_object_to_world[:3, :3] @ np.asarray(g.transform_hand_to_object.rotation) @ axis
+        assert d_world[2] <= -math.cos(math.radians(60)) + 1e-9
+    with pytest.raises(InputError, match="scene"):
+        plan(mug, dlr, 1, evaluations=5, approach="top")
