@@ -1,7 +1,7 @@
 """Benchmark: planning on a table (issue 35): prints markdown tables.
 
     python benchmarks/bench_scene.py [--library] [--generated 30] [--seed 5000] [--poses 3]
-        [--evaluations 200] [--hand dlr_hand_ii] [--simulate] [--json out.json]
+        [--evaluations 200] [--hand dlr_hand_ii] [--simulate [--rerank]] [--json out.json]
 
 For each object (the bundled library and/or ``--generated`` irregular
 objects from ``--seed``, never tuned on) in each of its ``--poses`` most
@@ -15,7 +15,9 @@ squeeze with its targets clipped to the joint limits, and 5 postures
 between pregrasp and grasp) against the 5 mm clearance. With
 ``--simulate``, each returned grasp replayed in MuJoCo in the same world
 (``simulate(..., world=)``: gravity, the table, the object at its own mass;
-the hand lifts 10 cm and holds 2 s): the share that lifts and holds. Then the
+the hand lifts 10 cm and holds 2 s): the share that lifts and holds; with
+``--rerank`` the plans are re-ranked by lifting first (``rerank``: the best
+15 distinct grasps replayed, more while fewer than 5 lift). Then the
 cluttered case: the cylinder standing between two 6 x 6 x 12 cm boxes 3 cm
 from it on either side.
 """
@@ -61,9 +63,13 @@ def run(hand, obj, args) -> list[dict]:
         gaps = [worst_gap(hand, world, g) for g in res]
         lifted = None
         if args.simulate and len(res):
-            from handplanner.simulate import simulate
+            from handplanner.simulate import rerank, simulate
 
-            lifted = [bool(r.held) for r in simulate(list(res), obj, hand, world=world)]
+            if args.rerank:
+                rerank(res)
+                lifted = [bool(g.simulation["held"]) for g in res]
+            else:
+                lifted = [bool(r.held) for r in simulate(list(res), obj, hand, world=world)]
         rows.append({"object": obj.name, "pose": k, "probability": pose.probability, "grasps": len(res), "lifted": lifted,
                      "free_grasps": len(free), "s_per_candidate": res.elapsed / max(res.evaluated, 1),
                      "free_s_per_candidate": free_s, "worst_gap": min(gaps, default=None),
@@ -126,6 +132,7 @@ def main() -> None:
     ap.add_argument("--poses", type=int, default=3)
     ap.add_argument("--evaluations", type=int, default=200)
     ap.add_argument("--simulate", action="store_true", help="replay the grasps: lift 10 cm in MuJoCo")
+    ap.add_argument("--rerank", action="store_true", help="with --simulate: re-rank the plans by lifting first")
     ap.add_argument("--json", default=None)
     ap.add_argument("--from-json", default=None)
     args = ap.parse_args()

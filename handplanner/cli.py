@@ -67,9 +67,6 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     if args.on_table:
         from .world import World
 
-        if args.simulate:
-            raise InputError("--simulate with --on-table: re-ranking on the table is not there yet; plan with --out "
-                             "and run 'handplanner simulate FILE' (it lifts the grasps off the table)")
         world = World.on_table(obj, 0 if args.pose is None else args.pose)
     if args.simulate:
         from . import simulate  # fail fast: a missing sim extra is said before the search
@@ -93,9 +90,10 @@ def _cmd_plan(args: argparse.Namespace) -> None:
         + (f"{grasps.time_to_first:.2f} s)" if grasps.time_to_first is not None else "-)")
     )
     if args.simulate:
+        what = ("'held' = lifted 10 cm off the table and held" if world is not None
+                else "'held' = held in all 6 push directions")
         print(f"(re-ranked in MuJoCo: {grasps.simulated} grasps replayed in {grasps.simulation_time:.1f} s; "
-              "'held' = held in all 6 push directions" + (f"; trials: of {args.trials} noise trials" if args.trials
-                                                          else "") + ")")
+              + what + (f"; trials: of {args.trials} noise trials" if args.trials else "") + ")")
     if args.verbose:
         _print_search(grasps)
     if not grasps:
@@ -116,7 +114,9 @@ def _cmd_plan(args: argparse.Namespace) -> None:
                 f"{i:4d}" + (f" {q['qm']:8.4f}" if task else "") + f" {q['qm_bf']:8.4f} {_fmt(q.get('qm_bf_hull'), 10)} {q['inscribed_ball']:8.4f} "
                 f"{q['epsilon_l1']:8.4f} {g.forces.get('max_force', float('nan')):7.2f}  "
                 f"{g.preshape:10s} {g.stats.get('time', 0.0):7.2f}s  {per}"
-                + (f"  held {g.simulation['held_directions']}/6" if g.simulation else "")
+                + (f"  {'lifted' if g.simulation['held'] else 'not lifted'}" if g.simulation and
+                   g.simulation.get("lifted") is not None else
+                   f"  held {g.simulation['held_directions']}/6" if g.simulation else "")
                 + (f", trials {sum(t['held'] for t in g.simulation['trials'])}/{len(g.simulation['trials'])}"
                    if g.simulation and g.simulation.get("trials") else "")
             )

@@ -111,7 +111,9 @@ class PlanResult(list):
     Attributes:
         obj, hand, mu: the object, hand and contact friction planned with
             (resolved once by :func:`plan`, passed along to
-            :func:`handplanner.simulate.rerank`); n: the grasps wanted.
+            :func:`handplanner.simulate.rerank`); n: the grasps wanted;
+            world: the :class:`handplanner.World` planned in (None: free
+            space), and approach its resolved approach directions.
         rank_by: the measure the grasps are ranked by ("qm_bf",
             "inscribed_ball", "epsilon_l1", or "qm" for a task wrench space).
         evaluated: candidates closed and scored.
@@ -146,6 +148,8 @@ class PlanResult(list):
         self.obj = None
         self.hand = None
         self.n = 0
+        self.world = None
+        self.approach = None
         self.mu: float | None = None
         self.rank_by = "qm_bf"
         self.evaluated = 0
@@ -538,6 +542,7 @@ def plan(
     t0 = time.perf_counter()
     result = PlanResult()
     result.obj, result.hand, result.mu, result.n = obj, hand, mu, int(n)
+    result.world, result.approach = scene, approach
 
     result.message = _unfit(obj, hand, preshapes)
     if result.message:

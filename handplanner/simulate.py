@@ -766,7 +766,9 @@ def rerank(result, n: int | None = None, *, pool: int = SIMULATE_POOL, rounds: i
     and the best n replace the result's grasps. Each grasp carries its
     ``simulation``; ``result.simulated`` counts the grasps replayed and
     ``result.simulation_time`` their seconds. The object, hand and friction
-    are the result's (as planned). Returns ``result``.
+    are the result's (as planned), and so is its world: a plan on a table
+    (``plan(scene=world)``) is re-ranked by lifting its grasps off the
+    table (``held`` = lifted). Returns ``result``.
 
     With ``trials`` noise trials (``pose_noise``, ``friction_scale``, ``seed``
     as :func:`simulate_grasp`'s), the grasps are ranked by their share of
@@ -779,7 +781,8 @@ def rerank(result, n: int | None = None, *, pool: int = SIMULATE_POOL, rounds: i
     t1 = time.perf_counter()
     size = int(pool) * n
     ranked = result.ranked(int(rounds) * size)
-    scene = Scene(result.hand, result.obj, mass=mass, options=options) if ranked else None
+    scene = Scene(result.hand, result.obj, mass=mass, options=options,
+                  world=getattr(result, "world", None)) if ranked else None
     chosen = []
 
     def holds(s: dict) -> bool:

@@ -181,3 +181,19 @@ def test_bad_input_is_a_clear_error(dlr, cylinder, world, scene, grasp):
         sim.simulate([grasp], cylinder, dlr, world=world, ows_samples=4)
     with pytest.raises(InputError, match="one object"):
         sim.simulate([grasp, grasp], [cylinder, copy.copy(cylinder)], dlr, world=world)
+
+
+def test_a_plan_on_the_table_is_re_ranked_by_lifting(dlr, cylinder):
+    """rerank() of a plan(scene=world) replays its grasps in that world:
+    every replayed grasp was lifted or not (no pushes), the lifted first."""
+    from handplanner import World, plan
+    from handplanner.simulate import rerank
+
+    world = World.on_table(cylinder, 0)
+    res = plan(cylinder, dlr, 2, evaluations=60, time_budget=1e6, seed=0, scene=world)
+    assert res.world is world and len(res) >= 1
+    rerank(res)
+    assert res.simulated >= len(res)
+    sims = [g.simulation for g in res]
+    assert all(s["lifted"] is not None and s["held"] == s["lifted"] and not s["directions"] for s in sims)
+    assert [s["held"] for s in sims] == sorted((s["held"] for s in sims), reverse=True)
