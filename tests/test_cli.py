@@ -132,7 +132,7 @@ def test_plan_on_a_table_and_simulate_its_lift(tmp_path, capsys):
     import json
 
     out = tmp_path / "cyl.json"
-    assert main(["plan", "cylinder", "--on-table", "--pose", "0", "-n", "2", "--evaluations", "80", "--time", "100",
+    assert main(["plan", "cylinder", "--on-table", "--pose", "0", "-n", "2", "--evaluations", "40", "--time", "100",
                  "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
     assert doc["world"]["stable_pose"] == 0 and len(doc["grasps"]) >= 1

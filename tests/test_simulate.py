@@ -527,7 +527,7 @@ def test_the_rerank_replays_further_pools_until_n_hold(dlr, cylinder, monkeypatc
 
         masses = []
         monkeypatch.setattr(sim, "simulate_grasp", scripted)
-        monkeypatch.setattr(sim, "Scene", lambda dlr, obj, mass=None, options=None: masses.append(mass))
+        monkeypatch.setattr(sim, "Scene", lambda dlr, obj, mass=None, options=None, world=None: masses.append(mass))
         res = sim.rerank(plan(cylinder, dlr, n=n, time_budget=300, seed=0, evaluations=60), mass=0.1)
         assert masses == [0.1]  # one scene, at the mass asked for
         q_ref = [g.qualities["qm_bf"] for g in ref]

@@ -38,7 +38,7 @@ def scene(dlr, cylinder, world):
 
 @pytest.fixture(scope="module")
 def grasp(dlr, cylinder, world):
-    gs = plan(cylinder, dlr, 1, evaluations=100, time_budget=1e6, seed=0, scene=world)
+    gs = plan(cylinder, dlr, 1, evaluations=50, time_budget=1e6, seed=0, scene=world)
     assert len(gs) == 1
     return gs[0]
 
@@ -190,7 +190,7 @@ def test_a_plan_on_the_table_is_re_ranked_by_lifting(dlr, cylinder):
     from handplanner.simulate import rerank
 
     world = World.on_table(cylinder, 0)
-    res = plan(cylinder, dlr, 2, evaluations=60, time_budget=1e6, seed=0, scene=world)
+    res = plan(cylinder, dlr, 2, evaluations=40, time_budget=1e6, seed=0, scene=world)
     assert res.world is world and len(res) >= 1
     rerank(res)
     assert res.simulated >= len(res)

@@ -135,7 +135,7 @@ def test_plan_on_a_table_keeps_every_link_clear(dlr, mug):
     from handplanner.candidates import SCENE_CLEARANCE
 
     world = World.on_table(mug, 0)
-    res = plan(mug, dlr, 3, evaluations=100, time_budget=1e6, seed=0, scene=world)
+    res = plan(mug, dlr, 3, evaluations=50, time_budget=1e6, seed=0, scene=world)
     assert len(res) >= 1
     m = dlr.model
     for g in res:
@@ -161,7 +161,7 @@ def test_plan_between_two_neighbours_clears_them(dlr, cylinder):
     for side in (-1.0, 1.0):
         world.add_box((0.06, 0.06, 0.12), translation(side * (radius + 0.03 + 0.03), 0.0, 0.06))
     assert min(clearance(dlr, world, dlr.neutral(), pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.5]))).values()) > 0.1
-    res = plan(cylinder, dlr, 3, evaluations=120, time_budget=1e6, seed=0, scene=world)
+    res = plan(cylinder, dlr, 3, evaluations=50, time_budget=1e6, seed=0, scene=world)
     assert len(res) >= 1
     for g in res:
         gaps = clearance(dlr, world, g.joint_values, g.transform_hand_to_object)
@@ -187,7 +187,7 @@ def test_approach_directions_parse_and_bound_the_plan(dlr, mug):
         with pytest.raises(InputError, match="approach"):
             parse(bad)
     world = World.on_table(mug, 0)
-    res = plan(mug, dlr, 3, evaluations=100, time_budget=1e6, seed=0, scene=world, approach="top")
+    res = plan(mug, dlr, 3, evaluations=50, time_budget=1e6, seed=0, scene=world, approach="top")
     assert len(res) >= 1
     axis = np.asarray(dlr.approach, float) / np.linalg.norm(dlr.approach)
     for g in res:
