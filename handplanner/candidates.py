@@ -128,6 +128,7 @@ class Problem:
         # the hand's approach axis in the object frame is R @ approach_axis;
         # in the world frame R_ow @ R @ approach_axis
         self.rotation_object_to_world = None if world is None else np.asarray(world.transform_object_to_world)[:3, :3]
+        self.transform_object_to_world = None if world is None else pin.SE3(np.asarray(world.transform_object_to_world))
         # the table as (n, d) in the object frame (free: n . x >= d), for the
         # proposals' cheap checks; None without one
         self.plane = None if world is None else world.plane_in_object_frame()
@@ -158,7 +159,8 @@ class Problem:
         self.centres = {n: self._centre_table(n) for n in self.preshapes}
         self.q_index = np.array([hand.joint_index(j) for j in hand.joint_names])
         self.approach_axis = np.asarray(hand.approach, float) / np.linalg.norm(hand.approach)
-        self.execution = Execution(obj, hand, self.distance, self.q_index, self.tws)
+        self.execution = Execution(obj, hand, self.distance, self.q_index, self.tws,
+                                   up=None if world is None else world.up_in_object_frame)
         # the thumb's joints, and the links with geometry it carries (its link contacts' labels)
         k = self.thumb_index = next((k for k, f in enumerate(hand.fingers) if f.name == hand.thumb), None)
         self.thumb_joints = hand.fingers[k].joints if k is not None else ()
@@ -425,6 +427,7 @@ class Problem:
             preshape=name,
             object_path=str(obj.path) if getattr(obj, "path", None) else None,
             object_scale=float(getattr(obj, "scale", 1.0)),
+            transform_object_to_world=self.transform_object_to_world,
             **execution,
         )
         score = q_bf.lower

@@ -46,6 +46,8 @@ SQUEEZE_FRICTION = 0.5
 #: The pregrasp opens each finger this far back along its closing motion
 #: [rad of joint travel], or to the preshape when that is not clear.
 PREGRASP_OPENING = 0.3
+#: Gravity [m/s^2].
+GRAVITY = 9.81
 
 
 class Execution:
@@ -60,14 +62,23 @@ class Execution:
         tws: the ranking task wrench space, or None; one of stated
             magnitudes (:func:`handplanner.tws.has_magnitudes`) adds its
             wrenches to the disturbances the forces balance.
+        up: in a world with gravity (a scene), the world's upward unit
+            vector in the object frame (:attr:`handplanner.World.up_in_object_frame`);
+            None in free space. With it the object's weight w_g = (-m g up,
+            0) (about the centre of mass) is known, and the squeeze
+            carries it (the hand lifts the object with it).
     """
 
-    def __init__(self, obj, hand: Hand, distance, q_index: np.ndarray, tws=None) -> None:
+    def __init__(self, obj, hand: Hand, distance, q_index: np.ndarray, tws=None, up=None) -> None:
         self.hand = hand
         self.distance = distance
         self.q_index = q_index
         self.com = np.asarray(obj.center_of_mass, float)
         self.disturbances = disturbance_wrenches(float(obj.mass), FORCE_MARGIN)
+        self.weight = None  # the weight wrench on the object (6,), when gravity's direction is known
+        if up is not None:
+            up = np.asarray(up, float) / np.linalg.norm(up)
+            self.weight = np.concatenate([-float(obj.mass) * GRAVITY * up, np.zeros(3)])
         if tws is not None and task_has_magnitudes(tws):
             # ... and the task: the grasp exerts each of its wrenches t at the
             # stated magnitude, i.e. balances the disturbance -t (not for the
@@ -92,7 +103,10 @@ class Execution:
         same force optimisation with no disturbance) within SQUEEZE_FRICTION
         of the friction coefficient, every contact loaded with ``f_min``,
         scaled up to the hand's ``squeeze_force`` (the preload, within the
-        torque and joint limits). The joint torques tau = sum_i J_i^T f_i
+        torque and joint limits); in a scene (``up`` given) plus the forces
+        that carry the weight (G f_w = -w_g inside the friction cones, least
+        maximal force), the sum within the hand's force and torque limits.
+        The joint torques tau = sum_i J_i^T f_i
         (contact-point Jacobians, mimics folded in); the squeeze targets
         q + K^-1 tau, within the joint limits except for a joint at a limit
         whose torque pushes into its stop (its target lies beyond it); the
@@ -151,6 +165,24 @@ class Execution:
         if free.any():
             scale = max(1.0, min(scale, float(np.min(room[free] / np.abs(tau[free])))))
         forces, tau = scale * forces, scale * tau
+        if self.weight is not None:
+            # in a scene: the squeeze also carries the weight, f = s f_int + f_w
+            # with G f_w = -w_g (the hand lifts with it; the table takes the
+            # weight until then), f_w inside the friction cones (the sum
+            # stays inside: the cones are convex). Within half the friction
+            # (as the internal force) no fingertip grasp of the DLR Hand II
+            # carries the lying bottle (0.75 kg) within its 30 N; at the full
+            # friction 3 do, and all 3 lift it in MuJoCo, where the 5 grasps
+            # of a squeeze without the weight all slipped.
+            lift = optimise_forces(c.positions, c.normals, c.mu, self.com,
+                                   self.weight[None], f_min=0.0, f_max=hand.max_finger_force, jacobians=J,
+                                   tau_max=self.tau_max, joint_names=hand.joint_names)
+            if not lift.feasible:
+                return f"cannot carry the weight: {lift.reason}", 0.5
+            forces, tau = forces + np.asarray(lift.forces, float), tau + np.asarray(lift.torques, float)
+            over = np.isfinite(self.tau_max) & (np.abs(tau) > self.tau_max + 1e-9)
+            if np.any(over) or float(np.max(np.linalg.norm(forces, axis=1))) > hand.max_finger_force + 1e-9:
+                return "squeeze and weight beyond the hand's force or torque limits", 0.5
         target = q + tau / self.stiffness
         # a joint at a limit whose torque pushes into its stop (the opposed
         # thumb's palm joint, a finger splayed to its abduction limit): its
@@ -175,7 +207,7 @@ class Execution:
             "squeeze": hand.joint_values(q_squeeze),
             "contact_forces": forces,
             "joint_torques": {j: float(v) for j, v in zip(hand.joint_names, tau)},
-            "forces": {"max_force": float(res.max_force), "squeeze_force": scale * largest,
+            "forces": {"max_force": float(res.max_force), "squeeze_force": scale * largest if self.weight is None else float(np.max(np.linalg.norm(forces, axis=1))),
                        "disturbance": self.disturbance,
                        "min_normal_force": self.f_min, "elapsed": float(res.elapsed)},
         }

@@ -33,7 +33,9 @@ class Grasp:
         contact_forces: (k, 3) forces the hand applies on the object at the
             contacts [N, object frame]: the balanced squeeze of the grasp
             force optimisation (:mod:`handplanner.forces`), preloaded to the
-            hand's ``squeeze_force`` (its largest contact force).
+            hand's ``squeeze_force`` (its largest contact force); planned in
+            a scene, plus the forces that carry the object's weight (their
+            sum is m g along the world's up).
         joint_torques: the joint torques that produce them, tau = sum_i
             J_i^T f_i, by joint name [N m], given by the actuators (a joint
             at a limit that tau pushes into has its squeeze target beyond
@@ -55,6 +57,10 @@ class Grasp:
             (:meth:`handplanner.simulate.SimulationResult.to_dict`: ``held``,
             ``held_directions``, displacements...), else None.
         object_path, object_scale: how to reload the object.
+        transform_object_to_world: planned in a scene (a
+            :class:`handplanner.World`), the object's pose in its world;
+            None in free space. Then :attr:`transform_hand_to_world` is the
+            hand's pose there (the pose an arm moves the hand to).
         tws: the task wrench space that ranked the grasp, as its description
             (:attr:`handplanner.tws.TaskWrenchSpace.description`, e.g.
             {"kind": "ows", "method": "ellipsoid", ...} or {"kind":
@@ -80,10 +86,19 @@ class Grasp:
     forces: dict[str, float] = field(default_factory=dict)
     simulation: dict | None = None
     tws: dict | None = None
+    transform_object_to_world: pin.SE3 | None = None
 
     #: Keys of :meth:`to_dict` that files written before grasps were
     #: executable (pregrasp, squeeze, forces) lack.
     EXECUTION_KEYS = ("pregrasp", "squeeze", "contact_forces", "joint_torques")
+
+    @property
+    def transform_hand_to_world(self) -> pin.SE3 | None:
+        """The hand's root frame in the world of a scene's grasp,
+        transform_object_to_world * transform_hand_to_object; None in free space."""
+        if self.transform_object_to_world is None:
+            return None
+        return self.transform_object_to_world * self.transform_hand_to_object
 
     @property
     def quality(self) -> float:
@@ -99,15 +114,11 @@ class Grasp:
 
     def to_dict(self) -> dict:
         """JSON-ready dict; joint values keyed by name."""
-        T = self.transform_hand_to_object
         return {
             "object": {"name": self.object_name, "path": self.object_path, "scale": self.object_scale},
             "hand": self.hand_name,
             "preshape": self.preshape,
-            "transform_hand_to_object": {
-                "translation": T.translation.tolist(),
-                "rotation": T.rotation.tolist(),
-            },
+            "transform_hand_to_object": _se3_dict(self.transform_hand_to_object),
             "joint_values": {k: float(v) for k, v in self.joint_values.items()},
             "contacts": self.contacts.to_dict(),
             "qualities": {k: float(v) for k, v in self.qualities.items()},
@@ -120,6 +131,9 @@ class Grasp:
             "forces": {k: float(v) for k, v in self.forces.items()},
             "simulation": self.simulation,
             "tws": self.tws,
+            **({} if self.transform_object_to_world is None else {
+                "transform_object_to_world": _se3_dict(self.transform_object_to_world),
+                "transform_hand_to_world": _se3_dict(self.transform_hand_to_world)}),
         }
 
     @classmethod
@@ -135,16 +149,12 @@ class Grasp:
                 "not optimised): they are None; re-plan it for an executable grasp",
                 UserWarning, stacklevel=2)
         try:
-            T = data["transform_hand_to_object"]
-            R = np.array(T["rotation"], dtype=float)
-            t = np.array(T["translation"], dtype=float)
-            if R.shape != (3, 3) or t.shape != (3,) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
-                raise InputError("Grasp.from_dict: transform_hand_to_object is not a rigid transform")
+            T_ow = data.get("transform_object_to_world")
             obj = data["object"]
             return cls(
                 object_name=str(obj["name"]),
                 hand_name=str(data["hand"]),
-                transform_hand_to_object=pin.SE3(R, t),
+                transform_hand_to_object=_read_se3(data["transform_hand_to_object"], "transform_hand_to_object"),
                 joint_values={str(k): float(v) for k, v in data["joint_values"].items()},
                 contacts=Contacts.from_dict(data["contacts"]),
                 qualities={str(k): float(v) for k, v in data["qualities"].items()},
@@ -160,9 +170,25 @@ class Grasp:
                 forces={str(k): float(v) for k, v in (data.get("forces") or {}).items()},
                 simulation=_read_simulation(data.get("simulation")),
                 tws=_read_tws(data.get("tws")),
+                transform_object_to_world=None if T_ow is None else _read_se3(T_ow, "transform_object_to_world"),
             )
         except KeyError as exc:
             raise InputError(f"Grasp.from_dict: missing key {exc.args[0]!r}") from None
+
+
+def _se3_dict(T: pin.SE3) -> dict:
+    return {"translation": T.translation.tolist(), "rotation": T.rotation.tolist()}
+
+
+def _read_se3(T, key: str) -> pin.SE3:
+    try:
+        R = np.array(T["rotation"], dtype=float)
+        t = np.array(T["translation"], dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"Grasp.from_dict: {key} must be {{'rotation': 3 x 3, 'translation': 3}}") from None
+    if R.shape != (3, 3) or t.shape != (3,) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+        raise InputError(f"Grasp.from_dict: {key} is not a rigid transform")
+    return pin.SE3(R, t)
 
 
 def _read_tws(values) -> dict | None:

@@ -49,8 +49,13 @@ PROPOSAL_TRIES = 12
 PROPOSAL_CHOICES = 3
 PROPOSAL_TOLERANCE = 2e-3
 PROPOSAL_OPENING = 0.3
-#: Shares of PROPOSAL_OPENING tried, largest first, until the start is clear.
+#: Shares of PROPOSAL_OPENING tried, largest first, until the start is
+#: clear (of the object, the other fingers and, in a scene, of the table
+#: and obstacles by SCENE_CLEARANCE); in a scene SCENE_OPENING_SHARES after
+#: them: near a table the fingers of a low object's grasp can open only a
+#: little without reaching below it.
 PROPOSAL_OPENING_SHARES = (1.0, 0.5, 0.25)
+SCENE_OPENING_SHARES = (0.1,)
 PROPOSAL_AIM = math.radians(50.0)
 #: How far along the chord (either way, m) a finger beside the partner
 #: looks for its own contact.
@@ -336,13 +341,18 @@ class Starts:
         """The posture whose fingers close onto configuration q at pose T:
         open by PROPOSAL_OPENING, less where opening brings a link onto the
         object (a thumb inside a bowl un-curls into its wall) or into
-        another finger; None when no opening of PROPOSAL_OPENING_SHARES is
-        clear."""
-        for share in PROPOSAL_OPENING_SHARES:
-            x = self.problem.posture_of(name, T, q, share * PROPOSAL_OPENING)
-            start = self.problem.preshape_for(name, x).q()
-            if not self.hand.self_collision(start) and np.min(self.distance.compute(start, T, max_distance=0.005)) > 0.0:
-                return x
+        another finger, or (in a scene) within SCENE_CLEARANCE of the table or
+        an obstacle; None when no opening of PROPOSAL_OPENING_SHARES (and
+        SCENE_OPENING_SHARES) is clear."""
+        problem = self.problem
+        for share in PROPOSAL_OPENING_SHARES + (SCENE_OPENING_SHARES if problem.world_parts else ()):
+            x = problem.posture_of(name, T, q, share * PROPOSAL_OPENING)
+            start = problem.preshape_for(name, x).q()
+            if self.hand.self_collision(start) or np.min(self.distance.compute(start, T, max_distance=0.005)) <= 0.0:
+                continue
+            if problem.world_parts and problem.world_gap(start, T) < SCENE_CLEARANCE:
+                continue  # on a table: the fingers open less, or they sweep through it
+            return x
         return None
 
     def slide(self, c: Candidate) -> np.ndarray | None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -143,6 +144,21 @@ def test_plan_on_a_table_keeps_every_link_clear(dlr, mug):
                    for j, v in g.squeeze.items()}
         for values in (g.joint_values, g.pregrasp, squeeze):
             assert clearance(dlr, world, values, g.transform_hand_to_object)["table"] >= SCENE_CLEARANCE - 1e-6
+        # the squeeze carries the weight: its contact forces sum to m g along
+        # the world's up, with no torque about the centre of mass
+        f, p = np.asarray(g.contact_forces), g.contacts.positions
+        up = world.transform_object_to_world[:3, :3].T @ [0.0, 0.0, 1.0]
+        np.testing.assert_allclose(f.sum(axis=0), mug.mass * 9.81 * up, atol=1e-5)
+        np.testing.assert_allclose(np.cross(p - mug.center_of_mass, f).sum(axis=0), 0.0, atol=1e-6)
+        # ... and the hand's pose in the world is the object's pose times the grasp's
+        T = world.transform_object_to_world @ g.transform_hand_to_object.homogeneous
+        np.testing.assert_allclose(g.transform_hand_to_world.homogeneous, T, atol=1e-12)
+        back = type(g).from_dict(json.loads(json.dumps(g.to_dict())))
+        np.testing.assert_allclose(back.transform_hand_to_world.homogeneous, T, atol=1e-12)
+        assert back.to_dict()["transform_hand_to_world"] == g.to_dict()["transform_hand_to_world"]
+    free = plan(mug, dlr, 1, evaluations=40, time_budget=1e6, seed=0)
+    assert free and free[0].transform_hand_to_world is None and "transform_hand_to_world" not in free[0].to_dict()
+    np.testing.assert_allclose(np.asarray(free[0].contact_forces).sum(axis=0), 0.0, atol=1e-6)  # balanced
     with pytest.raises(InputError, match="scene"):
         plan(mug, dlr, 1, evaluations=5, scene="table")
 
