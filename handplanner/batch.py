@@ -128,18 +128,36 @@ def plan_object(path: str, sha256: str, params: dict) -> dict:
         obj = GraspObject.load(path, scale=params["scale"])
         # the run's task space (a spec, or a stored space's dict): resolved on this object by plan()
         task = params.get("tws")
-        result = plan(obj, hand, params["grasps"], time_budget=params["time"], seed=seed,
-                      mu=params["mu"], preshapes=params["preshapes"], evaluations=params["evaluations"],
-                      rank_by="qm_bf" if task is None else task)
+        kwargs = dict(time_budget=params["time"], seed=seed, mu=params["mu"], preshapes=params["preshapes"],
+                      evaluations=params["evaluations"], rank_by="qm_bf" if task is None else task)
+        table = params.get("on_table")
+        if table is None:
+            result = plan(obj, hand, params["grasps"], **kwargs)
+            grasps, evaluated, valid, message = [g.to_dict() for g in result], result.evaluated, result.valid, \
+                result.message
+        else:  # on a table: each of the likeliest stable poses planned, the pose's grasps in rank order
+            from .stable_poses import likeliest
+            from .world import World
+
+            grasps, evaluated, valid, messages = [], 0, 0, []
+            for k in likeliest(obj.stable_poses(), table["coverage"], table["max_poses"]):
+                world = World.on_table(obj, k)
+                result = plan(obj, hand, params["grasps"], scene=world, approach=table.get("approach"), **kwargs)
+                for g in result:
+                    grasps.append({**g.to_dict(), "stable_pose": k, "stable_probability": world.stable_probability,
+                                   "world": world.to_dict()})
+                evaluated, valid = evaluated + result.evaluated, valid + result.valid
+                if result.message:
+                    messages.append(f"stable pose {k}: {result.message}")
+            message = "; ".join(messages)
         info = {
             "name": obj.name, "mass": float(obj.mass), "volume": float(obj.volume),
             "center_of_mass": [float(v) for v in obj.center_of_mass],
             "inertia": [[float(v) for v in row] for row in obj.inertia],
             "extents": [float(v) for v in obj.extents], "mu": getattr(obj, "mu", None),
         }
-        return {**base, "ok": True, "object": info, "grasps": [g.to_dict() for g in result],
-                "evaluated": result.evaluated, "valid": result.valid, "message": result.message,
-                "seconds": time.perf_counter() - t0}
+        return {**base, "ok": True, "object": info, "grasps": grasps, "evaluated": evaluated, "valid": valid,
+                "message": message, "seconds": time.perf_counter() - t0}
     except MemoryError:
         return lost(f"{path}: out of memory on {base['host']}")
     except Exception as exc:  # noqa: BLE001 - one object's failure must not stop the build

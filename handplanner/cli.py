@@ -155,13 +155,14 @@ def _print_search(result) -> None:
         print(f"    {count:7d}  {100 * count / n:5.1f} %  {reason}")
 
 
-def _view(grasps, obj, hand, args: argparse.Namespace) -> None:
-    """Show grasps in meshcat (plan --show, show): print the URL, write
-    --html, block until Ctrl-C only when interactive (stdin a terminal)."""
+def _view(grasps, obj, hand, args: argparse.Namespace, world=None) -> None:
+    """Show grasps in meshcat (plan --show, show), on their table when
+    planned on one: print the URL, write --html, block until Ctrl-C only
+    when interactive (stdin a terminal)."""
     from . import viz
 
     viewer = viz.show(grasps, obj=obj, hand=hand, open=getattr(args, "open", False),
-                      animate=not getattr(args, "no_animation", False))
+                      animate=not getattr(args, "no_animation", False), world=world)
     try:
         html = getattr(args, "html", None)
         png = getattr(args, "png", None)
@@ -199,7 +200,7 @@ def _cmd_show(args: argparse.Namespace) -> None:
         grasps = [grasps[args.rank - 1]]
     if not grasps:
         print(f"{args.grasps}: no grasps; showing the object only")
-    _view(grasps, obj, hand, args) if grasps else _show_object(obj, args)
+    _view(grasps, obj, hand, args, world=viz.load_world(args.grasps)) if grasps else _show_object(obj, args)
 
 
 def _show_object(obj, args: argparse.Namespace) -> None:
@@ -363,7 +364,7 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     import json
 
     from . import simulate as sim
-    from .viz import load_grasps_file
+    from .viz import load_grasps_file, load_world
 
     _writable(args.out, "--out")
     _writable(args.html, "--html")
@@ -379,11 +380,9 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
         print(f"{args.grasps}: no grasps to simulate")
         return
     kwargs = _sim_kwargs(args)
-    doc = json.load(open(args.grasps, encoding="utf-8"))
-    if doc.get("world") is not None:  # planned with --on-table: the lift off the table
-        from .world import World
-
-        kwargs["world"] = World.from_dict(doc["world"])
+    world = load_world(args.grasps)
+    if world is not None:  # planned with --on-table: the lift off the table
+        kwargs["world"] = world
     if args.html:  # only the first is replayed: record it alone, in this process
         results = sim.simulate([g for _, g in picked[:1]], obj, hand, record=True, **{**kwargs, "workers": 1})
         results += sim.simulate([g for _, g in picked[1:]], obj, hand, **kwargs) if len(picked) > 1 else []
@@ -403,6 +402,8 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     for (rank, g), r in zip(picked, results):
         print(_sim_row(rank, g, r))
     if args.out:
+        with open(args.grasps, encoding="utf-8") as fh:
+            doc = json.load(fh)
         for (rank, g), r in zip(picked, results):
             doc["grasps"][rank - 1]["simulation"] = r.to_dict()
         with open(args.out, "w") as fh:
@@ -450,7 +451,8 @@ def _cmd_db_build(args: argparse.Namespace) -> None:
         args.objects, args.out, hand=args.hand, n=args.grasps, time_budget=args.time, seed=args.seed,
         evaluations=args.evaluations, workers=args.workers, scale=args.scale, mu=args.mu,
         preshapes=args.preshape, new_run=args.new_run, progress=database.progress_printer(),
-        scheduler=args.scheduler, rank_by=args.tws,
+        scheduler=args.scheduler, rank_by=args.tws, on_table=args.on_table, approach=args.approach,
+        max_poses=args.max_poses,
     )
     if rep.planned + rep.failed and sys.stderr.isatty():
         print(file=sys.stderr)
@@ -477,20 +479,26 @@ def _cmd_db_query(args: argparse.Namespace) -> None:
 
     with GraspDatabase(args.database) as db:
         rows = db.rows(object=args.object, min_quality=args.min_quality, top=args.top, run=args.run,
-                       held=True if args.held else None, min_held_share=args.min_held_share)
+                       held=True if args.held else None, min_held_share=args.min_held_share,
+                       stable_pose=args.stable_pose)
     if args.json:
         print(json.dumps(rows, indent=1))
         return
     print(f"{len(rows)} grasps")
+    table = any(r.get("world") for r in rows)
     if rows:
-        print(f"{'object':18s} {'rank':>4s} {'QM_BF':>8s} {'ball':>8s} {'eps L1':>8s}  {'preshape':10s} held")
+        print(f"{'object':18s} {'rank':>4s} " + ("pose " if table else "") +
+              f"{'QM_BF':>8s} {'ball':>8s} {'eps L1':>8s}  {'preshape':10s} " + ("lifted" if table else "held"))
     for r in rows:
         q = r["qualities"]
         s = r.get("simulation")
         held = "-" if not s else f"{s['held_directions']}/6" + (" yes" if s["held"] else " no")
         if s and s.get("trials"):
             held += f", {sum(t['held'] for t in s['trials'])}/{len(s['trials'])} trials"
-        print(f"{r['object']['name']:18s} {r['rank']:4d} {q['qm_bf']:8.4f} {_fmt(q.get('inscribed_ball'), 8)} "
+        if r.get("world") and s:
+            held = "yes" if s["held"] else "no"
+        pose = f"{r['stable_pose']:4d} " if r.get("world") else ("   - " if table else "")
+        print(f"{r['object']['name']:18s} {r['rank']:4d} {pose}{q['qm_bf']:8.4f} {_fmt(q.get('inscribed_ball'), 8)} "
               f"{_fmt(q.get('epsilon_l1'), 8)}  {r['preshape']:10s} {held}")
 
 
@@ -498,14 +506,15 @@ def _cmd_db_show(args: argparse.Namespace) -> None:
     from .database import GraspDatabase
 
     with GraspDatabase(args.database) as db:
-        grasps = db.grasps(object=args.object, top=args.top, run=args.run)
+        grasps = db.grasps(object=args.object, top=args.top, run=args.run, stable_pose=args.stable_pose)
         obj = db.load_object(args.object, run=args.run)
         hand = db.hand(run=args.run)
+        world = None if args.stable_pose is None or not grasps else db.world(args.object, args.stable_pose, args.run)
     if not grasps:
         print(f"{args.database}: no grasps of {args.object} in the database; showing the object only")
         _show_object(obj, args)
         return
-    _view(grasps, obj, hand, args)
+    _view(grasps, obj, hand, args, world=world)
 
 
 def _cmd_db_export(args: argparse.Namespace) -> None:
@@ -686,8 +695,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",
                    help="plan on a running Dask distributed cluster (its workers need handplanner and the "
                    "object files at the same paths); results stream back to this process")
+    p.add_argument("--on-table", action="store_true",
+                   help="plan each object on a table in each of its most probable stable poses (those covering "
+                   "90%% of the probability, at most --max-poses), -n grasps and --time per pose (columns "
+                   "stable_pose, stable_probability, world)")
+    p.add_argument("--max-poses", type=int, default=5, help="with --on-table: at most this many poses (default 5)")
+    p.add_argument("--approach", default=None, metavar="top|side|X,Y,Z:DEG",
+                   help="with --on-table: where the hand may come from (default top|side)")
     p.add_argument("--simulate", action="store_true",
-                   help="then simulate every stored grasp in MuJoCo (column 'held'; needs the sim extra)")
+                   help="then simulate every stored grasp in MuJoCo (column 'held'; on a table: lifted; needs the "
+                   "sim extra)")
     p.add_argument("--trials", type=int, default=0, metavar="K",
                    help="with --simulate: also K noise trials per grasp (column 'held_share'; with --pose-noise)")
     p.add_argument("--pose-noise", default=None, metavar="MM,DEG",
@@ -711,6 +728,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--held", action="store_true", help="only grasps that held in simulation (db simulate)")
     p.add_argument("--min-held-share", type=float, default=None, metavar="S",
                    help="only grasps that held in at least this share of their noise trials (db simulate --trials)")
+    p.add_argument("--stable-pose", type=int, default=None, metavar="K",
+                   help="only grasps planned with the object in stable pose K (db build --on-table; 0 the likeliest)")
     p.set_defaults(func=_cmd_db_query)
     p = dbsub.add_parser("show", help="show an object's stored grasps in meshcat, or write a static page")
     p.add_argument("database", help="SQLite file written by 'handplanner db build'")
@@ -721,6 +740,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--png", default=None, help="write a screenshot PNG (headless Chromium) and exit")
     p.add_argument("--open", action="store_true", help="also open the viewer in a web browser")
     p.add_argument("--no-animation", action="store_true", help="no approach animation")
+    p.add_argument("--stable-pose", type=int, default=None, metavar="K",
+                   help="only the grasps of stable pose K, shown on their table (db build --on-table)")
     p.set_defaults(func=_cmd_db_show)
     p = dbsub.add_parser("export", help="export every grasp of a run, one row per grasp")
     p.add_argument("database", help="SQLite file written by 'handplanner db build'")

@@ -56,6 +56,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
+import numpy as np
+
 from . import batch
 from .batch import ClusterError, file_sha256, object_seed  # noqa: F401 (public)
 from .db_schema import QUALITY_COLUMNS, DatabaseError, columns, connect_existing, connect_for_build
@@ -121,11 +123,13 @@ class BuildReport:
         self.lost = [] if self.lost is None else self.lost
 
 
-def _run_parameters(hand, grasps, time_budget, evaluations, seed, scale, mu, preshapes, tws=None) -> dict:
+def _run_parameters(hand, grasps, time_budget, evaluations, seed, scale, mu, preshapes, tws=None,
+                    on_table=None) -> dict:
     """The run's parameters (stored as JSON; equal parameters resume a run).
     ``hand`` is the :class:`~handplanner.hand_ref.HandRef` the workers load;
     ``tws`` a task wrench space spec or a space's dict (absent for the OWS,
-    so that runs from before task spaces resume)."""
+    so that runs from before task spaces resume); ``on_table`` the table
+    planning's dict (coverage, max_poses, approach; absent in free space)."""
     params = {
         "hand": hand.to_dict(),
         "grasps": int(grasps), "time": float(time_budget),
@@ -135,6 +139,8 @@ def _run_parameters(hand, grasps, time_budget, evaluations, seed, scale, mu, pre
     }
     if tws is not None:
         params["tws"] = tws
+    if on_table is not None:
+        params["on_table"] = on_table
     return params
 
 
@@ -195,11 +201,13 @@ def _write_result(con: sqlite3.Connection, run_id: int, scale: float, r: dict) -
                              json.dumps(g["contacts"]), json.dumps(q), *[q.get(c) for c in QUALITY_COLUMNS],
                              int(g["force_closure"]), g["preshape"], json.dumps(g["stats"]),
                              json.dumps({k: g.get(k) for k in EXECUTION_FIELDS}),
-                             None if g.get("tws") is None else json.dumps(g["tws"])))
+                             None if g.get("tws") is None else json.dumps(g["tws"]),
+                             g.get("stable_pose"), g.get("stable_probability"),
+                             None if g.get("world") is None else json.dumps(g["world"])))
             con.executemany(
                 f"INSERT INTO grasps (object_id, run_id, rank, pose, joint_values, contacts, qualities, "
-                f"{', '.join(QUALITY_COLUMNS)}, force_closure, preshape, stats, execution, tws) "
-                f"VALUES ({', '.join('?' * (12 + len(QUALITY_COLUMNS)))})", rows)
+                f"{', '.join(QUALITY_COLUMNS)}, force_closure, preshape, stats, execution, tws, stable_pose, "
+                f"stable_probability, world) VALUES ({', '.join('?' * (15 + len(QUALITY_COLUMNS)))})", rows)
             con.execute("INSERT INTO tasks VALUES (?, ?, ?, 'done', ?, ?, ?, ?, ?, ?, ?)",
                         (run_id, r["path"], r["sha256"], object_id, r["seed"], len(rows), r["evaluated"],
                          r["valid"], r["seconds"], r["message"] or None))
@@ -231,6 +239,10 @@ def build(
     progress: Callable[[dict], None] | None = None,
     scheduler: Any = None,
     rank_by=None,
+    on_table: bool = False,
+    approach: str | None = None,
+    table_coverage: float = 0.9,
+    max_poses: int = 5,
     **deprecated,
 ) -> BuildReport:
     """Plan ``n`` grasps for every mesh of ``objects`` (files and
@@ -248,7 +260,15 @@ def build(
     for a task wrench space (a spec as :func:`handplanner.plan`'s, e.g.
     "gravity" or "torque:z:0.1", resolved on each object; a .json file's
     space is stored with the run; default None, the OWS: QM_BF); the grasps
-    then carry ``qualities["qm"]`` and ``tws``. The keywords ``grasps``
+    then carry ``qualities["qm"]`` and ``tws``. ``on_table``: plan each
+    object on a table (:meth:`handplanner.World.on_table`) in each of its
+    most probable stable poses whose probabilities sum to
+    ``table_coverage``, at most ``max_poses`` of them
+    (:func:`handplanner.stable_poses.likeliest`), ``n`` grasps and
+    ``time_budget`` per pose, ``approach`` as :func:`handplanner.plan`'s;
+    each grasp stores its stable pose, the pose's probability and the world
+    (columns ``stable_pose``, ``stable_probability``, ``world``), ranks
+    running over the poses, the likeliest pose first. The keywords ``grasps``
     (for ``n``) and ``tws`` (for ``rank_by``) still work and warn.
     """
     import warnings
@@ -275,12 +295,23 @@ def build(
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
         raise InputError(f"build: workers={workers} must be >= 1")
+    table = None
+    if on_table:
+        from .approach import parse as parse_approach
+        from .stable_poses import likeliest
+
+        likeliest([], table_coverage, max_poses)  # checks both
+        if approach is not None:
+            parse_approach(approach)  # a bad approach is said before any planning
+        table = {"coverage": float(table_coverage), "max_poses": int(max_poses), "approach": approach}
+    elif approach is not None:
+        raise InputError(f"build: approach={approach!r} is in a table's world frame: give on_table=True too")
     hand_obj = Hand.load(hand)
     for p in preshapes or ():
         hand_obj.preshape(p)
     meshes = collect_meshes(objects)
     params = _run_parameters(hand_obj.ref, n, time_budget, evaluations, seed, scale, mu, preshapes,
-                             _tws.portable(rank_by))
+                             _tws.portable(rank_by), table)
     # connect before the database file is made: a wrong address changes nothing
     client = batch.connect_dask(scheduler) if scheduler is not None else None
     try:
@@ -459,12 +490,17 @@ class GraspDatabase:
             "SELECT path, message FROM failures WHERE run_id=? ORDER BY path", (rid,))]
 
     def rows(self, object: str | None = None, min_quality: float | None = None, top: int | None = None,
-             run: int | None = None, held: bool | None = None, min_held_share: float | None = None) -> list[dict]:
+             run: int | None = None, held: bool | None = None, min_held_share: float | None = None,
+             stable_pose: int | None = None) -> list[dict]:
         """Grasps as dicts: ``Grasp.to_dict()`` plus run, rank, object sha256,
-        pose (4x4). ``held=True``: only grasps that held in simulation
-        (:func:`simulate_database`); ``held=False``: simulated ones that did
-        not. ``min_held_share``: only grasps simulated with noise trials
-        that held in at least this share of them."""
+        pose (4x4), and for a run planned on a table (``db build
+        --on-table``) ``stable_pose``, ``stable_probability`` and ``world``
+        (:meth:`handplanner.World.to_dict`). ``held=True``: only grasps that
+        held in simulation (:func:`simulate_database`; on a table: lifted);
+        ``held=False``: simulated ones that did not. ``min_held_share``:
+        only grasps simulated with noise trials that held in at least this
+        share of them. ``stable_pose``: only grasps planned with the object
+        in that stable pose (0 the most probable)."""
         rid = self._run_id(run)
         where, args = ["g.run_id = ?"], [rid]
         cols = columns(self._con, "grasps")
@@ -486,10 +522,21 @@ class GraspDatabase:
         if min_quality is not None:
             where.append("g.qm_bf >= ?")
             args.append(float(min_quality))
+        has_world = "world" in cols
+        if stable_pose is not None:
+            if not isinstance(stable_pose, (int, np.integer)) or isinstance(stable_pose, bool) or stable_pose < 0:
+                raise InputError(f"rows: stable_pose={stable_pose!r} must be an integer >= 0 (0 the most probable)")
+            if not has_world or not self._con.execute(
+                    "SELECT 1 FROM grasps WHERE run_id=? AND world IS NOT NULL LIMIT 1", (rid,)).fetchone():
+                raise DatabaseError(f"{self.path}: run {rid} was not planned on a table "
+                                    "(handplanner db build --on-table): its grasps have no stable pose")
+            where.append("g.stable_pose = ?")
+            args.append(int(stable_pose))
         sql = ("SELECT g.rank, o.name, o.path, o.scale, o.sha256, r.parameters, g.pose, g.joint_values, g.contacts, "
                "g.qualities, g.force_closure, g.preshape, g.stats, " +
                ("g.execution" if "execution" in cols else "NULL") + ", " +
-               ("g.simulation" if has_sim else "NULL") + ", " + ("g.tws" if "tws" in cols else "NULL") +
+               ("g.simulation" if has_sim else "NULL") + ", " + ("g.tws" if "tws" in cols else "NULL") + ", " +
+               ("g.stable_pose, g.stable_probability, g.world" if has_world else "NULL, NULL, NULL") +
                " FROM grasps g JOIN objects o ON o.id = g.object_id "
                "JOIN runs r ON r.id = g.run_id WHERE " + " AND ".join(where) +
                " ORDER BY g.qm_bf DESC, o.name, o.path, g.rank")
@@ -499,8 +546,15 @@ class GraspDatabase:
             sql += f" LIMIT {int(top)}"
         out = []
         for (rank, name, path, scale, sha, params, pose, jv, contacts, q, fc, preshape, stats,
-             execution, simulation, task) in self._con.execute(sql, args):
+             execution, simulation, task, pose_k, pose_p, world) in self._con.execute(sql, args):
             M = json.loads(pose)
+            table = {}
+            if world:
+                w = json.loads(world)
+                T_ow = np.asarray(w["transform_object_to_world"], float)
+                table = {"stable_pose": pose_k, "stable_probability": pose_p, "world": w,
+                         "transform_object_to_world": {"translation": T_ow[:3, 3].tolist(),
+                                                       "rotation": T_ow[:3, :3].tolist()}}
             out.append({
                 "run": rid, "rank": rank, "object_sha256": sha,
                 "object": {"name": name, "path": path, "scale": scale},
@@ -512,15 +566,27 @@ class GraspDatabase:
                 **(json.loads(execution) if execution else {}),
                 "simulation": json.loads(simulation) if simulation else None,
                 "tws": json.loads(task) if task else None,
+                **table,
             })
         return out
 
     def grasps(self, object: str | None = None, min_quality: float | None = None, top: int | None = None,
-               run: int | None = None) -> list:
-        """:class:`handplanner.Grasp` objects of the run (default the latest), best QM_BF first."""
+               run: int | None = None, stable_pose: int | None = None) -> list:
+        """:class:`handplanner.Grasp` objects of the run (default the latest),
+        best QM_BF first (on a table, with their ``transform_object_to_world``)."""
         from .grasp import Grasp
 
-        return [Grasp.from_dict(r) for r in self.rows(object, min_quality, top, run)]
+        return [Grasp.from_dict(r) for r in self.rows(object, min_quality, top, run, stable_pose=stable_pose)]
+
+    def world(self, object: str, stable_pose: int, run: int | None = None):
+        """The :class:`handplanner.World` an object's grasps in a stable pose
+        were planned in (a run built with ``on_table``)."""
+        from .world import World
+
+        rows = self.rows(object=object, run=run, stable_pose=stable_pose, top=1)
+        if not rows:
+            raise DatabaseError(f"{self.path}: no grasp of {object!r} in stable pose {stable_pose}")
+        return World.from_dict(rows[0]["world"])
 
 
 def export(db_path: str | os.PathLike, out: str | os.PathLike, format: str = "json", run: int | None = None) -> int:
@@ -557,7 +623,9 @@ def export(db_path: str | os.PathLike, out: str | os.PathLike, format: str = "js
                  "held": None if not r.get("simulation") else bool(r["simulation"]["held"]),
                  "held_share": None if not r.get("simulation") else r["simulation"].get("held_share"),
                  "simulation": None if not r.get("simulation") else json.dumps(r["simulation"]),
-                 "tws": None if not r.get("tws") else json.dumps(r["tws"])} for r in rows]
+                 "tws": None if not r.get("tws") else json.dumps(r["tws"]),
+                 "stable_pose": r.get("stable_pose"), "stable_probability": r.get("stable_probability"),
+                 "world": None if not r.get("world") else json.dumps(r["world"])} for r in rows]
         pq.write_table(pa.Table.from_pylist(flat), str(out))
     return len(rows)
 
@@ -588,7 +656,9 @@ def simulate_database(db_path: str | os.PathLike, object: str | None = None, top
     (mass, mu, bisect, ows_samples, seed, pose_noise, trials,
     friction_scale: with noise trials the ``held_share`` column holds the
     share of trials held). ``workers``: simulation processes (the results
-    are a serial run's). ``progress(done, total, held)`` after each grasp.
+    are a serial run's). Grasps planned on a table (``db build
+    --on-table``) are lifted off it in their world (``held`` = lifted).
+    ``progress(done, total, held)`` after each grasp.
     Returns the run, the counts and the seconds."""
     from .grasp import Grasp
     from .simulate import simulate
@@ -621,16 +691,23 @@ def simulate_database(db_path: str | os.PathLike, object: str | None = None, top
             by_object.setdefault(oid, []).append(rank)
             paths[oid] = path
         work = []
+        worlds = {}  # a grasp planned on a table: its world (lifted off the table)
         for oid, ranks in by_object.items():
             obj = db.load_object(paths[oid], rid)
             rows = {r["rank"]: r for r in db.rows(object=paths[oid], run=rid)}
             work.append((oid, obj, [Grasp.from_dict(rows[k]) for k in ranks], ranks))
+            worlds.update({(oid, k): rows[k]["world"] for k in ranks if rows[k].get("world")})
     done = held = 0
     total = len(todo)
     grasps = [g for _, _, gs, _ in work for g in gs]
     objects = [obj for _, obj, gs, _ in work for _ in gs]
     keys = [(oid, k) for oid, _, _, ranks in work for k in ranks]
     left = {oid: len(ranks) for oid, _, _, ranks in work}  # results still due per object
+    # the grasps in free space in one call; those on a table, one call per world
+    batches: dict[str | None, list[int]] = {}
+    for i, key in enumerate(keys):
+        w = worlds.get(key)
+        batches.setdefault(None if w is None else json.dumps(w, sort_keys=True), []).append(i)
     results: dict[int, list] = {}
     wcon = connect_for_build(db_path)
 
@@ -656,8 +733,11 @@ def simulate_database(db_path: str | os.PathLike, object: str | None = None, top
             progress(done, total, held)
 
     try:
-        if grasps:
-            simulate(grasps, objects, hand, progress=step, workers=workers, **simulate_kwargs)
+        for w, idx in batches.items():
+            # progress(i, ...) of a batch is grasp idx[i]
+            simulate([grasps[i] for i in idx], [objects[i] for i in idx] if w is None else objects[idx[0]], hand,
+                     progress=lambda i, g, r, idx=idx: step(idx[i], g, r), workers=workers,
+                     world=None if w is None else json.loads(w), **simulate_kwargs)
     finally:
         wcon.close()
     return {"run": rid, "simulated": done, "skipped": skipped, "held": held, "seconds": time.perf_counter() - t0}

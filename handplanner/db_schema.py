@@ -46,6 +46,7 @@ CREATE TABLE IF NOT EXISTS grasps (
     {", ".join(f"{c} REAL" for c in QUALITY_COLUMNS)},
     force_closure INTEGER NOT NULL, preshape TEXT NOT NULL, stats TEXT NOT NULL, execution TEXT,
     simulation TEXT, held INTEGER, tws TEXT, held_share REAL,
+    stable_pose INTEGER, stable_probability REAL, world TEXT,
     UNIQUE (run_id, object_id, rank));
 CREATE INDEX IF NOT EXISTS grasps_qm_bf ON grasps (qm_bf);
 CREATE INDEX IF NOT EXISTS grasps_object ON grasps (object_id, run_id);
@@ -99,6 +100,10 @@ def connect_for_build(path: str | os.PathLike) -> sqlite3.Connection:
         con.execute("ALTER TABLE grasps ADD COLUMN tws TEXT")
     if "held_share" not in cols:  # ... or simulated with noise trials
         con.execute("ALTER TABLE grasps ADD COLUMN held_share REAL")
+    if "world" not in cols:  # ... or planned on a table
+        con.execute("ALTER TABLE grasps ADD COLUMN stable_pose INTEGER")
+        con.execute("ALTER TABLE grasps ADD COLUMN stable_probability REAL")
+        con.execute("ALTER TABLE grasps ADD COLUMN world TEXT")
     con.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
     return con
 

@@ -118,3 +118,21 @@ def stable_poses(obj, merge_angle: float = MERGE_ANGLE, max_faces: int = MAX_FAC
         out.append(StablePose(T, float(probs[members].sum() / probs.sum())))
     out.sort(key=lambda p: -p.probability)
     return out
+
+
+def likeliest(poses: list[StablePose], coverage: float = 0.9, at_most: int = 5) -> list[int]:
+    """The indices of the most probable poses (``poses`` most probable
+    first) whose probabilities sum to at least ``coverage``, at most
+    ``at_most`` of them (a database plans an object in each)."""
+    coverage = float(coverage)
+    if not 0.0 < coverage <= 1.0:
+        raise InputError(f"likeliest: coverage={coverage!r} must be in (0, 1]")
+    if int(at_most) < 1:
+        raise InputError(f"likeliest: at_most={at_most!r} must be >= 1")
+    out, total = [], 0.0
+    for k, p in enumerate(poses[:int(at_most)]):
+        out.append(k)
+        total += p.probability
+        if total >= coverage - 1e-12:
+            break
+    return out

@@ -13,6 +13,9 @@ The scene is built in the object frame:
   a purple arrow from the centre of mass). Only the best grasp is visible at
   first; tick the others in the meshcat "Open Controls" tree to step through
   the ranking (:meth:`GraspViewer.select` does it from Python);
+- ``world`` (a grasp planned in a scene, :class:`handplanner.World`): the
+  table (a grey slab whose top face is the support plane) and the
+  obstacles (dark grey), drawn in the object frame (:func:`world_parts`);
 - an animation (Open Controls -> Animations -> play) of every grasp's
   approach: the hand in its preshape backed off along its approach
   direction moves in to the grasp pose and closes to the grasp's joint
@@ -54,7 +57,14 @@ COLORS = {
     "cone": 0x20C040,     # translucent green friction cones
     "weakest": 0xA020D0,  # purple weakest-direction arrow
     "force": 0xD8D800,    # yellow contact-force arrows
+    "table": 0xB0A898,    # a grey table
+    "obstacle": 0x505050,  # dark grey obstacles
 }
+#: The drawn table: a slab this thick [m], at least TABLE_SIDE wide or
+#: TABLE_SIDES object sizes.
+TABLE_THICKNESS = 0.01
+TABLE_SIDE = 0.4
+TABLE_SIDES = 6.0
 #: Colours of the fingers in :meth:`GraspViewer.show_hand` (thumb first).
 FINGER_COLORS = (0xE41A1C, 0x377EB8, 0x4DAF4A, 0xFF7F00, 0x984EA3, 0xA65628)
 CONE_OPACITY = 0.45
@@ -313,6 +323,23 @@ class GraspViewer:
         self._size = float(np.max(mesh.extents))
         self._setup_view(np.asarray(obj.center_of_mass, dtype=float), self._size)
 
+    def show_world(self, world) -> None:
+        """Draw a :class:`handplanner.World`'s table and obstacles under
+        ``world`` (object frame, :func:`world_parts`)."""
+        _, g = _meshcat()
+        for name, shape, T in world_parts(world, getattr(self, "_size", 0.1)):
+            kind = shape["kind"]
+            if kind == "box":
+                geom = g.Box(list(shape["size"]))
+            elif kind == "sphere":
+                geom = g.Sphere(float(shape["radius"]))
+            else:
+                geom = g.TriangularMeshGeometry(np.asarray(shape["vertices"]), np.asarray(shape["faces"]))
+            color = COLORS["table"] if name == "table" else COLORS["obstacle"]
+            self.vis["world"][name].set_object(geom, g.MeshLambertMaterial(color=color))
+            self.vis["world"][name].set_transform(T)
+        self.world = world
+
     def _hand(self, hand) -> _HandDrawing:
         if hand.name not in self._hands:
             self._hands[hand.name] = _HandDrawing(hand)
@@ -443,8 +470,35 @@ class GraspViewer:
         self.vis.set_animation(anim, play=play, repetitions=1)
 
 
+def world_parts(world, size: float = 0.1) -> list[tuple[str, dict, np.ndarray]]:
+    """What the viewer draws of a :class:`handplanner.World`, in the object
+    frame: (name, shape, (4, 4) transform of the shape's frame into the
+    object frame) for the table (``"table"``: a box TABLE_THICKNESS thick,
+    max(TABLE_SIDE, TABLE_SIDES * size) wide, its top face on the support
+    plane, centred under the object) and every obstacle (its own name; a
+    "box" with ``size``, a "sphere" with ``radius``, a "mesh" with
+    ``vertices`` and ``faces``)."""
+    T_wo = world.transform_world_to_object
+    out = []
+    if world.table_height is not None:
+        side = max(TABLE_SIDE, TABLE_SIDES * float(size))
+        centre = np.eye(4)
+        centre[:3, 3] = (*world.transform_object_to_world[:2, 3], world.table_height - 0.5 * TABLE_THICKNESS)
+        out.append(("table", {"kind": "box", "size": (side, side, TABLE_THICKNESS)}, T_wo @ centre))
+    for o in world.obstacles:
+        shape = {"kind": o.kind}
+        if o.kind == "box":
+            shape["size"] = tuple(float(v) for v in o.size)
+        elif o.kind == "sphere":
+            shape["radius"] = float(o.radius)
+        else:
+            shape["vertices"], shape["faces"] = o.vertices, o.faces
+        out.append((o.name, shape, T_wo @ o.transform_obstacle_to_world))
+    return out
+
+
 def show(grasps: Sequence, obj=None, hand=None, vis=None, open: bool = False, ows=None, weakest: bool = True,
-         animate: bool = True, viewer: GraspViewer | None = None) -> GraspViewer:
+         animate: bool = True, viewer: GraspViewer | None = None, world=None) -> GraspViewer:
     """Show an object with one or many grasps (best first) in meshcat.
 
     Args:
@@ -458,12 +512,18 @@ def show(grasps: Sequence, obj=None, hand=None, vis=None, open: bool = False, ow
         ows: OWS for the weakest wrench direction (default: the planner's,
             mu 0.5 with gravity) when ``weakest``.
         animate: add the approach animation (loaded paused).
+        world: the :class:`handplanner.World` the grasps were planned in
+            (default: the ``world`` of a :class:`handplanner.PlanResult`
+            given as ``grasps``; none in free space): its table and
+            obstacles are drawn.
     """
     from .hand import Hand
     from .objects import GraspObject
 
     if hasattr(grasps, "joint_values"):
         grasps = [grasps]
+    if world is None:
+        world = getattr(grasps, "world", None)
     grasps = list(grasps)
     if obj is None:
         if not grasps:
@@ -482,6 +542,8 @@ def show(grasps: Sequence, obj=None, hand=None, vis=None, open: bool = False, ow
     try:
         v.clear()
         v.show_object(obj)
+        if world is not None:
+            v.show_world(world)
         for rank, grasp in enumerate(grasps):
             v.add_grasp(grasp, hand, rank, ows=ows if weakest else None, visible=rank == 0)
         if animate and grasps:
@@ -521,6 +583,24 @@ def load_grasps_file(path: str | os.PathLike):
     except (KeyError, TypeError) as exc:
         raise InputError(f"{path}: not a grasps JSON file written by 'handplanner plan --out' (missing {exc})") from None
     return obj, hand, grasps
+
+
+def load_world(path: str | os.PathLike):
+    """The :class:`handplanner.World` of a grasps JSON file written by
+    ``handplanner plan --on-table --out`` (its ``world``), or None (planned
+    in free space)."""
+    import json
+
+    from .world import World
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = json.load(fh)
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not a grasps JSON file ({exc})") from None
+    return None if not isinstance(doc, dict) or doc.get("world") is None else World.from_dict(doc["world"])
 
 
 def find_chromium() -> str | None:

@@ -19,6 +19,7 @@ import pytest
 from handplanner import Contacts, InputError, plan
 from handplanner.cli import main
 from handplanner.ows import ObjectWrenchSpace
+from handplanner.world import translation
 
 CHROMIUM = next((p for p in (os.environ.get("CHROMIUM"), "/usr/bin/chromium", shutil.which("chromium"),
                              shutil.which("chromium-browser"), shutil.which("google-chrome")) if p and os.path.exists(p)),
@@ -116,6 +117,33 @@ def test_scene_tree_has_every_part(viewer, mug, grasps):
     viz.show(grasps, obj=mug, viewer=viewer)
     assert [r for r, _, _ in viewer.grasps] == list(range(len(grasps)))
     assert "mug" in viewer.title()
+
+
+def test_the_world_is_drawn_where_it_is(viewer, mug, grasps):
+    """The table's top face lies on the support plane (World.plane_in_object_frame),
+    a box obstacle at its world pose, both in the object frame; show(world=)
+    puts them in the scene."""
+    from handplanner import World, viz
+
+    world = World.on_table(mug, 0).add_box((0.05, 0.06, 0.07), translation(0.1, 0.0, 0.035), name="crate")
+    parts = {name: (shape, T) for name, shape, T in viz.world_parts(world, 0.1)}
+    assert set(parts) == {"table", "crate"}
+    (shape, T), (n, d) = parts["table"], world.plane_in_object_frame()
+    half = 0.5 * np.asarray(shape["size"])
+    corners = np.array([[sx * half[0], sy * half[1], half[2], 1.0] for sx in (-1, 1) for sy in (-1, 1)]) @ T.T
+    np.testing.assert_allclose(corners[:, :3] @ n, d, atol=1e-9)       # the top face on the plane
+    np.testing.assert_allclose(T[:3, 2], n, atol=1e-9)
+    below = T @ np.array([0.0, 0.0, -half[2], 1.0])
+    assert below[:3] @ n < d                                             # the slab under it
+    box_shape, T_box = parts["crate"]
+    assert box_shape == {"kind": "box", "size": (0.05, 0.06, 0.07)}
+    # the box's centre in the world, mapped back: where it was put
+    centre_world = world.transform_object_to_world @ T_box[:, 3]
+    np.testing.assert_allclose(centre_world[:3], [0.1, 0.0, 0.035], atol=1e-9)
+    sent = []  # the paths meshcat is sent objects at (Path.lower() is its string)
+    viewer.vis.window.send = lambda command: sent.append(command.path.lower() if hasattr(command, "path") else None)
+    viz.show(grasps, obj=mug, viewer=viewer, world=world)
+    assert "/meshcat/world/table" in sent and "/meshcat/world/crate" in sent
 
 
 def test_cone_mesh_has_the_friction_half_angle():
