@@ -11,7 +11,7 @@ space with the same budget: whether a valid grasp was found, how many, the
 seconds per candidate in the scene against free space, and an independent
 check of every returned grasp (``handplanner.clearance``: coal distances
 from every collision geometry to the table at the grasp, the pregrasp, the
-squeeze with its targets clipped to the joint limits, and 5 postures
+squeeze with its targets clipped to the joint limits, and 11 postures
 between pregrasp and grasp) against the 5 mm clearance. With
 ``--simulate``, each returned grasp replayed in MuJoCo in the same world
 (``simulate(..., world=)``: gravity, the table, the object at its own mass;
@@ -48,7 +48,7 @@ def worst_gap(hand, world, g) -> float:
     """The smallest distance [m] to any part of the world over the checked postures."""
     q_pre, q_gr = hand.configuration(clipped(hand, g.pregrasp)), hand.configuration(g.joint_values)
     postures = [q_gr, q_pre, hand.configuration(clipped(hand, g.squeeze))]
-    postures += [q_pre + (q_gr - q_pre) * t for t in np.linspace(0.0, 1.0, 7)[1:-1]]
+    postures += [q_pre + (q_gr - q_pre) * t for t in np.linspace(0.0, 1.0, 13)[1:-1]]  # finer than the planner's 7
     return min(min(clearance(hand, world, q, g.transform_hand_to_object).values()) for q in postures)
 
 

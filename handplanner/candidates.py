@@ -18,6 +18,7 @@ the ranking measure; a rejected candidate scores how far it is from valid
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
@@ -29,7 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from .closing import close_fingers, contact_spread, hand_pose
+from .closing import Closure, close_fingers, contact_spread, hand_pose
 from .contacts import Contacts
 from .distance import HandObjectDistance
 from .execution import Execution
@@ -84,8 +85,10 @@ MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1")
 #: the table and the obstacles [m] at every checked posture.
 SCENE_CLEARANCE = 0.005
 
-#: Postures checked between the pregrasp and the grasp, besides both.
-SWEEP = 3
+#: Postures checked between the pregrasp and the grasp, besides both (a
+#: finger's gap to the table is not monotonic along the way: with 3, one
+#: grasp of 450 came 4.88 mm from it between two of them).
+SWEEP = 7
 
 #: In a scene, a random posture is drawn again up to this many times while
 #: its open preshape comes within SCENE_CLEARANCE of the world (draws, not
@@ -333,6 +336,35 @@ class Problem:
         return min((float(np.min(dist.compute(q, T_po_inv * T))) for dist, T_po_inv in self.world_parts),
                    default=math.inf)
 
+    def close(self, ps: Preshape, T: pin.SE3, power: bool) -> tuple[Preshape, Closure]:
+        """The closing of preshape ``ps`` at pose T (:func:`close_fingers`);
+        in a scene, a finger that closes to within SCENE_CLEARANCE of the
+        table or an obstacle is held back at its start (as a finger that
+        meets nothing is left open) and the others close again, up to one
+        finger fewer each time: the preshape that closed, and its closure."""
+        closure = close_fingers(self.hand, self.obj, ps, T, self.mu, distance=self.distance, use_links=power,
+                                wrap=WRAP_STAGES if power else 0)
+        for _ in range(len(self.hand.fingers) - 1 if self.world_parts else 0):
+            near = self.fingers_near_world(ps, closure.q, T)
+            if not near:  # all clear, or a part that holding a finger back cannot clear (the palm)
+                break
+            held = {j for k in near for j in self.hand.fingers[k].joints}
+            ps = dataclasses.replace(ps, closing={j: 0 if j in held else c for j, c in ps.closing.items()})
+            closure = close_fingers(self.hand, self.obj, ps, T, self.mu, distance=self.distance, use_links=power,
+                                    wrap=WRAP_STAGES if power else 0)
+        return ps, closure
+
+    def fingers_near_world(self, ps: Preshape, q: np.ndarray, T: pin.SE3) -> set[int] | None:
+        """The closing fingers (indices in hand.fingers) with a link within
+        SCENE_CLEARANCE of the world at configuration q; None when a part
+        that does not close (the palm, a finger held at its start) is."""
+        near = set()
+        for dist, T_po_inv in self.world_parts:
+            d = dist.compute(q, T_po_inv * T)
+            near.update(int(k) for k in self.geom_finger[d < SCENE_CLEARANCE])
+        closing = {k for k, f in enumerate(self.hand.fingers) if any(ps.closing.get(j) for j in f.joints)}
+        return near if near <= closing else None
+
     def scene_penalty(self, postures: list, T: pin.SE3) -> float | None:
         """None when every posture keeps SCENE_CLEARANCE from the world (or
         there is none), else how far the worst one falls short [m] (> 0)."""
@@ -362,8 +394,7 @@ class Problem:
         if short is not None:
             return Candidate(x, name, -10.0 - short, False, SCENE_REASON)
         power = self.preshapes[name].kind == "power"
-        closure = close_fingers(hand, obj, ps, T, self.mu, distance=self.distance, use_links=power,
-                                wrap=WRAP_STAGES if power else 0)
+        ps, closure = self.close(ps, T, power)
         if closure.link_contacts:
             # precision preshapes hold with fingertips only; power ones reject too-deep links
             return Candidate(x, name, -4.5 - 0.1 * len(closure.link_contacts), False, "phalanx or palm contact")

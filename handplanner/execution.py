@@ -164,25 +164,39 @@ class Execution:
         free = (np.abs(tau) > 1e-12) & (q < hi - 1e-6) & (q > lo + 1e-6)
         if free.any():
             scale = max(1.0, min(scale, float(np.min(room[free] / np.abs(tau[free])))))
-        forces, tau = scale * forces, scale * tau
         if self.weight is not None:
             # in a scene: the squeeze also carries the weight, f = s f_int + f_w
             # with G f_w = -w_g (the hand lifts with it; the table takes the
             # weight until then), f_w inside the friction cones (the sum
-            # stays inside: the cones are convex). Within half the friction
-            # (as the internal force) no fingertip grasp of the DLR Hand II
-            # carries the lying bottle (0.75 kg) within its 30 N; at the full
-            # friction 3 do, and all 3 lift it in MuJoCo, where the 5 grasps
-            # of a squeeze without the weight all slipped.
+            # stays inside: the cones are convex), the preload s lowered
+            # (not below the balanced minimum, s = 1) where the sum would
+            # pass the hand's force or torque limits. Within half the
+            # friction (as the internal force) no fingertip grasp of the DLR
+            # Hand II carries the lying bottle (0.75 kg) within its 30 N; at
+            # the full friction 3 do, and all 3 lift it in MuJoCo, where the
+            # 5 grasps of a squeeze without the weight all slipped.
             lift = optimise_forces(c.positions, c.normals, c.mu, self.com,
                                    self.weight[None], f_min=0.0, f_max=hand.max_finger_force, jacobians=J,
                                    tau_max=self.tau_max, joint_names=hand.joint_names)
             if not lift.feasible:
                 return f"cannot carry the weight: {lift.reason}", 0.5
-            forces, tau = forces + np.asarray(lift.forces, float), tau + np.asarray(lift.torques, float)
-            over = np.isfinite(self.tau_max) & (np.abs(tau) > self.tau_max + 1e-9)
-            if np.any(over) or float(np.max(np.linalg.norm(forces, axis=1))) > hand.max_finger_force + 1e-9:
-                return "squeeze and weight beyond the hand's force or torque limits", 0.5
+            f_w, tau_w = np.asarray(lift.forces, float), np.asarray(lift.torques, float)
+
+            def within(k: float) -> bool:
+                over = np.isfinite(self.tau_max) & (np.abs(k * tau + tau_w) > self.tau_max + 1e-9)
+                return not over.any() and float(np.max(np.linalg.norm(k * forces + f_w, axis=1))) \
+                    <= hand.max_finger_force + 1e-9
+
+            if not within(scale):
+                if not within(1.0):
+                    return "squeeze and weight beyond the hand's force or torque limits", 0.5
+                a, b = 1.0, scale  # the limits hold on an interval of s (norms of affine maps are convex)
+                for _ in range(30):
+                    a, b = ((a + b) / 2, b) if within((a + b) / 2) else (a, (a + b) / 2)
+                scale = a
+            forces, tau = scale * forces + f_w, scale * tau + tau_w
+        else:
+            forces, tau = scale * forces, scale * tau
         target = q + tau / self.stiffness
         # a joint at a limit whose torque pushes into its stop (the opposed
         # thumb's palm joint, a finger splayed to its abduction limit): its
@@ -207,7 +221,8 @@ class Execution:
             "squeeze": hand.joint_values(q_squeeze),
             "contact_forces": forces,
             "joint_torques": {j: float(v) for j, v in zip(hand.joint_names, tau)},
-            "forces": {"max_force": float(res.max_force), "squeeze_force": scale * largest if self.weight is None else float(np.max(np.linalg.norm(forces, axis=1))),
+            "forces": {"max_force": float(res.max_force),
+                       "squeeze_force": scale * largest if self.weight is None else float(np.max(np.linalg.norm(forces, axis=1))),
                        "disturbance": self.disturbance,
                        "min_normal_force": self.f_min, "elapsed": float(res.elapsed)},
         }

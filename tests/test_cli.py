@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from handplanner import GraspObject
@@ -142,5 +143,13 @@ def test_plan_on_a_table_and_simulate_its_lift(tmp_path, capsys):
     assert "on the table" in text and "lifted 10 cm" in text
     rows = [line for line in text.splitlines() if line.strip()[:1].isdigit() and ("lift" in line or " no " in line)]
     assert len(rows) == len(doc["grasps"])
+    assert all("transform_hand_to_world" in g for g in doc["grasps"])
+    from handplanner import viz
+
+    world = viz.load_world(out)  # what `show` draws the grasps on
+    assert world.stable_pose == 0 and np.allclose(world.transform_object_to_world,
+                                                  doc["world"]["transform_object_to_world"])
+    assert main(["show", str(out), "--html", str(tmp_path / "cyl.html")]) == 0
+    assert (tmp_path / "cyl.html").stat().st_size > 0
     assert main(["plan", "cylinder", "--pose", "1", "--evaluations", "5"]) == 2
     assert "--on-table" in capsys.readouterr().err

@@ -211,3 +211,19 @@ def test_approach_directions_parse_and_bound_the_plan(dlr, mug):
         assert d_world[2] <= -math.cos(math.radians(60)) + 1e-9
     with pytest.raises(InputError, match="scene"):
         plan(mug, dlr, 1, evaluations=5, approach="top")
+
+
+@pytest.mark.parametrize("pose", [0, 1])
+def test_the_weight_along_the_tables_down_is_in_the_ranking_space(mug, pose):
+    """In a scene, the default ranking is QM_BF of the OWS with the object's
+    mass (eq. 5 merged in): the weight pulling along the world's -z, as a
+    wrench about the centre of mass (-m g up, 0), lies inside the OWS
+    ellipsoid {c + A z : |z| <= 1}."""
+    from handplanner.ows import ObjectWrenchSpace
+
+    up = World.on_table(mug, pose).up_in_object_frame
+    ows = ObjectWrenchSpace.from_mesh(mug, mu=0.5, mass=mug.mass)
+    weight = np.concatenate([-mug.mass * 9.81 * up, np.zeros(3)])
+    assert np.linalg.norm(ows.inverse_map @ (weight - ows.center)) <= 1.0
+    heavy = ObjectWrenchSpace.from_mesh(mug, mu=0.5, mass=2.0)  # heavier than a unit disturbance
+    assert np.linalg.norm(heavy.inverse_map @ (2.0 / mug.mass * weight - heavy.center)) <= 1.0
