@@ -343,8 +343,10 @@ class Starts:
         object (a thumb inside a bowl un-curls into its wall) or into
         another finger, or (in a scene) within SCENE_CLEARANCE of the table or
         an obstacle; None when no opening of PROPOSAL_OPENING_SHARES (and
-        SCENE_OPENING_SHARES) is clear."""
+        SCENE_OPENING_SHARES) is clear, or in a scene when q itself is not."""
         problem = self.problem
+        if problem.world_parts and problem.world_gap(q, T) < SCENE_CLEARANCE:
+            return None  # the configuration it closes onto is at the table already
         for share in PROPOSAL_OPENING_SHARES + (SCENE_OPENING_SHARES if problem.world_parts else ()):
             x = problem.posture_of(name, T, q, share * PROPOSAL_OPENING)
             start = problem.preshape_for(name, x).q()
