@@ -48,6 +48,14 @@ SQUEEZE_FRICTION = 0.5
 PREGRASP_OPENING = 0.3
 #: Gravity [m/s^2].
 GRAVITY = 9.81
+#: In a scene (the object's weight known, the task to lift it), the preload
+#: is at most this many times the object's weight m g (the hand's
+#: ``squeeze_force`` caps it; 15 m g is the DLR Hand II's 15 N at 0.1 kg,
+#: DexGraspBench's test mass). A preload of 15 N turns a light object in
+#: the fingers while they close (irregular-5015, 17 g, lying on a table:
+#: 16-39 deg, none of its 4 grasps lifts it; at a quarter of the preload
+#: 5-10 deg, all 4 lift).
+PRELOAD_PER_WEIGHT = 15.0
 
 
 class Execution:
@@ -66,7 +74,8 @@ class Execution:
             vector in the object frame (:attr:`handplanner.World.up_in_object_frame`);
             None in free space. With it the object's weight w_g = (-m g up,
             0) (about the centre of mass) is known, and the squeeze
-            carries it (the hand lifts the object with it).
+            carries it (the hand lifts the object with it); the preload is
+            then at most PRELOAD_PER_WEIGHT m g.
     """
 
     def __init__(self, obj, hand: Hand, distance, q_index: np.ndarray, tws=None, up=None) -> None:
@@ -87,7 +96,11 @@ class Execution:
         self.disturbance = float(np.linalg.norm(self.disturbances[0, :3]))  # N, each of the 6
         self.stiffness = np.array([hand.joint_stiffness[j] for j in hand.joint_names])
         self.tau_max = np.array([hand.torque_limits[j] for j in hand.joint_names])
-        self.f_min = max(MIN_NORMAL_FORCE, MIN_NORMAL_SHARE * hand.squeeze_force)
+        # the preload: the squeeze's largest contact force (in a scene, scaled to the weight)
+        self.preload = hand.squeeze_force
+        if up is not None:
+            self.preload = min(hand.squeeze_force, PRELOAD_PER_WEIGHT * float(obj.mass) * GRAVITY)
+        self.f_min = max(MIN_NORMAL_FORCE, MIN_NORMAL_SHARE * self.preload)
 
     def synthesise(self, closure, ps: Preshape, T: pin.SE3) -> dict | tuple[str, float]:
         """What a hand controller needs to execute a grasp, or why it cannot
@@ -102,8 +115,8 @@ class Execution:
         force. The squeeze forces: a balanced internal force (G f = 0, the
         same force optimisation with no disturbance) within SQUEEZE_FRICTION
         of the friction coefficient, every contact loaded with ``f_min``,
-        scaled up to the hand's ``squeeze_force`` (the preload, within the
-        torque and joint limits); in a scene (``up`` given) plus the forces
+        scaled up to the preload (the hand's ``squeeze_force``; in a scene
+        at most PRELOAD_PER_WEIGHT m g), within the torque and joint limits; in a scene (``up`` given) plus the forces
         that carry the weight (G f_w = -w_g inside the friction cones, least
         maximal force), the sum within the hand's force and torque limits.
         The joint torques tau = sum_i J_i^T f_i
@@ -153,7 +166,7 @@ class Execution:
         forces = np.asarray(sq.forces, float)
         tau = np.asarray(sq.torques, float)
         largest = float(np.max(np.linalg.norm(forces, axis=1)))
-        scale = max(1.0, hand.squeeze_force / largest) if largest > 0 else 1.0
+        scale = max(1.0, self.preload / largest) if largest > 0 else 1.0
         limited = np.isfinite(self.tau_max) & (np.abs(tau) > 1e-12)
         if limited.any():
             scale = max(1.0, min(scale, float(np.min(self.tau_max[limited] / np.abs(tau[limited])))))
