@@ -307,6 +307,11 @@ class Starts:
             if hand.self_collision(q):
                 continue
             T = sol.transform_hand_to_object
+            if self.problem.world_parts and self.problem.world_gap(q, T) < SCENE_CLEARANCE:
+                # on a table: the reach put the hand at it; the chord is not tried again
+                rows = self.chord_rows[name]
+                self.chord_rows[name] = rows[rows != c["chord"]]
+                continue
             centres, gaps = self._body_gaps(q, T)
             for _ in range(PROPOSAL_PUSHES):
                 if np.min(gaps, initial=np.inf) > PRECISION_CLEARANCE:
@@ -343,10 +348,8 @@ class Starts:
         object (a thumb inside a bowl un-curls into its wall) or into
         another finger, or (in a scene) within SCENE_CLEARANCE of the table or
         an obstacle; None when no opening of PROPOSAL_OPENING_SHARES (and
-        SCENE_OPENING_SHARES) is clear, or in a scene when q itself is not."""
+        SCENE_OPENING_SHARES) is clear."""
         problem = self.problem
-        if problem.world_parts and problem.world_gap(q, T) < SCENE_CLEARANCE:
-            return None  # the configuration it closes onto is at the table already
         for share in PROPOSAL_OPENING_SHARES + (SCENE_OPENING_SHARES if problem.world_parts else ()):
             x = problem.posture_of(name, T, q, share * PROPOSAL_OPENING)
             start = problem.preshape_for(name, x).q()
@@ -565,7 +568,7 @@ class Starts:
                 nrm.append(nh[best * len(others) + j])
                 neighbours.append(m)
         return {"points": np.array(pts), "normals": np.array(nrm), "partner": k, "neighbours": neighbours,
-                "c1": c1, "c2": c2, "q0": self.preshapes[name].q_at(float(ts[s])), "pose": pose}
+                "c1": c1, "c2": c2, "q0": self.preshapes[name].q_at(float(ts[s])), "pose": pose, "chord": i}
 
     def _closing_contacts(self, name: str, q: np.ndarray, T: pin.SE3, fingers: list[int]
                           ) -> tuple[np.ndarray, np.ndarray]:
