@@ -557,19 +557,11 @@ def show(grasps: Sequence, obj=None, hand=None, vis=None, open: bool = False, ow
 
 def load_grasps_file(path: str | os.PathLike):
     """(object, hand, grasps) of a JSON file written by ``handplanner plan --out``."""
-    import json
-
     from .grasp import Grasp
     from .hand import Hand
     from .objects import GraspObject
 
-    try:
-        with open(path, encoding="utf-8") as fh:
-            doc = json.load(fh)
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not a grasps JSON file ({exc})") from None
+    doc = _read_grasps_json(path)
     try:
         o = doc["object"]
         grasps = [Grasp.from_dict(d) for d in doc["grasps"]]
@@ -589,18 +581,23 @@ def load_world(path: str | os.PathLike):
     """The :class:`handplanner.World` of a grasps JSON file written by
     ``handplanner plan --on-table --out`` (its ``world``), or None (planned
     in free space)."""
-    import json
-
     from .world import World
+
+    doc = _read_grasps_json(path)
+    return None if not isinstance(doc, dict) or doc.get("world") is None else World.from_dict(doc["world"])
+
+
+def _read_grasps_json(path: str | os.PathLike):
+    """The parsed JSON of a grasps file, with clear errors for a missing or broken file."""
+    import json
 
     try:
         with open(path, encoding="utf-8") as fh:
-            doc = json.load(fh)
+            return json.load(fh)
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: not a grasps JSON file ({exc})") from None
-    return None if not isinstance(doc, dict) or doc.get("world") is None else World.from_dict(doc["world"])
 
 
 def find_chromium() -> str | None:
