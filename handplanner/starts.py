@@ -133,6 +133,8 @@ class Starts:
         self._bound_centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
         self._bound_radius = float(np.max(np.linalg.norm(vertices - self._bound_centre, axis=1)))
         self.chords = None  # contact-first proposals: prepare()
+        # (preshape, chord, partner) whose reach put the hand at the table
+        self.failed_pairs: set[tuple[str, int, int]] = set()
         self.spots = None  # walks' robust fingertip spots: prepare()
         # the spheres (:func:`handplanner.closing.link_spheres`) of every
         # link that must stay off the object (all but the fingertips and the
@@ -159,6 +161,7 @@ class Starts:
         links carrying them) at each step."""
         hand = self.hand
         self.chords = None
+        self.failed_pairs = set()
         r = max(f.tip_radius for f in hand.fingers)
         self.spots = self._robust_spots(r, seed)
         if self.thumb_index is None:
@@ -308,9 +311,9 @@ class Starts:
                 continue
             T = sol.transform_hand_to_object
             if self.problem.world_parts and self.problem.world_gap(q, T) < SCENE_CLEARANCE:
-                # on a table: the reach put the hand at it; the chord is not tried again
-                rows = self.chord_rows[name]
-                self.chord_rows[name] = rows[rows != c["chord"]]
+                # on a table: the reach put the hand at it; the chord is not
+                # tried again with this partner (with another it may clear)
+                self.failed_pairs.add((name, c["chord"], c["partner"]))
                 continue
             centres, gaps = self._body_gaps(q, T)
             for _ in range(PROPOSAL_PUSHES):
@@ -508,6 +511,8 @@ class Starts:
         rows = self.chord_rows[name]
         i = int(rows[rng.integers(len(rows))])
         k = partners[int(rng.integers(len(partners)))]
+        if (name, i, k) in self.failed_pairs:  # its reach ended at the table before
+            return None
         r = hand.fingers[th].tip_radius
         c1 = chords.start[i] + r * chords.start_normals[i]
         c2 = chords.end[i] + hand.fingers[k].tip_radius * chords.end_normals[i]
