@@ -486,41 +486,47 @@ def test_a_build_for_a_task_wrench_space_stores_it_per_grasp(tmp_path, capsys):
 
 
 def test_a_build_on_a_table_stores_each_stable_pose_and_queries_by_it(reference, tmp_path, capsys):
-    """db build --on-table on the cylinder: one plan per likeliest stable pose
-    (probabilities summing to 90 %), each pose's grasps plan(scene=World.on_table)'s;
-    the stable pose, its probability and the world in columns; rows by
-    stable pose; transform_hand_to_world the product of the two transforms;
-    db simulate lifts them off their table. A free-space run has no stable pose."""
+    """db build --on-table on the cylinder (its likeliest pose, --max-poses 1):
+    the pose's grasps are plan(scene=World.on_table)'s; the stable pose, its
+    probability and the world in columns; rows by stable pose;
+    transform_hand_to_world the product of the two transforms; db simulate
+    lifts them off their table. A free-space run has no stable pose. The
+    poses a build plans: the likeliest covering 90 %, at most max_poses."""
     from handplanner import World
     from handplanner.database import simulate_database
     from handplanner.objects import GraspObject
+    from handplanner.stable_poses import likeliest
 
-    db = tmp_path / "table.sqlite"
-    assert main(["db", "build", OBJECTS[0], "--out", str(db), "--workers", "1", "--on-table", *CLI_BUDGET]) == 0
     obj = GraspObject.load(OBJECTS[0])
-    probs = [p.probability for p in obj.stable_poses()]
+    poses = obj.stable_poses()
+    probs = [p.probability for p in poses]
     k_last = next(k for k in range(len(probs)) if sum(probs[:k + 1]) >= 0.9)  # independent of likeliest()
+    assert likeliest(poses) == list(range(min(k_last + 1, 5)))
+    assert likeliest(poses, 0.9, 1) == [0] and likeliest(poses, 1.0) == list(range(min(len(poses), 5)))
+    db = tmp_path / "table.sqlite"
+    assert main(["db", "build", OBJECTS[0], "--out", str(db), "--workers", "1", "--on-table", "--max-poses", "1",
+                 *CLI_BUDGET]) == 0
     sha = hashlib.sha256(open(OBJECTS[0], "rb").read()).hexdigest()
     hand = Hand.load("dlr_hand_ii")
     with GraspDatabase(db) as d:
         rows = d.rows()
-        assert {r["stable_pose"] for r in rows} <= set(range(k_last + 1))
-        for k in range(k_last + 1):
-            world = World.on_table(obj, k)
-            expected = plan(obj, hand, n=2, time_budget=120.0, seed=object_seed(0, sha),
-                            evaluations=BUDGET["evaluations"], scene=world)
-            mine = sorted(d.rows(stable_pose=k), key=lambda r: r["rank"])
-            assert [r["qualities"]["qm_bf"] for r in mine] == pytest.approx([g.quality for g in expected], rel=1e-12)
-            assert all(r["stable_probability"] == pytest.approx(probs[k]) for r in mine)
-            assert all(np.allclose(r["world"]["transform_object_to_world"], world.transform_object_to_world)
-                       for r in mine)
-            for g in d.grasps(stable_pose=k):
-                M = np.asarray(world.transform_object_to_world) @ g.transform_hand_to_object.homogeneous
-                assert np.allclose(g.transform_hand_to_world.homogeneous, M, atol=1e-12)
-        assert GraspDatabase(db).runs()[-1]["parameters"]["on_table"]["coverage"] == 0.9
+        assert rows and {r["stable_pose"] for r in rows} == {0}
+        world = World.on_table(obj, 0)
+        expected = plan(obj, hand, n=2, time_budget=120.0, seed=object_seed(0, sha),
+                        evaluations=BUDGET["evaluations"], scene=world)
+        mine = sorted(d.rows(stable_pose=0), key=lambda r: r["rank"])
+        assert [r["qualities"]["qm_bf"] for r in mine] == pytest.approx([g.quality for g in expected], rel=1e-12)
+        assert all(r["stable_probability"] == pytest.approx(probs[0]) for r in mine)
+        assert all(np.allclose(r["world"]["transform_object_to_world"], world.transform_object_to_world)
+                   for r in mine)
+        for g in d.grasps(stable_pose=0):
+            M = np.asarray(world.transform_object_to_world) @ g.transform_hand_to_object.homogeneous
+            assert np.allclose(g.transform_hand_to_world.homogeneous, M, atol=1e-12)
+        assert d.rows(stable_pose=1) == []
+        assert d.runs()[-1]["parameters"]["on_table"] == {"coverage": 0.9, "max_poses": 1, "approach": None}
     assert main(["db", "query", str(db), "--stable-pose", "0"]) == 0
     out = capsys.readouterr().out
-    assert f"{len([r for r in rows if r['stable_pose'] == 0])} grasps" in out and "lifted" in out
+    assert f"{len(rows)} grasps" in out and "lifted" in out
     rep = simulate_database(db, top=1)
     (r,) = [x for x in GraspDatabase(db).rows() if x["rank"] == 1]
     assert rep["simulated"] == 1 and r["simulation"]["lift_height"] is not None  # lifted off its table
