@@ -329,12 +329,19 @@ class Problem:
         # the preshape's grasp centre lands on the target point
         return pin.SE3(T.rotation, target - T.rotation @ self.centre(name, x[8]))
 
-    def world_gap(self, q: np.ndarray, T: pin.SE3) -> float:
-        """The smallest distance [m] from any hand geometry (at ``q``, placed
-        by ``T`` = transform_hand_to_object) to the world's table and
+    def world_distances(self, q: np.ndarray, T: pin.SE3) -> np.ndarray:
+        """Each hand geometry's distance [m] (at ``q``, placed by ``T`` =
+        transform_hand_to_object) to the nearest of the world's table and
         obstacles (inf without a world; negative: penetration)."""
-        return min((float(np.min(dist.compute(q, T_po_inv * T))) for dist, T_po_inv in self.world_parts),
-                   default=math.inf)
+        d = np.full(len(self.geom_finger), math.inf)
+        for dist, T_po_inv in self.world_parts:
+            np.minimum(d, dist.compute(q, T_po_inv * T), out=d)
+        return d
+
+    def world_gap(self, q: np.ndarray, T: pin.SE3) -> float:
+        """The smallest distance [m] from any hand geometry to the world
+        (:meth:`world_distances`)."""
+        return float(np.min(self.world_distances(q, T), initial=math.inf))
 
     def close(self, ps: Preshape, T: pin.SE3, power: bool) -> tuple[Preshape, Closure]:
         """The closing of preshape ``ps`` at pose T (:func:`close_fingers`);
@@ -342,26 +349,24 @@ class Problem:
         table or an obstacle is held back at its start (as a finger that
         meets nothing is left open) and the others close again, up to one
         finger fewer each time: the preshape that closed, and its closure."""
-        closure = close_fingers(self.hand, self.obj, ps, T, self.mu, distance=self.distance, use_links=power,
-                                wrap=WRAP_STAGES if power else 0)
-        for _ in range(len(self.hand.fingers) - 1 if self.world_parts else 0):
+        fingers = self.hand.fingers
+        for attempt in range(len(fingers)):
+            closure = close_fingers(self.hand, self.obj, ps, T, self.mu, distance=self.distance, use_links=power,
+                                    wrap=WRAP_STAGES if power else 0)
+            if not self.world_parts or attempt == len(fingers) - 1:
+                break
             near = self.fingers_near_world(ps, closure.q, T)
             if not near:  # all clear, or a part that holding a finger back cannot clear (the palm)
                 break
-            held = {j for k in near for j in self.hand.fingers[k].joints}
+            held = {j for k in near for j in fingers[k].joints}
             ps = dataclasses.replace(ps, closing={j: 0 if j in held else c for j, c in ps.closing.items()})
-            closure = close_fingers(self.hand, self.obj, ps, T, self.mu, distance=self.distance, use_links=power,
-                                    wrap=WRAP_STAGES if power else 0)
         return ps, closure
 
     def fingers_near_world(self, ps: Preshape, q: np.ndarray, T: pin.SE3) -> set[int] | None:
         """The closing fingers (indices in hand.fingers) with a link within
         SCENE_CLEARANCE of the world at configuration q; None when a part
         that does not close (the palm, a finger held at its start) is."""
-        near = set()
-        for dist, T_po_inv in self.world_parts:
-            d = dist.compute(q, T_po_inv * T)
-            near.update(int(k) for k in self.geom_finger[d < SCENE_CLEARANCE])
+        near = {int(k) for k in self.geom_finger[self.world_distances(q, T) < SCENE_CLEARANCE]}
         closing = {k for k, f in enumerate(self.hand.fingers) if any(ps.closing.get(j) for j in f.joints)}
         return near if near <= closing else None
 
