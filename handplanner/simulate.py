@@ -350,6 +350,14 @@ class _Runner:
             self.roots.append(pr)
         self.frames.append((float(t), q, p, R, forces))
 
+    def _restore(self) -> None:
+        """Back to the state after the squeeze, MuJoCo's instability warning cleared."""
+        mujoco = _mujoco()
+        m, d = self.scene.model, self.scene.data
+        mujoco.mj_setState(m, d, self.state, self.kind)
+        mujoco.mj_forward(m, d)
+        d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 0
+
     def push(self, wrench: np.ndarray, stop_early: bool = True) -> DirectionResult:
         """Apply ``wrench`` (force, torque about the centre of mass) for the
         push time from the state after the squeeze. The object is looked at
@@ -359,9 +367,7 @@ class _Runner:
         mujoco = _mujoco()
         s, opt = self.scene, self.scene.options
         m, d = s.model, s.data
-        mujoco.mj_setState(m, d, self.state, self.kind)
-        mujoco.mj_forward(m, d)
-        d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 0
+        self._restore()
         d.xfrc_applied[:] = 0.0
         d.xfrc_applied[s.object_id] = wrench
         n = int(round(opt.push_time / opt.timestep))
@@ -405,9 +411,7 @@ class _Runner:
         mujoco = _mujoco()
         s, opt = self.scene, self.scene.options
         m, d = s.model, s.data
-        mujoco.mj_setState(m, d, self.state, self.kind)
-        mujoco.mj_forward(m, d)
-        d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 0
+        self._restore()
 
         def relative():
             pr, Rr = s.root_pose()
