@@ -5,6 +5,7 @@
         [--json out.json]
     python benchmarks/bench_robust.py --from-json out.json      # the tables again
     python benchmarks/bench_robust.py --library --preshapes power   # the power preshape alone
+    python benchmarks/bench_robust.py --library --stiffness 10      # the hand's joint_stiffness replaced
 
 For each object (the bundled library with ``--library``; ``--generated N``
 irregular objects of seeds ``--seed``.., never used for tuning), plan the top
@@ -33,7 +34,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
+import shutil
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -89,6 +94,21 @@ def _auc(score: np.ndarray, positive: np.ndarray) -> float:
     if not len(pos) or not len(neg):
         return float("nan")
     return float(np.mean([(p > neg).mean() + 0.5 * (p == neg).mean() for p in pos]))
+
+
+def with_stiffness(hand, stiffness: float, where: str):
+    """``hand`` with every joint's ``joint_stiffness`` [N m/rad] replaced: its
+    description folder copied into ``where`` and the line rewritten (a copy
+    on disk, so that the simulator's worker processes load the same hand)."""
+    src = Path(hand.description_path)
+    dst = Path(where) / src.parent.name
+    shutil.copytree(src.parent, dst)
+    text = (dst / src.name).read_text()
+    new, n = re.subn(r"(?m)^joint_stiffness\s*=.*$", f"joint_stiffness = {float(stiffness)!r}", text)
+    if n != 1:
+        raise SystemExit(f"--stiffness: {src} has no single 'joint_stiffness = ...' line to replace")
+    (dst / src.name).write_text(new)
+    return Hand.load(dst / src.name)
 
 
 def run_object(hand, obj, args, noise) -> list[dict]:
@@ -168,6 +188,8 @@ def main() -> None:
     ap.add_argument("--reclose", action="store_true", help="also the kinematic re-close score (8 closings a grasp)")
     ap.add_argument("--preshapes", default=None, type=lambda v: v.split(","),
                     help="comma-separated preshapes to search (default the planner's)")
+    ap.add_argument("--stiffness", type=float, default=None,
+                    help="replace the hand's joint_stiffness [N m/rad] (a copy of its description)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--from-json", default=None, help="print the tables of an earlier --json")
     args = ap.parse_args()
@@ -178,6 +200,9 @@ def main() -> None:
     mm, deg = (float(v) for v in args.pose_noise.split(","))
     noise = (mm / 1000.0, math.radians(deg))
     hand = Hand.load(args.hand)
+    copy = tempfile.TemporaryDirectory() if args.stiffness is not None else None
+    if copy is not None:
+        hand = with_stiffness(hand, args.stiffness, copy.name)
     objects = ([("library", GraspObject.load(n)) for n in library_objects()] if args.library else [])
     objects += [("generated", irregular(args.seed + i)) for i in range(args.generated)]
     rows = []

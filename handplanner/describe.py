@@ -146,10 +146,11 @@ DEFAULT_FINGER_FORCE = 10.0
 MAX_FINGER_FORCE = 30.0
 #: The joint stiffness [N m / rad] of a generated description: the squeeze
 #: (half of max_finger_force) at the fingers' length deflects a joint by this
-#: [rad] (the DLR Hand II: 15 N x 0.155 m / 0.2 = 11.6 N m/rad, its written
-#: estimate 10). With the Hand's default of 5 N m/rad, the generated DLR
-#: Hand II's top 5 grasps held in MuJoCo on 11 of 30 (6 bundled objects),
-#: with 10 on 26 of 30 (the written description: 24 of 30).
+#: [rad] (the DLR Hand II: 15 N x 0.155 m / 0.2 = 11.6 N m/rad; its written
+#: description chooses 20, see robots/dlr_hand_ii/hand.toml). With the
+#: Hand's default of 5 N m/rad, the generated DLR Hand II's top 5 grasps
+#: held in MuJoCo on 11 of 30 (6 bundled objects), with 10 on 26 of 30 (the
+#: written description, then at 10: 24 of 30).
 SQUEEZE_DEFLECTION = 0.2
 NAMES = ("index", "middle", "ring", "little")
 

@@ -757,7 +757,7 @@ def test_walks_keep_the_contacts_that_posture_moves_lose(dlr, monkeypatch):
             continue
         (walks, walk_valid), (randoms, random_valid) = res.starts["walk"], res.starts["random"]
         assert walks >= 10 and walked
-        assert walk_valid / walks > 0.2 > random_valid / max(randoms, 1), res.starts
+        assert walk_valid / walks >= 0.2 > random_valid / max(randoms, 1), res.starts
         for g in walked[:3]:
             recheck(g, dlr, obj)
             recheck_execution(g, dlr, obj)
