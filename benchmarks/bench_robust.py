@@ -6,6 +6,8 @@
     python benchmarks/bench_robust.py --from-json out.json      # the tables again
     python benchmarks/bench_robust.py --library --preshapes power   # the power preshape alone
     python benchmarks/bench_robust.py --library --stiffness 10      # the hand's joint_stiffness replaced
+    python benchmarks/bench_robust.py --generated 30 --no-robust    # ranked by QM_BF alone (plan(robust=False))
+    python benchmarks/bench_robust.py --generated 10 --cost         # seconds per candidate, robust score on / off
 
 For each object (the bundled library with ``--library``; ``--generated N``
 irregular objects of seeds ``--seed``.., never used for tuning), plan the top
@@ -112,7 +114,8 @@ def with_stiffness(hand, stiffness: float, where: str):
 
 
 def run_object(hand, obj, args, noise) -> list[dict]:
-    r = plan(obj, hand, args.top, time_budget=1e6, seed=0, evaluations=args.candidates, preshapes=args.preshapes)
+    r = plan(obj, hand, args.top, time_budget=1e6, seed=0, evaluations=args.candidates, preshapes=args.preshapes,
+             robust=not args.no_robust)
     mass = None if args.mass == "own" else float(args.mass)  # re-ranked at the mass it is tested at
     if args.rerank and r:
         rerank(r, mass=mass)
@@ -135,6 +138,28 @@ def run_object(hand, obj, args, noise) -> list[dict]:
         if args.reclose:
             rows[-1]["reclose"] = robust_score(problem, g, trials=args.trials, pose_noise=noise).score
     return rows
+
+
+def cost(hand, objects, candidates: int) -> None:
+    """Seconds per candidate of plan() with the robust score and without,
+    alternating per object in this process (the machine's load cancels in
+    the ratio), after one warm-up plan; and the valid grasps per core-hour."""
+    plan(objects[0][1], hand, 1, time_budget=1e6, seed=0, evaluations=5)
+    ratios, per = [], {True: [], False: []}
+    for _, obj in objects:
+        t = {}
+        for robust in (False, True):
+            r = plan(obj, hand, 5, time_budget=1e6, seed=0, evaluations=candidates, robust=robust)
+            t[robust] = r.elapsed / max(r.evaluated, 1)
+            per[robust].append((r.valid, r.elapsed))
+        ratios.append(t[True] / t[False])
+        print(f"{obj.name}: {1e3 * t[False]:.1f} ms per candidate without, {1e3 * t[True]:.1f} ms with", flush=True)
+    print(f"\n| robust score | s per candidate (median ratio, {len(objects)} objects) | valid grasps per core-hour |")
+    print("|---|---:|---:|")
+    for robust in (False, True):
+        valid, secs = (sum(v[i] for v in per[robust]) for i in (0, 1))
+        print(f"| {'on (default)' if robust else 'off'} | {float(np.median(ratios)) if robust else 1.0:.2f} x "
+              f"| {3600.0 * valid / secs:,.0f} |")
 
 
 def report(rows: list[dict], args) -> None:
@@ -190,6 +215,8 @@ def main() -> None:
                     help="comma-separated preshapes to search (default the planner's)")
     ap.add_argument("--stiffness", type=float, default=None,
                     help="replace the hand's joint_stiffness [N m/rad] (a copy of its description)")
+    ap.add_argument("--no-robust", action="store_true", help="plan(robust=False): rank by QM_BF alone")
+    ap.add_argument("--cost", action="store_true", help="only the seconds per candidate with and without the robust score")
     ap.add_argument("--json", default=None)
     ap.add_argument("--from-json", default=None, help="print the tables of an earlier --json")
     args = ap.parse_args()
@@ -205,6 +232,9 @@ def main() -> None:
         hand = with_stiffness(hand, args.stiffness, copy.name)
     objects = ([("library", GraspObject.load(n)) for n in library_objects()] if args.library else [])
     objects += [("generated", irregular(args.seed + i)) for i in range(args.generated)]
+    if args.cost:
+        cost(hand, objects, args.candidates)
+        return
     rows = []
     for label, obj in objects:
         got = run_object(hand, obj, args, noise)

@@ -74,6 +74,20 @@ PRECISION_CLEARANCE = 5e-4
 #: contact the search would exploit and a hand would lose.
 FRAGILE_SHIFT = 4e-3
 MAX_CONTACT_SPREAD = math.radians(15.0)
+#: The robust score: a robot executes a grasp on an object a few millimetres
+#: and degrees from where the camera put it, and the fingertips land where
+#: the error takes them. A valid grasp is tolerant when every fingertip
+#: contact keeps its normal within MAX_CONTACT_SPREAD under ROBUST_SHIFT [m]
+#: (the contact displacement of a 5 mm / 5 deg object pose error: 5 mm plus
+#: 5 deg at about 25 mm from the centre of rotation). Its robust score
+#: ("robust" among its qualities) is its measure, times ROBUST_PENALTY when
+#: it is not tolerant: the search climbs toward tolerant contacts and ranks
+#: them first, and where an object has none (a thin rod, a small torus,
+#: whose curvature turns every normal by more under 7 mm) it still returns
+#: its best grasps. As a hard filter instead, 4 of 30 generated objects got
+#: no grasp (docs/benchmarks.md, bench_robust.py).
+ROBUST_SHIFT = 7e-3
+ROBUST_PENALTY = 0.25
 #: A power preshape's closing wraps: the joints beyond a phalanx that
 #: touches close on, in up to this many further stages
 #: (:func:`handplanner.closing.close_fingers`).
@@ -116,7 +130,7 @@ class Problem:
     """Everything the search needs about one hand and one object."""
 
     def __init__(self, obj, hand: Hand, mu: float, preshapes: list[str], rank_by: "str | TaskWrenchSpace" = "qm_bf",
-                 world=None, approach=None):
+                 world=None, approach=None, robust: bool = True):
         """``obj`` (:class:`handplanner.GraspObject`), ``hand``, the contact
         friction ``mu`` (resolved by the caller), the preshapes searched and
         what ranks the grasps: a measure of MEASURES or a resolved
@@ -126,8 +140,10 @@ class Problem:
         from (at the open preshape, the pregrasp, the sweep to the grasp,
         the grasp and the squeeze); ``approach``: with a world, the
         :class:`handplanner.approach.Approach` the hand's approach axis
-        (world frame) must lie in."""
+        (world frame) must lie in. ``robust``: the search maximises and
+        ranks by the robust score (ROBUST_SHIFT), else by the measure alone."""
         self.approach = approach
+        self.robust = bool(robust)
         # the hand's approach axis in the object frame is R @ approach_axis;
         # in the world frame R_ow @ R @ approach_axis
         self.rotation_object_to_world = None if world is None else np.asarray(world.transform_object_to_world)[:3, :3]
@@ -474,7 +490,17 @@ class Problem:
             fn = inscribed_ball if self.measure == "inscribed_ball" else epsilon_l1
             score = fn(closure.contacts, self.ows.reference, tol=1e-4).lower
             grasp.qualities[self.measure] = score
-        return Candidate(x, name, score, True, "valid", grasp)
+        grasp.qualities["contact_spread"] = self.spread(closure, T, ROBUST_SHIFT)
+        grasp.qualities["robust"] = robust = self.robust_quality(grasp.qualities)
+        return Candidate(x, name, robust if self.robust else score, True, "valid", grasp)
+
+    def robust_quality(self, qualities: dict) -> float:
+        """The robust score of a grasp's ``qualities``: its measure, times
+        ROBUST_PENALTY when its ``contact_spread`` (the largest normal turn
+        [rad] of a fingertip contact under ROBUST_SHIFT) passes
+        MAX_CONTACT_SPREAD."""
+        value = qualities[self.measure]
+        return value * ROBUST_PENALTY if qualities["contact_spread"] > MAX_CONTACT_SPREAD else value
 
     def opposition(self, closure, ps: Preshape) -> float | None:
         """None when the grasp has thumb opposition, else how far it is from
@@ -496,22 +522,23 @@ class Problem:
         d = float(np.mean(c.normals[is_thumb], axis=0) @ np.mean(c.normals[~is_thumb], axis=0))
         return None if d < 0.0 else 1.0 + d
 
-    def spread(self, closure, T: pin.SE3) -> float:
+    def spread(self, closure, T: pin.SE3, shift: float = FRAGILE_SHIFT) -> float:
         """Largest normal spread [rad] of the closure's fingertip-sphere
-        contacts under a FRAGILE_SHIFT pose error (0 without any)."""
+        contacts under a pose error of ``shift`` [m] (0 without any)."""
         names = [f.name for f in self.hand.fingers]
         c = closure.contacts
         rows = [i for i, lab in enumerate(c.labels) if lab in names and lab not in closure.tip_links]
         if not rows:
             return 0.0
         centres = self.hand.fingertip_positions(closure.q, T)[[names.index(c.labels[i]) for i in rows]]
-        return float(np.max(contact_spread(self.obj, centres, c.normals[rows], FRAGILE_SHIFT)))
+        return float(np.max(contact_spread(self.obj, centres, c.normals[rows], shift)))
 
     def finalise(self, grasp: Grasp, hull: bool) -> Grasp:
         """Every quality at full precision for a returned grasp."""
         c, r, ows = grasp.contacts, self.ows.reference, self.ows
         exact = qm_bf(c, ows)
         grasp.qualities = {
+            "contact_spread": grasp.qualities["contact_spread"],
             "qm_bf": exact.lower,
             "inscribed_ball": inscribed_ball(c, r).lower,
             "inscribed_ball_torque_scaled": inscribed_ball(c, r, torque_scale=self.obj.longest_axis).lower,
@@ -521,6 +548,7 @@ class Problem:
             grasp.qualities["qm_bf_hull"] = qm_bf(c, ows, method="hull").lower
         if self.tws is not None:
             grasp.qualities["qm"] = qm(c, self.tws).lower
+        grasp.qualities["robust"] = self.robust_quality(grasp.qualities)
         grasp.tws = dict(self.ranking)
         grasp.force_closure = exact.force_closure
         return grasp

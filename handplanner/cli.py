@@ -74,7 +74,7 @@ def _cmd_plan(args: argparse.Namespace) -> None:
     grasps = plan(obj, hand, args.n, time_budget=args.time, evaluations=args.evaluations, seed=args.seed,
                   mu=args.mu, preshapes=args.preshape, progress=progress, rank_by=args.rank_by,
                   options=PlanOptions(exact_hull=args.exact), scene=world,
-                  approach=args.approach if world is not None else None)
+                  approach=args.approach if world is not None else None, robust=not args.no_robust)
     if world is not None:
         print(f"on a table in its stable pose {world.stable_pose} (probability {world.stable_probability:.2f}): "
               "every link 5 mm clear of the table")
@@ -608,6 +608,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rank-by", "--tws", "--measure", dest="rank_by", default="qm_bf", metavar="MEASURE_OR_TWS",
                    help="what ranks the grasps: qm_bf (default), inscribed_ball, epsilon_l1, or a task wrench space: "
                    + TWS_HELP + " (--tws and --measure are the same option)")
+    p.add_argument("--no-robust", action="store_true",
+                   help="rank by the measure alone (default: by the robust score, tolerant contacts first: "
+                   "normals turning at most 15 deg under a 7 mm pose error)")
     p.add_argument("-v", "--verbose", action="store_true",
                    help="also print the search's diagnostics: cost per candidate, starts, rejection reasons")
     p.set_defaults(func=_cmd_plan)

@@ -270,7 +270,7 @@ class _Search:
                 result.first_valid = self.evaluated
             c.grasp.stats = {"evaluation": self.evaluated, "time": time.perf_counter() - self.t0}
             self.found.append(c.grasp)
-            self.scores.append(c.grasp.qualities[self.problem.measure])
+            self.scores.append(c.score)  # the measure, or the robust score
             if self.kinds.add(c.grasp):
                 self.sources.setdefault(c.preshape, []).append(c.grasp)
 
@@ -433,6 +433,7 @@ def plan(
     options: PlanOptions = PlanOptions(),
     scene=None,
     approach=None,
+    robust: bool = True,
     **deprecated,
 ) -> PlanResult:
     """Plan up to ``n`` distinct valid grasps, best first.
@@ -475,13 +476,21 @@ def plan(
         scene: a :class:`handplanner.World` (the object on a table, among
             obstacles): every link keeps 5 mm from it
             (``candidates.SCENE_CLEARANCE``) at the open preshape, the
-            pregrasp, three postures on the way to the grasp, the grasp and
+            pregrasp, SWEEP (7) postures on the way to the grasp, the grasp and
             the squeeze. Grasps stay in the object frame.
         approach: with a scene, the directions the hand may come from, in
             the world frame (:mod:`handplanner.approach`): "top", "side",
             "top|side" (default: not rising more than 30 deg above the
             horizontal) or "X,Y,Z:DEG"; the search starts inside them and
             every grasp's approach axis lies in them.
+        robust: maximise and rank by the robust score (default): the
+            measure, times ``candidates.ROBUST_PENALTY`` (0.25) for a grasp
+            with a fingertip contact whose normal turns by more than 15 deg
+            when the contact moves 7 mm (``candidates.ROBUST_SHIFT``, a 5 mm
+            / 5 deg pose error), so that grasps that survive a camera's
+            error come first. Every grasp carries "robust" and
+            "contact_spread" [rad] among its qualities. False: the measure
+            alone.
 
     Returns:
         :class:`PlanResult`, a list of :class:`Grasp` (best first) that also
@@ -547,7 +556,7 @@ def plan(
     result.message = _unfit(obj, hand, preshapes)
     if result.message:
         return result
-    problem = Problem(obj, hand, mu, preshapes, _rank_by(rank_by, obj), world=scene, approach=approach)
+    problem = Problem(obj, hand, mu, preshapes, _rank_by(rank_by, obj), world=scene, approach=approach, robust=robust)
     result.rank_by = measure = problem.measure
     starts = Starts(problem)
     problem.warm_up()
@@ -570,7 +579,7 @@ def plan(
     result.elapsed = time.perf_counter() - search.t0
     result._search = search
     result.extend(search.ranked(int(n)))
-    result.sort(key=lambda g: -g.qualities[measure])
+    result.sort(key=lambda g: -g.qualities["robust" if problem.robust else measure])
     result.reasons = dict(sorted(result.reasons.items(), key=lambda kv: -kv[1]))
     if not result:
         why = ", ".join(f"{k} {v}" for k, v in list(result.reasons.items())[:4])

@@ -87,7 +87,7 @@ def test_planned_grasps_are_valid_by_independent_checks(hands, hand_name, name, 
     hand = hands[hand_name]
     grasps = plan(obj, hand, n=4, time_budget=120, seed=1, evaluations=budget)
     _found(grasps, hand_name, name)
-    qualities = [g.quality for g in grasps]
+    qualities = [g.qualities["robust"] for g in grasps]  # the default ranking
     assert qualities == sorted(qualities, reverse=True)
     for g in grasps:
         assert g.force_closure and g.quality >= MIN_QUALITY
@@ -427,3 +427,35 @@ def test_the_keywords_of_earlier_releases_warn_and_plan_the_same(hands):
         assert a and [g.to_dict()["qualities"] for g in a] == [g.to_dict()["qualities"] for g in b]
         assert [g.joint_values for g in a] == [g.joint_values for g in b]
         assert a.evaluated == b.evaluated == 40 and a.reasons == b.reasons
+
+
+def test_robust_score_puts_tolerant_contacts_first(hands):
+    """The robust score (plan's default): each grasp's contact_spread is the
+    largest turn of a fingertip normal under a 7 mm shift of its sphere
+    (recomputed here from the contacts: the sphere's centre lies R along
+    the outward normal), its "robust" quality QM_BF, times ROBUST_PENALTY
+    when that passes 15 deg, and the grasps come in the order of it. On the
+    cube, where the measure alone prefers contacts near the edges, the
+    robust search returns tolerant ones first."""
+    from handplanner.candidates import ROBUST_PENALTY, ROBUST_SHIFT
+    from handplanner.closing import contact_spread
+
+    hand = hands["dlr_hand_ii"]
+    cube = GraspObject.load("cube")
+    tips = {f.name: f.tip_radius for f in hand.fingers}
+    got = {}
+    for robust in (True, False):
+        res = got[robust] = plan(cube, hand, n=5, time_budget=1e6, seed=0, evaluations=60, robust=robust)
+        assert len(res) == 5
+        for g in res:
+            c = g.contacts
+            rows = [i for i, lab in enumerate(c.labels) if lab in tips]
+            centres = c.positions[rows] + np.array([[tips[c.labels[i]]] for i in rows]) * c.normals[rows]
+            spread = float(np.max(contact_spread(cube, centres, c.normals[rows], ROBUST_SHIFT)))
+            assert g.qualities["contact_spread"] == pytest.approx(spread, abs=np.radians(0.5))
+            factor = ROBUST_PENALTY if g.qualities["contact_spread"] > MAX_CONTACT_SPREAD else 1.0
+            assert g.qualities["robust"] == pytest.approx(factor * g.qualities["qm_bf"], rel=1e-12)
+        key = "robust" if robust else "qm_bf"
+        assert [g.qualities[key] for g in res] == sorted((g.qualities[key] for g in res), reverse=True)
+    tolerant = {k: sum(g.qualities["contact_spread"] <= MAX_CONTACT_SPREAD for g in v) for k, v in got.items()}
+    assert got[True][0].qualities["contact_spread"] <= MAX_CONTACT_SPREAD and tolerant[True] > tolerant[False]

@@ -289,10 +289,11 @@ def test_plan_ranks_by_the_task_space_and_records_it():
     result = plan(obj, hand, n=4, time_budget=1e4, seed=0, evaluations=60, rank_by="torque:z:0.1")
     assert len(result) >= 2
     space = tws.torque_about([0, 0, 1], 0.1, reference=obj.center_of_mass)
-    values = [g.qualities["qm"] for g in result]
+    values = [g.qualities["robust"] for g in result]  # the robust score of "qm" (the default ranking)
     assert values == sorted(values, reverse=True)
     for g in result:
         assert g.qualities["qm"] == pytest.approx(qm(g.contacts, space).lower, rel=2e-6)
+        assert g.qualities["robust"] in (g.qualities["qm"], pytest.approx(0.25 * g.qualities["qm"], rel=1e-12))
         assert g.tws == {"kind": "torque", "axis": [0.0, 0.0, 1.0], "magnitude": 0.1, "both_senses": True}
         assert Grasp.from_dict(json.loads(json.dumps(g.to_dict()))).tws == g.tws
     with pytest.raises(InputError, match="either measure"), pytest.warns(DeprecationWarning):
