@@ -52,7 +52,7 @@ from handplanner.planner import plan
 from handplanner.robustness import robust_score
 from handplanner.simulate import rerank, simulate
 
-MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1", "least_force", "reclose", "stiff_rotation")
+MEASURES = ("qm_bf", "robust", "contact_spread", "inscribed_ball", "epsilon_l1", "least_force", "reclose", "stiff_rotation")
 
 #: Contact compliance [m/N] added to every contact of the compliant-grasp
 #: model (the fingertip's own give; MuJoCo's soft contacts are of this order).
@@ -130,7 +130,8 @@ def run_object(hand, obj, args, noise) -> list[dict]:
     seconds = (time.perf_counter() - t0) / len(r)
     rows = []
     for g, s, f in zip(r, sims, low):
-        rows.append({"object": obj.name, "qm_bf": g.qualities["qm_bf"], "inscribed_ball": g.qualities["inscribed_ball"],
+        rows.append({"object": obj.name, "qm_bf": g.qualities["qm_bf"], "robust": g.qualities["robust"],
+                     "contact_spread": -g.qualities["contact_spread"], "inscribed_ball": g.qualities["inscribed_ball"],
                      "epsilon_l1": g.qualities["epsilon_l1"], "least_force": -g.forces["max_force"],
                      "stiff_rotation": -rotation_under_push(hand, obj, g, mass), "preshape": g.preshape,
                      "held": bool(s.held), "held_share": float(s.held_share), "held_low_friction": bool(f.held),

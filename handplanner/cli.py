@@ -104,15 +104,18 @@ def _cmd_plan(args: argparse.Namespace) -> None:
             print(f"ranked by QM of the task wrench space {json.dumps(grasps[0].tws)} (QM task: multiples of it "
                   "exerted with unit finger forces; max f also covers its wrenches when it states magnitudes)")
         print(f"{'rank':>4s}" + (f" {'QM task':>8s}" if task else "") + f" {'QM_BF':>8s} {'QM_BF hull':>10s} {'ball':>8s} "
-              f"{'eps L1':>8s} {'max f':>7s}  {'preshape':10s} {'found at':>8s}  contacts per finger")
+              f"{'eps L1':>8s} {'max f':>7s} {'turn':>5s}  {'preshape':10s} {'found at':>8s}  contacts per finger")
         print("     (QM_BF: multiples of a unit disturbance resisted with unit finger forces; ball, eps: N per unit finger "
-              "force;\n      max f: the largest contact force [N] holding 1.5 x the weight along every axis)")
+              "force;\n      max f: the largest contact force [N] holding 1.5 x the weight along every axis; turn: the "
+              "largest fingertip\n      normal turn [deg] under a 7 mm pose error: the robust ranking puts grasps within "
+              "15 deg first)")
         for i, g in enumerate(grasps, 1):
             q = g.qualities
             per = ", ".join(f"{k} {v}" for k, v in g.contacts_per_finger().items())
             print(
                 f"{i:4d}" + (f" {q['qm']:8.4f}" if task else "") + f" {q['qm_bf']:8.4f} {_fmt(q.get('qm_bf_hull'), 10)} {q['inscribed_ball']:8.4f} "
-                f"{q['epsilon_l1']:8.4f} {g.forces.get('max_force', float('nan')):7.2f}  "
+                f"{q['epsilon_l1']:8.4f} {g.forces.get('max_force', float('nan')):7.2f} "
+                f"{math.degrees(q.get('contact_spread', float('nan'))):5.1f}  "
                 f"{g.preshape:10s} {g.stats.get('time', 0.0):7.2f}s  {per}"
                 + (f"  {'lifted' if g.simulation['held'] else 'not lifted'}" if g.simulation and
                    g.simulation.get("lifted") is not None else
