@@ -157,16 +157,14 @@ def test_plan_on_a_table_and_simulate_its_lift(tmp_path, capsys):
 
 def test_plan_no_robust_ranks_by_qm_bf(tmp_path):
     """plan --no-robust is plan(robust=False): the same grasps as the API's,
-    in QM_BF order; without it, the API's default (the robust score)."""
+    in QM_BF order (the default's robust order: test_planner)."""
     import json
 
     from handplanner import plan
 
-    for flag, robust in ((["--no-robust"], False), ([], True)):
-        out = tmp_path / f"g{int(robust)}.json"
-        assert main(["plan", "cube", "-n", "3", "--evaluations", "40", "--time", "1000", "--out", str(out)] + flag) == 0
-        got = [g["qualities"] for g in json.loads(out.read_text())["grasps"]]
-        api = plan("cube", n=3, evaluations=40, time_budget=1e6, seed=0, robust=robust)
-        assert [q["qm_bf"] for q in got] == pytest.approx([g.qualities["qm_bf"] for g in api], rel=1e-12)
-        key = "robust" if robust else "qm_bf"
-        assert [q[key] for q in got] == sorted((q[key] for q in got), reverse=True)
+    out = tmp_path / "g.json"
+    assert main(["plan", "cube", "-n", "3", "--evaluations", "40", "--time", "1000", "--out", str(out), "--no-robust"]) == 0
+    got = [g["qualities"] for g in json.loads(out.read_text())["grasps"]]
+    api = plan("cube", n=3, evaluations=40, time_budget=1e6, seed=0, robust=False)
+    assert [q["qm_bf"] for q in got] == pytest.approx([g.qualities["qm_bf"] for g in api], rel=1e-12)
+    assert [q["qm_bf"] for q in got] == sorted((q["qm_bf"] for q in got), reverse=True)
