@@ -49,7 +49,10 @@ class Grasp:
         qualities: "qm_bf" (OWS ellipsoid, eq. 6), "qm_bf_hull" (exact),
             "inscribed_ball" (raw units), "inscribed_ball_torque_scaled"
             (Pollard), "epsilon_l1" (GraspIt!/Dex-Net), all for unit finger
-            forces about the object's centre of mass.
+            forces about the object's centre of mass; "contact_spread" [rad]
+            (the largest fingertip normal turn under a 7 mm pose error) and
+            "robust" (the ranking measure, x 0.25 when that passes 15 deg:
+            the default ranking, :data:`handplanner.candidates.ROBUST_SHIFT`).
         force_closure: certified by the quality module.
         preshape: the preshape that was closed.
         stats: search statistics (candidates evaluated, time to this grasp...).
