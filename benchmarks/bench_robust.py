@@ -6,6 +6,7 @@
     python benchmarks/bench_robust.py --from-json out.json      # the tables again
     python benchmarks/bench_robust.py --library --preshapes power   # the power preshape alone
     python benchmarks/bench_robust.py --library --stiffness 10      # the hand's joint_stiffness replaced
+    python benchmarks/bench_robust.py --library --squeeze-force 20  # the hand's squeeze_force (preload) replaced
     python benchmarks/bench_robust.py --generated 30 --no-robust    # ranked by QM_BF alone (plan(robust=False))
     python benchmarks/bench_robust.py --generated 10 --cost         # seconds per candidate, robust score on / off
 
@@ -98,18 +99,21 @@ def _auc(score: np.ndarray, positive: np.ndarray) -> float:
     return float(np.mean([(p > neg).mean() + 0.5 * (p == neg).mean() for p in pos]))
 
 
-def with_stiffness(hand, stiffness: float, where: str):
-    """``hand`` with every joint's ``joint_stiffness`` [N m/rad] replaced: its
-    description folder copied into ``where`` and the line rewritten (a copy
-    on disk, so that the simulator's worker processes load the same hand)."""
+def with_values(hand, values: dict, where: str):
+    """``hand`` with top-level values of its description replaced (e.g.
+    ``{"joint_stiffness": 15.0}`` [N m/rad], ``{"squeeze_force": 20.0}``
+    [N]): its description folder copied into ``where`` and the lines
+    rewritten (a copy on disk, so that the simulator's worker processes load
+    the same hand)."""
     src = Path(hand.description_path)
     dst = Path(where) / src.parent.name
     shutil.copytree(src.parent, dst)
     text = (dst / src.name).read_text()
-    new, n = re.subn(r"(?m)^joint_stiffness\s*=.*$", f"joint_stiffness = {float(stiffness)!r}", text)
-    if n != 1:
-        raise SystemExit(f"--stiffness: {src} has no single 'joint_stiffness = ...' line to replace")
-    (dst / src.name).write_text(new)
+    for key, value in values.items():
+        text, n = re.subn(rf"(?m)^{key}\s*=.*$", f"{key} = {float(value)!r}", text)
+        if n != 1:
+            raise SystemExit(f"--{key.replace('_', '-')}: {src} has no single '{key} = ...' line to replace")
+    (dst / src.name).write_text(text)
     return Hand.load(dst / src.name)
 
 
@@ -216,6 +220,8 @@ def main() -> None:
                     help="comma-separated preshapes to search (default the planner's)")
     ap.add_argument("--stiffness", type=float, default=None,
                     help="replace the hand's joint_stiffness [N m/rad] (a copy of its description)")
+    ap.add_argument("--squeeze-force", type=float, default=None,
+                    help="replace the hand's squeeze_force [N] (the squeeze's preload; a copy of its description)")
     ap.add_argument("--no-robust", action="store_true", help="plan(robust=False): rank by QM_BF alone")
     ap.add_argument("--cost", action="store_true", help="only the seconds per candidate with and without the robust score")
     ap.add_argument("--json", default=None)
@@ -228,9 +234,11 @@ def main() -> None:
     mm, deg = (float(v) for v in args.pose_noise.split(","))
     noise = (mm / 1000.0, math.radians(deg))
     hand = Hand.load(args.hand)
-    copy = tempfile.TemporaryDirectory() if args.stiffness is not None else None
+    values = {k: v for k, v in (("joint_stiffness", args.stiffness), ("squeeze_force", args.squeeze_force))
+              if v is not None}
+    copy = tempfile.TemporaryDirectory() if values else None
     if copy is not None:
-        hand = with_stiffness(hand, args.stiffness, copy.name)
+        hand = with_values(hand, values, copy.name)
     objects = ([("library", GraspObject.load(n)) for n in library_objects()] if args.library else [])
     objects += [("generated", irregular(args.seed + i)) for i in range(args.generated)]
     if args.cost:

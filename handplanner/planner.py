@@ -362,6 +362,7 @@ class _Search:
                 x = None
                 for _ in range(PROPOSAL_ATTEMPTS if arm != "random" else 0):
                     if arm == "proposal":
+                        starts.lift_off_table = result.valid == 0  # (costly: until the first valid grasp)
                         x = starts.propose(rng, name)
                     else:
                         x = starts.walk(self.sources[name][int(rng.integers(len(self.sources[name])))], rng)

@@ -90,6 +90,15 @@ PROPOSAL_OVERLAP = 1.0
 #: On a table, a proposal's rolls about its chord lie within this angle of
 #: the roll that turns the palm's approach most downward [rad].
 SCENE_ROLL = math.radians(60.0)
+#: A proposal's reach that ends with a link at the table (its pose moved
+#: from the roll's) is followed by at most this many reaches that lift the
+#: links off it (Starts._table_goals), each from the last: a lift tilts the
+#: hand about its targets and can lower another link, which the next lifts.
+#: They found grasps on 12 more of 90 generated object-poses (bench_scene.py)
+#: and cost a third more time per candidate where proposals reach without
+#: them, so the search uses them only until it has as many valid grasps as
+#: it wants (Starts.lift_off_table).
+SCENE_PUSHES = 5
 #: Sphere-object gaps below this [m] are computed exactly (see Starts._sphere_gaps).
 SPHERE_GAP_EXACT = 0.02
 #: The slide of fragile contacts (:meth:`Starts.slide`): shift directions
@@ -135,6 +144,10 @@ class Starts:
         self.chords = None  # contact-first proposals: prepare()
         # (preshape, chord, partner) whose reach put the hand at the table
         self.failed_pairs: set[tuple[str, int, int]] = set()
+        # on a table, whether a reach that ends at it is followed by the
+        # lifting reaches (SCENE_PUSHES); the search turns them off once it
+        # has the grasps it wants
+        self.lift_off_table = True
         self.spots = None  # walks' robust fingertip spots: prepare()
         # the spheres (:func:`handplanner.closing.link_spheres`) of every
         # link that must stay off the object (all but the fingertips and the
@@ -151,6 +164,8 @@ class Starts:
         ends = np.cumsum([len(self._spheres[i][1]) for i in body])
         self._sphere_rows = {i: slice(e - len(self._spheres[i][1]), e) for i, e in zip(body, ends)}
         self._sphere_local = np.vstack([np.zeros((0, 3))] + [self._spheres[i][0] for i in body])
+        # every geometry's spheres (the fingertips' links too): kept off a table
+        self._all_spheres = [link_spheres(go) for go in gm.geometryObjects]
 
     def prepare(self, seed: int) -> None:
         """The object's antipodal chords (:func:`handplanner.proposals.antipodal_chords`)
@@ -311,10 +326,21 @@ class Starts:
                 continue
             T = sol.transform_hand_to_object
             if self.problem.world_parts and self.problem.world_gap(q, T) < SCENE_CLEARANCE:
-                # on a table: the reach put the hand at it; the chord is not
-                # tried again with this partner (with another it may clear)
-                self.failed_pairs.add((name, c["chord"], c["partner"]))
-                continue
+                # on a table: the reach put the hand at it (the reach moves
+                # the pose the roll was chosen at); links lifted off it by
+                # further reaches (_table_goals), as links are pushed off
+                # the object below
+                for _ in range(SCENE_PUSHES if self.problem.plane is not None and self.lift_off_table else 0):
+                    lifted = reach(hand, task[0], q, T, task[1], aims=task[2], link_goals=self._table_goals(q, T))
+                    if lifted.residual > PROPOSAL_TOLERANCE:
+                        break
+                    sol, q, T = lifted, curl(lifted.q), lifted.transform_hand_to_object
+                    if self.problem.world_gap(q, T) >= SCENE_CLEARANCE:
+                        break
+                if self.problem.world_gap(q, T) < SCENE_CLEARANCE:
+                    # the chord is not tried again with this partner (with another it may clear)
+                    self.failed_pairs.add((name, c["chord"], c["partner"]))
+                    continue
             centres, gaps = self._body_gaps(q, T)
             for _ in range(PROPOSAL_PUSHES):
                 if np.min(gaps, initial=np.inf) > PRECISION_CLEARANCE:
@@ -685,6 +711,31 @@ class Starts:
             go = gm.geometryObjects[i]
             goals.append((hand.model.names[go.parentJoint], go.placement.act(self._sphere_local[j]),
                           centres[j] + (PROPOSAL_LINK_MARGIN - gaps[j]) * normal))
+        return goals
+
+    def _table_goals(self, q: np.ndarray, T: pin.SE3) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """Link goals (:func:`handplanner.reach.reach`) that lift every hand
+        geometry nearer than SCENE_CLEARANCE + PROPOSAL_LINK_MARGIN to the
+        table plane (n . x = d, object frame) off it: its lowest sphere
+        (:func:`handplanner.closing.link_spheres`) moved along n to that
+        height; [] off a table."""
+        plane = self.problem.plane
+        if plane is None:
+            return []
+        n, d = plane
+        hand = self.hand
+        gm = hand.collision_model
+        pin.updateGeometryPlacements(hand.model, hand.data, gm, self._gdata, q)
+        goals = []
+        for i, (local, radii) in enumerate(self._all_spheres):
+            M = T * self._gdata.oMg[i]
+            centres = local @ M.rotation.T + M.translation
+            height = centres @ n - d - radii
+            j = int(np.argmin(height))
+            if height[j] < SCENE_CLEARANCE + PROPOSAL_LINK_MARGIN:
+                go = gm.geometryObjects[i]
+                goals.append((hand.model.names[go.parentJoint], go.placement.act(local[j]),
+                              centres[j] + (SCENE_CLEARANCE + PROPOSAL_LINK_MARGIN - height[j]) * n))
         return goals
 
     def _sphere_gaps(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:

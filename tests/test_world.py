@@ -227,3 +227,60 @@ def test_the_weight_along_the_tables_down_is_in_the_ranking_space(mug, pose):
     assert np.linalg.norm(ows.inverse_map @ (weight - ows.center)) <= 1.0
     heavy = ObjectWrenchSpace.from_mesh(mug, mu=0.5, mass=2.0)  # heavier than a unit disturbance
     assert np.linalg.norm(heavy.inverse_map @ (2.0 / mug.mass * weight - heavy.center)) <= 1.0
+
+
+def test_table_goals_lift_the_links_off_the_table(dlr, mug):
+    """A proposal's reach that ends with links at the table is followed by
+    reaches with link goals (Starts._table_goals): one per hand geometry
+    whose lowest sphere lies within 5 mm + the margin of the plane, that
+    sphere moved straight up (along the plane's normal) to that height. A
+    few reaches with them, two fingertips held where they are, take every
+    link 5 mm off the table by coal's distances (clearance())."""
+    from handplanner.candidates import SCENE_CLEARANCE, Problem
+    from handplanner.closing import link_spheres
+    from handplanner.reach import reach
+    from handplanner.starts import PROPOSAL_LINK_MARGIN, PROPOSAL_TOLERANCE, SCENE_PUSHES, Starts
+
+    world = World.on_table(mug, 0)
+    starts = Starts(Problem(mug, dlr, 0.5, ["precision4"], world=world))
+    n, d = world.plane_in_object_frame()
+    q = dlr.preshape("precision4").q()
+    # the fingers pointing up (the palm's z along n), the palm's lowest
+    # point 1 cm under the table, the fingertips above it
+    x = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    T = pin.SE3(np.column_stack([x, np.cross(n, x), n]), np.zeros(3))
+    bottom = min(clearance(dlr, world, dlr.joint_values(q), T).values())
+    T = pin.SE3(T.rotation, T.translation - (bottom + 0.01) * n)
+    goals = starts._table_goals(q, T)
+    need = SCENE_CLEARANCE + PROPOSAL_LINK_MARGIN
+    gm = dlr.collision_model
+    data = pin.GeometryData(gm)
+    pin.updateGeometryPlacements(dlr.model, dlr.data, gm, data, q)
+    expected = []  # (joint, the geometry's lowest sphere in the world, its goal)
+    for i, go in enumerate(gm.geometryObjects):
+        local, radii = link_spheres(go)
+        M = (T * data.oMg[i]).homogeneous
+        centres = local @ M[:3, :3].T + M[:3, 3]
+        heights = centres @ n - d - radii
+        j = int(np.argmin(heights))
+        if heights[j] < need:
+            expected.append((dlr.model.names[go.parentJoint], centres[j], centres[j] + (need - heights[j]) * n))
+    assert len(expected) >= 1 and len(goals) == len(expected)
+    for (joint, point, goal), (e_joint, e_centre, e_goal) in zip(goals, expected):
+        assert joint == e_joint
+        np.testing.assert_allclose((T * dlr.data.oMi[dlr.model.getJointId(joint)]).act(point), e_centre, atol=1e-12)
+        np.testing.assert_allclose(goal, e_goal, atol=1e-12)
+        assert np.linalg.norm(np.cross(goal - e_centre, n)) < 1e-9 and (goal - e_centre) @ n > 0  # straight up
+    # reaches with them (thumb and index held where they are, as a
+    # proposal's targets; the goals found again after each) clear the table
+    # within SCENE_PUSHES
+    tips = dlr.fingertip_positions(q, T)
+    names = [f.name for f in dlr.fingers]
+    targets = {"thumb": tips[names.index("thumb")], "index": tips[names.index("index")]}
+    assert min(clearance(dlr, world, dlr.joint_values(q), T).values()) == pytest.approx(-0.01, abs=1e-9)
+    for _ in range(SCENE_PUSHES):
+        sol = reach(dlr, targets, q, T, [j for f in dlr.fingers for j in f.joints], link_goals=starts._table_goals(q, T))
+        assert sol.residual <= PROPOSAL_TOLERANCE
+        q, T = sol.q, sol.transform_hand_to_object
+    assert min(clearance(dlr, world, dlr.joint_values(q), T).values()) >= SCENE_CLEARANCE
