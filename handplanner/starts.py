@@ -95,9 +95,8 @@ SCENE_ROLL = math.radians(60.0)
 #: links off it (Starts._table_goals), each from the last: a lift tilts the
 #: hand about its targets and can lower another link, which the next lifts.
 #: They found grasps on 12 more of 90 generated object-poses (bench_scene.py)
-#: and cost a third more time per candidate where proposals reach without
-#: them, so the search uses them only until it has as many valid grasps as
-#: it wants (Starts.lift_off_table).
+#: and cost time per candidate (1.75 x free space's, against 1.49 x), so the
+#: search uses them only until its first valid grasp (Starts.lift_off_table).
 SCENE_PUSHES = 5
 #: Sphere-object gaps below this [m] are computed exactly (see Starts._sphere_gaps).
 SPHERE_GAP_EXACT = 0.02
@@ -146,7 +145,7 @@ class Starts:
         self.failed_pairs: set[tuple[str, int, int]] = set()
         # on a table, whether a reach that ends at it is followed by the
         # lifting reaches (SCENE_PUSHES); the search turns them off once it
-        # has the grasps it wants
+        # has a valid grasp
         self.lift_off_table = True
         self.spots = None  # walks' robust fingertip spots: prepare()
         # the spheres (:func:`handplanner.closing.link_spheres`) of every
@@ -325,7 +324,8 @@ class Starts:
             if hand.self_collision(q):
                 continue
             T = sol.transform_hand_to_object
-            if self.problem.world_parts and self.problem.world_gap(q, T) < SCENE_CLEARANCE:
+            gap = self.problem.world_gap(q, T) if self.problem.world_parts else math.inf
+            if gap < SCENE_CLEARANCE:
                 # on a table: the reach put the hand at it (the reach moves
                 # the pose the roll was chosen at); links lifted off it by
                 # further reaches (_table_goals), as links are pushed off
@@ -335,9 +335,10 @@ class Starts:
                     if lifted.residual > PROPOSAL_TOLERANCE:
                         break
                     sol, q, T = lifted, curl(lifted.q), lifted.transform_hand_to_object
-                    if self.problem.world_gap(q, T) >= SCENE_CLEARANCE:
+                    gap = self.problem.world_gap(q, T)
+                    if gap >= SCENE_CLEARANCE:
                         break
-                if self.problem.world_gap(q, T) < SCENE_CLEARANCE:
+                if gap < SCENE_CLEARANCE:
                     # the chord is not tried again with this partner (with another it may clear)
                     self.failed_pairs.add((name, c["chord"], c["partner"]))
                     continue
