@@ -362,8 +362,8 @@ class _Search:
                 x = None
                 for _ in range(PROPOSAL_ATTEMPTS if arm != "random" else 0):
                     if arm == "proposal":
-                        starts.lift_off_table = result.valid == 0  # (costly: until the first valid grasp)
-                        x = starts.propose(rng, name)
+                        # (lifting the links off a table is costly: until the first valid grasp)
+                        x = starts.propose(rng, name, lift=result.valid == 0)
                     else:
                         x = starts.walk(self.sources[name][int(rng.integers(len(self.sources[name])))], rng)
                     if x is not None:

@@ -96,7 +96,7 @@ SCENE_ROLL = math.radians(60.0)
 #: hand about its targets and can lower another link, which the next lifts.
 #: They found grasps on 12 more of 90 generated object-poses (bench_scene.py)
 #: and cost time per candidate (1.75 x free space's, against 1.49 x), so the
-#: search uses them only until its first valid grasp (Starts.lift_off_table).
+#: search uses them only until its first valid grasp (propose's ``lift``).
 SCENE_PUSHES = 5
 #: Sphere-object gaps below this [m] are computed exactly (see Starts._sphere_gaps).
 SPHERE_GAP_EXACT = 0.02
@@ -143,10 +143,6 @@ class Starts:
         self.chords = None  # contact-first proposals: prepare()
         # (preshape, chord, partner) whose reach put the hand at the table
         self.failed_pairs: set[tuple[str, int, int]] = set()
-        # on a table, whether a reach that ends at it is followed by the
-        # lifting reaches (SCENE_PUSHES); the search turns them off once it
-        # has a valid grasp
-        self.lift_off_table = True
         self.spots = None  # walks' robust fingertip spots: prepare()
         # the spheres (:func:`handplanner.closing.link_spheres`) of every
         # link that must stay off the object (all but the fingertips and the
@@ -218,9 +214,11 @@ class Starts:
             clear = np.minimum(c1 @ n, c2 @ n) - d >= r + SCENE_CLEARANCE
             self.chord_rows = {name: rows[clear[rows]] for name, rows in self.chord_rows.items()}
 
-    def propose(self, rng: np.random.Generator, name: str) -> np.ndarray | None:
+    def propose(self, rng: np.random.Generator, name: str, lift: bool = True) -> np.ndarray | None:
         """A posture from a contact-first proposal, or None (no chords, or
-        no proposal reached in PROPOSAL_TRIES chords).
+        no proposal reached in PROPOSAL_TRIES chords). ``lift``: on a table,
+        a reach that ends at it is followed by up to SCENE_PUSHES reaches
+        that lift the links off it (:meth:`_table_goals`).
 
         1. Contacts: a random chord (thumb contact p_1, opposite contact
            p_2), a partner finger (random among the preshape's closing
@@ -330,7 +328,7 @@ class Starts:
                 # the pose the roll was chosen at); links lifted off it by
                 # further reaches (_table_goals), as links are pushed off
                 # the object below
-                for _ in range(SCENE_PUSHES if self.problem.plane is not None and self.lift_off_table else 0):
+                for _ in range(SCENE_PUSHES if self.problem.plane is not None and lift else 0):
                     lifted = reach(hand, task[0], q, T, task[1], aims=task[2], link_goals=self._table_goals(q, T))
                     if lifted.residual > PROPOSAL_TOLERANCE:
                         break
