@@ -159,8 +159,10 @@ class Starts:
         ends = np.cumsum([len(self._spheres[i][1]) for i in body])
         self._sphere_rows = {i: slice(e - len(self._spheres[i][1]), e) for i, e in zip(body, ends)}
         self._sphere_local = np.vstack([np.zeros((0, 3))] + [self._spheres[i][0] for i in body])
-        # every geometry's spheres (the fingertips' links too): kept off a table
-        self._all_spheres = [link_spheres(go) for go in gm.geometryObjects]
+        # on a table, every geometry's spheres (the fingertips' links too,
+        # the body's reused): kept off it by _table_goals
+        self._all_spheres = [] if problem.plane is None else [
+            self._spheres[i] if i in self._spheres else link_spheres(go) for i, go in enumerate(gm.geometryObjects)]
 
     def prepare(self, seed: int) -> None:
         """The object's antipodal chords (:func:`handplanner.proposals.antipodal_chords`)
