@@ -98,6 +98,14 @@ SCENE_ROLL = math.radians(60.0)
 #: and cost time per candidate (1.75 x free space's, against 1.49 x), so the
 #: search uses them only until its first valid grasp (propose's ``lift``).
 SCENE_PUSHES = 5
+#: On a table, a proposal reaches for at most this many of its contact sets
+#: (the best first; in free space for every one, most succeed at the
+#: first): there, most of the sets that the first three miss end at the
+#: table or predict fewer than three contacts, at a reach and its lifts
+#: each. Reaching for 3, 85 of 90 generated object-poses got a valid grasp
+#: (82 reaching for all; 82 and 80 reaching for 2 and 1), at 1.61 x free
+#: space's time per candidate (1.76 x; 1.57 x and 1.45 x) (bench_scene.py).
+SCENE_REACHES = 3
 #: Sphere-object gaps below this [m] are computed exactly (see Starts._sphere_gaps).
 SPHERE_GAP_EXACT = 0.02
 #: The slide of fragile contacts (:meth:`Starts.slide`): shift directions
@@ -242,7 +250,8 @@ class Starts:
            that are force closure, the one of best QM_BF; sets of two
            predicted contacts (no neighbour found) come after those (two
            point contacts cannot resist a torque about the line through
-           them; the closing may find a third).
+           them; the closing may find a third). They are reached for in
+           that order, on a table only the first SCENE_REACHES.
         3. Reach: :func:`handplanner.reach.reach` moves the hand pose and
            the fingers' joints until the thumb's and partner's tips are at
            c_1 and c_2 and the neighbours' at their predicted contacts, the
@@ -283,7 +292,8 @@ class Starts:
                 choices.append((quality.lower, len(choices), c))
                 if sum(v[0] > 0 for v in choices) >= PROPOSAL_CHOICES:
                     break
-        for _, _, c in sorted(choices, key=lambda v: (-v[0], v[1])):
+        ranked = sorted(choices, key=lambda v: (-v[0], v[1]))
+        for _, _, c in ranked[:SCENE_REACHES] if self.problem.plane is not None else ranked:
             k, q0, T0 = c["partner"], c["q0"], c["pose"]
             targets = {fingers[th].name: c["c1"], fingers[k].name: c["c2"]}
             # the abductions stay: moving them splays fingers into their neighbours

@@ -284,3 +284,32 @@ def test_table_goals_lift_the_links_off_the_table(dlr, mug):
         assert sol.residual <= PROPOSAL_TOLERANCE
         q, T = sol.q, sol.transform_hand_to_object
     assert min(clearance(dlr, world, dlr.joint_values(q), T).values()) >= SCENE_CLEARANCE
+
+
+def test_a_proposal_on_a_table_reaches_for_at_most_scene_reaches_contact_sets(mug, dlr, monkeypatch):
+    """On a table, Starts.propose reaches (without link goals: the first
+    reach of a contact set, and its fallback from the same start) from at
+    most SCENE_REACHES distinct start postures per call; the bound binds
+    (calls that found no proposal stopped at it)."""
+    import handplanner.starts as st
+    from handplanner.candidates import Problem
+
+    starts = st.Starts(Problem(mug, dlr, 0.5, ["precision4"], world=World.on_table(mug, 1)))
+    starts.prepare(seed=0)
+    seen = []
+    original = st.reach
+
+    def recording(hand, targets, q0, T, free, **kw):
+        if not kw.get("link_goals"):
+            seen.append(tuple(np.round(T.translation, 12)) + tuple(np.round(q0, 12)))
+        return original(hand, targets, q0, T, free, **kw)
+
+    monkeypatch.setattr(st, "reach", recording)
+    rng = np.random.default_rng(0)
+    calls = []  # (found a proposal, distinct starts reached from)
+    for _ in range(16):  # (reaching for every set, the 15th call reaches from 5 starts)
+        seen.clear()
+        found = starts.propose(rng, "precision4", lift=False) is not None
+        calls.append((found, len(set(seen))))
+    assert all(n <= st.SCENE_REACHES for _, n in calls)
+    assert any(not found and n == st.SCENE_REACHES for found, n in calls)
