@@ -20,6 +20,7 @@ any candidate's do (:meth:`handplanner.candidates.Problem.evaluate`).
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -99,12 +100,15 @@ SCENE_ROLL = math.radians(60.0)
 #: search uses them only until its first valid grasp (propose's ``lift``).
 SCENE_PUSHES = 5
 #: On a table, a proposal reaches for at most this many of its contact sets
-#: (the best first; in free space for every one, most succeed at the
-#: first): there, most of the sets that the first three miss end at the
-#: table or predict fewer than three contacts, at a reach and its lifts
-#: each. Reaching for 3, 85 of 90 generated object-poses got a valid grasp
-#: (82 reaching for all; 82 and 80 reaching for 2 and 1), at 1.61 x free
-#: space's time per candidate (1.76 x; 1.57 x and 1.45 x) (bench_scene.py).
+#: (in free space for every one: most succeed at the first), taking the
+#: force-closure sets and the two-contact sets in turn, the best of each
+#: first: there most sets end at the table or predict fewer than three
+#: contacts, at a reach and its lifts each, and on a box lying (the bar)
+#: only two-contact sets reach clear of it. On 35 library and 90 generated
+#: object-poses (bench_scene.py): a valid grasp on 29 and 82 (reaching for
+#: every set: 28 and 82; for the first 3 by rank alone: 26 and 85), at
+#: 1.47 x and 1.65 x free space's time per candidate (1.47 x and 1.76 x;
+#: 1.33 x and 1.58 x).
 SCENE_REACHES = 3
 #: Sphere-object gaps below this [m] are computed exactly (see Starts._sphere_gaps).
 SPHERE_GAP_EXACT = 0.02
@@ -251,7 +255,8 @@ class Starts:
            predicted contacts (no neighbour found) come after those (two
            point contacts cannot resist a torque about the line through
            them; the closing may find a third). They are reached for in
-           that order, on a table only the first SCENE_REACHES.
+           that order; on a table SCENE_REACHES of them, the two kinds
+           in turn.
         3. Reach: :func:`handplanner.reach.reach` moves the hand pose and
            the fingers' joints until the thumb's and partner's tips are at
            c_1 and c_2 and the neighbours' at their predicted contacts, the
@@ -293,7 +298,10 @@ class Starts:
                 if sum(v[0] > 0 for v in choices) >= PROPOSAL_CHOICES:
                     break
         ranked = sorted(choices, key=lambda v: (-v[0], v[1]))
-        for _, _, c in ranked[:SCENE_REACHES] if self.problem.plane is not None else ranked:
+        if self.problem.plane is not None:  # force-closure and two-contact sets in turn, SCENE_REACHES of them
+            closure, two = [v for v in ranked if v[0] > 0], [v for v in ranked if v[0] <= 0]
+            ranked = [v for pair in itertools.zip_longest(closure, two) for v in pair if v is not None][:SCENE_REACHES]
+        for _, _, c in ranked:
             k, q0, T0 = c["partner"], c["q0"], c["pose"]
             targets = {fingers[th].name: c["c1"], fingers[k].name: c["c2"]}
             # the abductions stay: moving them splays fingers into their neighbours
