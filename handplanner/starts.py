@@ -96,8 +96,9 @@ SCENE_ROLL = math.radians(60.0)
 #: links off it (Starts._table_goals), each from the last: a lift tilts the
 #: hand about its targets and can lower another link, which the next lifts.
 #: They found grasps on 12 more of 90 generated object-poses (bench_scene.py)
-#: and cost time per candidate (1.75 x free space's, against 1.49 x), so the
-#: search uses them only until its first valid grasp (propose's ``lift``).
+#: and cost time per candidate (1.75 x free space's, against 1.49 x, when
+#: every contact set was reached for), so the search uses them only until
+#: its first valid grasp (propose's ``lift``).
 SCENE_PUSHES = 5
 #: On a table, a proposal reaches for at most this many of its contact sets
 #: (in free space for every one: most succeed at the first), taking the
