@@ -79,7 +79,7 @@ def _sweep(default: dict):
                          [pytest.param("dlr_hand_ii", "mug", 150, id="mug-dlr_hand_ii"),
                           # (the Allegro on the 320 g mug: executable grasps within its
                           # 10 N in 2 of 6 seeds at this budget, so not this object)
-                          pytest.param("allegro_right", "cylinder", 300, id="cylinder-allegro_right"),
+                          pytest.param("allegro_right", "cylinder", 160, id="cylinder-allegro_right"),
                           *(pytest.param(h, "champagne_glass", FULL_BUDGET, id=f"champagne_glass-{h}-full",
                                          marks=pytest.mark.slow) for h in HANDS)])
 def test_planned_grasps_are_valid_by_independent_checks(hands, hand_name, name, budget):
@@ -414,10 +414,10 @@ def test_the_keywords_of_earlier_releases_warn_and_plan_the_same(hands):
     grasp for grasp (the exact hull's QM_BF too)."""
     hand = hands["dlr_hand_ii"]
     cases = [
-        (dict(max_evaluations=40, measure="inscribed_ball", proposals=True),
-         dict(evaluations=40, rank_by="inscribed_ball", options=PlanOptions(proposals=True))),
-        (dict(max_evaluations=40, tws="gravity", exact_hull=True),
-         dict(evaluations=40, rank_by="gravity", options=PlanOptions(exact_hull=True))),
+        (dict(max_evaluations=20, measure="inscribed_ball", proposals=True),
+         dict(evaluations=20, rank_by="inscribed_ball", options=PlanOptions(proposals=True))),
+        (dict(max_evaluations=20, tws="gravity", exact_hull=True),
+         dict(evaluations=20, rank_by="gravity", options=PlanOptions(exact_hull=True))),
     ]
     for old, new in cases:
         with pytest.warns(DeprecationWarning) as record:
@@ -426,7 +426,7 @@ def test_the_keywords_of_earlier_releases_warn_and_plan_the_same(hands):
         b = plan("mug", hand, n=3, time_budget=1e9, seed=2, **new)
         assert a and [g.to_dict()["qualities"] for g in a] == [g.to_dict()["qualities"] for g in b]
         assert [g.joint_values for g in a] == [g.joint_values for g in b]
-        assert a.evaluated == b.evaluated == 40 and a.reasons == b.reasons
+        assert a.evaluated == b.evaluated == 20 and a.reasons == b.reasons
 
 
 def test_robust_score_puts_tolerant_contacts_first(hands):

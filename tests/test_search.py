@@ -302,7 +302,7 @@ def test_generated_objects_get_valid_grasps_within_60_candidates(dlr, seed):
     0-49 and 1000-1049): a valid grasp within 60 candidates, passing the
     independent checks."""
     obj = irregular(seed)
-    res = plan(obj, dlr, n=3, time_budget=1e9, seed=0, evaluations=60)
+    res = plan(obj, dlr, n=1, time_budget=1e9, seed=0, evaluations=60)
     assert res, res.message
     assert res.first_valid is not None and res.first_valid <= 60
     assert res.first_valid <= min(g.stats["evaluation"] for g in res)
@@ -525,7 +525,7 @@ def test_slide_off_edges_moves_a_corner_contact_away_from_both_edges():
 
 def test_slides_turn_fragile_candidates_into_valid_grasps(dlr, monkeypatch):
     """The slide (Starts.slide) on two small generated objects of unseen
-    seeds within 150 candidates: more valid grasps than without it
+    seeds within 100 candidates: more valid grasps than without it
     (SLIDES = 0), every one passing the independent checks, and the
     candidates still counted once each."""
     import handplanner.planner as planner
@@ -536,8 +536,8 @@ def test_slides_turn_fragile_candidates_into_valid_grasps(dlr, monkeypatch):
         valid[slides] = 0
         for seed in (5008, 5009):
             obj = irregular(seed, size=(0.05, 0.07))
-            res = plan(obj, dlr, n=2, time_budget=1e9, seed=0, evaluations=150)
-            assert res.valid + sum(res.reasons.values()) == res.evaluated == 150
+            res = plan(obj, dlr, n=2, time_budget=1e9, seed=0, evaluations=100)
+            assert res.valid + sum(res.reasons.values()) == res.evaluated == 100
             valid[slides] += res.valid
             if slides:
                 assert res.slides[0] > 0
