@@ -69,10 +69,10 @@ def main() -> None:
 
                 with LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
-                    rep = build(paths, out, grasps=args.grasps, time_budget=args.time,
+                    rep = build(paths, out, n=args.grasps, time_budget=args.time,
                                 evaluations=args.evaluations, scheduler=cluster.scheduler_address)
             else:
-                rep = build(paths, out, grasps=args.grasps, time_budget=args.time, evaluations=args.evaluations,
+                rep = build(paths, out, n=args.grasps, time_budget=args.time, evaluations=args.evaluations,
                             workers=w)
             wall = time.perf_counter() - t0
             con = sqlite3.connect(out)

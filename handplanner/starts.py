@@ -98,7 +98,9 @@ SCENE_ROLL = math.radians(60.0)
 #: They found grasps on 12 more of 90 generated object-poses (bench_scene.py)
 #: and cost time per candidate (1.75 x free space's, against 1.49 x, when
 #: every contact set was reached for), so the search uses them only until
-#: its first valid grasp (propose's ``lift``).
+#: its first valid grasp (propose's ``lift``). A walk's or a slide's reach
+#: that ends at the table is lifted too (Starts._reach_start): on
+#: irregular-5023 lying, 13 of 30 walks gave a start against 2 without.
 SCENE_PUSHES = 5
 #: On a table, a proposal reaches for at most this many of its contact sets
 #: (in free space for every one: most succeed at the first), taking the
@@ -535,10 +537,17 @@ class Starts:
         fingers ks (not the abductions) so that their tip centres reach
         ``targets`` (object frame [m]) with ``aims``; None when it misses by
         more than PROPOSAL_TOLERANCE, collides with itself or brings a link
-        within PRECISION_CLEARANCE of the object."""
+        within PRECISION_CLEARANCE of the object. On a table, a reach that
+        ends with a link at it is followed by up to SCENE_PUSHES reaches that
+        lift the links off it (:meth:`_table_goals`), as a proposal's is."""
         hand = self.hand
         free = [jn for k in ks for jn in hand.fingers[k].joints if jn not in self.abduction]
         sol = reach(hand, targets, q, T, free, aims=aims)
+        for _ in range(SCENE_PUSHES if self.problem.plane is not None else 0):
+            if sol.residual > PROPOSAL_TOLERANCE or self.problem.world_gap(sol.q, sol.transform_hand_to_object) >= SCENE_CLEARANCE:
+                break
+            sol = reach(hand, targets, sol.q, sol.transform_hand_to_object, free, aims=aims,
+                        link_goals=self._table_goals(sol.q, sol.transform_hand_to_object))
         if sol.residual > PROPOSAL_TOLERANCE or hand.self_collision(sol.q):
             return None
         _, gaps = self._body_gaps(sol.q, sol.transform_hand_to_object)

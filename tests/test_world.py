@@ -313,3 +313,41 @@ def test_a_proposal_on_a_table_reaches_for_at_most_scene_reaches_contact_sets(mu
         calls.append((found, len(set(seen))))
     assert all(n <= st.SCENE_REACHES for _, n in calls)
     assert any(not found and n == st.SCENE_REACHES for found, n in calls)
+
+
+def test_a_walk_on_a_table_lifts_its_links_off_it(dlr, monkeypatch):
+    """On a table, a walk's reach (Starts._reach_start) that ends with a
+    link within SCENE_CLEARANCE of the table is followed by reaches that
+    lift the links off it (Starts._table_goals), as a proposal's is: from
+    the grasps of a plan on generated irregular-5023 in its second stable
+    pose, more of 30 walks give a start than with SCENE_PUSHES = 0, and
+    every lifting reach starts from a posture at the table."""
+    import handplanner.starts as st
+    from handplanner.candidates import SCENE_CLEARANCE, Problem
+    from handplanner.generated import irregular
+    from handplanner.planner import plan
+
+    obj = irregular(5023)
+    world = World.on_table(obj, 1)
+    grasps = plan(obj, dlr, n=3, time_budget=1e9, seed=0, evaluations=60, scene=world)
+    assert grasps, grasps.message
+    problem = Problem(obj, dlr, obj.mu, ["precision4"], world=world)
+    original, lifts = st.reach, []
+
+    def recording(hand, targets, q0, T, free, **kw):
+        if kw.get("link_goals"):
+            lifts.append(problem.world_gap(q0, T))
+        return original(hand, targets, q0, T, free, **kw)
+
+    monkeypatch.setattr(st, "reach", recording)
+    found = {}
+    for pushes in (0, st.SCENE_PUSHES):
+        monkeypatch.setattr(st, "SCENE_PUSHES", pushes)
+        starts = st.Starts(problem)
+        starts.prepare(seed=0)
+        rng = np.random.default_rng(0)
+        lifts.clear()
+        found[pushes] = sum(starts.walk(grasps[i % len(grasps)], rng) is not None for i in range(30))
+        assert (len(lifts) > 0) == (pushes > 0)
+        assert all(gap < SCENE_CLEARANCE for gap in lifts)
+    assert found[st.SCENE_PUSHES] > found[0], found
