@@ -62,6 +62,13 @@ SLIDES = 2
 ARMS = ("proposal", "random", "walk")
 PROPOSAL_PRIOR = 4.0
 PROPOSAL_ATTEMPTS = 3
+#: ... and in a scene this many (a proposal or a walk start): there most
+#: proposals end at the table, and each costs its reaches. On 11 object-poses
+#: on a table (8 generated, the bar, the screwdriver, the mug), 200
+#: candidates: 325 valid grasps and a median 1.36 x free space's time per
+#: candidate, against 284 and 1.96 x with 3 attempts and 187 and 1.18 x
+#: with 1.
+SCENE_PROPOSAL_ATTEMPTS = 2
 PROPOSAL_STEP = 0.3
 #: Default search preshapes: four fingertips against the thumb. A
 #: two-finger pinch of point contacts can never be force closure (it cannot
@@ -344,6 +351,7 @@ class _Search:
                 arms[(name, "walk")] = [0.0, 0.0]
             result.preshape_starts[name] = [0, 0]
         keys = list(arms)
+        attempts = SCENE_PROPOSAL_ATTEMPTS if problem.world_parts else PROPOSAL_ATTEMPTS
         rank = {name: r for r, name in enumerate(names)}
         pool: list[Candidate] = []
         while not self.out_of_time():
@@ -360,7 +368,7 @@ class _Search:
                 draws = [rng.beta(1.0 + arms[k][0], 1.0 + arms[k][1] - arms[k][0]) for k in live]
                 name, arm = live[int(np.argmax(draws))]
                 x = None
-                for _ in range(PROPOSAL_ATTEMPTS if arm != "random" else 0):
+                for _ in range(0 if arm == "random" else attempts):
                     if arm == "proposal":
                         # (lifting the links off a table is costly: until the first valid grasp)
                         x = starts.propose(rng, name, lift=result.valid == 0)

@@ -99,8 +99,10 @@ SCENE_ROLL = math.radians(60.0)
 #: and cost time per candidate (1.75 x free space's, against 1.49 x, when
 #: every contact set was reached for), so the search uses them only until
 #: its first valid grasp (propose's ``lift``). A walk's or a slide's reach
-#: that ends at the table is lifted too (Starts._reach_start): on
-#: irregular-5023 lying, 13 of 30 walks gave a start against 2 without.
+#: that ends at the table is lifted too (Starts._reach_start): with 3
+#: attempts a start, 1.41 x and 1.55 x free space's time per candidate on
+#: the library's and the generated object-poses, against 1.47 x and 1.65 x
+#: without (bench_scene.py), as walks gave starts again.
 SCENE_PUSHES = 5
 #: On a table, a proposal reaches for at most this many of its contact sets
 #: (in free space for every one: most succeed at the first), taking the

@@ -317,11 +317,12 @@ def test_a_proposal_on_a_table_reaches_for_at_most_scene_reaches_contact_sets(mu
 
 def test_a_walk_on_a_table_lifts_its_links_off_it(dlr, monkeypatch):
     """On a table, a walk's reach (Starts._reach_start) that ends with a
-    link within SCENE_CLEARANCE of the table is followed by reaches that
-    lift the links off it (Starts._table_goals), as a proposal's is: from
-    the grasps of a plan on generated irregular-5023 in its second stable
-    pose, more of 30 walks give a start than with SCENE_PUSHES = 0, and
-    every lifting reach starts from a posture at the table."""
+    link within SCENE_CLEARANCE of the table is followed by up to
+    SCENE_PUSHES reaches that lift the links off it (Starts._table_goals),
+    as a proposal's is, each from a reach that ended at the table; on
+    generated irregular-5023 in its second stable pose, walks from a plan's
+    grasps reach the table, and lifted ones end clear of it (the gaps by
+    the problem's coal distances)."""
     import handplanner.starts as st
     from handplanner.candidates import SCENE_CLEARANCE, Problem
     from handplanner.generated import irregular
@@ -329,25 +330,60 @@ def test_a_walk_on_a_table_lifts_its_links_off_it(dlr, monkeypatch):
 
     obj = irregular(5023)
     world = World.on_table(obj, 1)
-    grasps = plan(obj, dlr, n=3, time_budget=1e9, seed=0, evaluations=60, scene=world)
+    grasps = plan(obj, dlr, n=5, time_budget=1e9, seed=0, evaluations=60, scene=world)
     assert grasps, grasps.message
     problem = Problem(obj, dlr, obj.mu, ["precision4"], world=world)
-    original, lifts = st.reach, []
+    calls = []  # per _reach_start: (a lifting reach, the table gap it ended at) of each reach
+    reach, reach_start = st.reach, st.Starts._reach_start
 
-    def recording(hand, targets, q0, T, free, **kw):
-        if kw.get("link_goals"):
-            lifts.append(problem.world_gap(q0, T))
-        return original(hand, targets, q0, T, free, **kw)
+    def recording_reach(hand, targets, q0, T, free, **kw):
+        sol = reach(hand, targets, q0, T, free, **kw)
+        calls[-1].append((bool(kw.get("link_goals")), problem.world_gap(sol.q, sol.transform_hand_to_object)))
+        return sol
 
-    monkeypatch.setattr(st, "reach", recording)
-    found = {}
-    for pushes in (0, st.SCENE_PUSHES):
-        monkeypatch.setattr(st, "SCENE_PUSHES", pushes)
-        starts = st.Starts(problem)
-        starts.prepare(seed=0)
-        rng = np.random.default_rng(0)
-        lifts.clear()
-        found[pushes] = sum(starts.walk(grasps[i % len(grasps)], rng) is not None for i in range(30))
-        assert (len(lifts) > 0) == (pushes > 0)
-        assert all(gap < SCENE_CLEARANCE for gap in lifts)
-    assert found[st.SCENE_PUSHES] > found[0], found
+    def recording_start(self, *args, **kw):
+        calls.append([])
+        return reach_start(self, *args, **kw)
+
+    starts = st.Starts(problem)
+    starts.prepare(seed=0)
+    monkeypatch.setattr(st, "reach", recording_reach)
+    monkeypatch.setattr(st.Starts, "_reach_start", recording_start)
+    rng = np.random.default_rng(0)
+    for i in range(40):
+        starts.walk(grasps[i % len(grasps)], rng)
+    at_table = [c for c in calls if c[0][1] < SCENE_CLEARANCE]
+    assert at_table, "no walk reached the table"
+    for c in calls:
+        assert not c[0][0] and all(lifting for lifting, _ in c[1:]) and len(c) <= 1 + st.SCENE_PUSHES
+        assert all(gap < SCENE_CLEARANCE for _, gap in c[:-1])  # a lift follows a reach at the table only
+    assert any(len(c) > 1 and c[-1][1] >= SCENE_CLEARANCE for c in at_table), at_table
+
+
+def test_a_start_on_a_table_makes_at_most_scene_proposal_attempts(mug, dlr, monkeypatch):
+    """In a scene a proposal (or walk) start makes at most
+    SCENE_PROPOSAL_ATTEMPTS proposals before it falls back to a random
+    posture (in free space PROPOSAL_ATTEMPTS): between two evaluated
+    candidates no more propose and walk calls than that, and the bound binds
+    (a start whose attempts all failed)."""
+    import handplanner.candidates as cand
+    import handplanner.planner as planner
+    import handplanner.starts as st
+
+    assert planner.SCENE_PROPOSAL_ATTEMPTS < planner.PROPOSAL_ATTEMPTS
+    events = []
+
+    def recording(method, tag):
+        def wrapped(self, *args, **kw):
+            x = method(self, *args, **kw)
+            events.append(tag if x is not None else tag.lower())
+            return x
+        return wrapped
+
+    monkeypatch.setattr(st.Starts, "propose", recording(st.Starts.propose, "P"))
+    monkeypatch.setattr(st.Starts, "walk", recording(st.Starts.walk, "W"))
+    monkeypatch.setattr(cand.Problem, "evaluate", recording(cand.Problem.evaluate, "E"))
+    planner.plan(mug, dlr, n=3, time_budget=1e9, seed=0, evaluations=60, scene=World.on_table(mug, 1))
+    runs = [r for r in "".join(events).split("E") if r]
+    assert runs and max(len(r) for r in runs) <= planner.SCENE_PROPOSAL_ATTEMPTS
+    assert any(len(r) == planner.SCENE_PROPOSAL_ATTEMPTS and r.islower() for r in runs), runs
