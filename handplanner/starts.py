@@ -89,8 +89,15 @@ PROPOSAL_MIN_QUALITY = 0.01
 PROPOSAL_OVERLAP = 1.0
 
 #: On a table, a proposal's rolls about its chord lie within this angle of
-#: the roll that turns the palm's approach most downward [rad].
-SCENE_ROLL = math.radians(60.0)
+#: the roll that turns the palm's approach most downward [rad], and only
+#: those the plan's approach allows. 120 deg reaches the default approach's
+#: highest side directions (30 deg above the horizontal) for a horizontal
+#: chord, so a standing bottle is grasped from its side. bench_scene.py
+#: (200 candidates): a valid grasp on 30 of 35 library object-poses and 84
+#: of 90 generated ones at 1.23 x and 1.41 x free space's time per
+#: candidate; at 60 deg 28 and 82 at 1.25 x and 1.33 x (at 90 deg: 29 of
+#: the library's).
+SCENE_ROLL = math.radians(120.0)
 #: A proposal's reach that ends with a link at the table (its pose moved
 #: from the roll's) is followed by at most this many reaches that lift the
 #: links off it (Starts._table_goals), each from the last: a lift tilts the
@@ -247,7 +254,9 @@ class Starts:
            c_2 = p_2 + r n_2 (the spheres touching there; the closest
            approach when the chord is narrower). The hand is turned so
            that the thumb-to-partner segment at t* lies along the chord,
-           and rolled about it (PROPOSAL_ROLLS angles). The partner's
+           and rolled about it (PROPOSAL_ROLLS angles; on a table within
+           SCENE_ROLL of the most downward approach, and those the plan's
+           approach allows). The partner's
            neighbours predict their contacts where their tips project onto
            the surface along the chord (within PROPOSAL_REACH, facing the
            thumb). Of the angles whose links overlap the object by at most
@@ -402,8 +411,11 @@ class Starts:
         object (a thumb inside a bowl un-curls into its wall) or into
         another finger, or (in a scene) within SCENE_CLEARANCE of the table or
         an obstacle; None when no opening of PROPOSAL_OPENING_SHARES (and
-        SCENE_OPENING_SHARES) is clear."""
+        SCENE_OPENING_SHARES) is clear, or when the plan's approach does not
+        allow pose T's (the reach that found q moves the pose)."""
         problem = self.problem
+        if not problem.approach_allowed(T.rotation @ problem.approach_axis):
+            return None
         for share in PROPOSAL_OPENING_SHARES + (SCENE_OPENING_SHARES if problem.world_parts else ()):
             x = problem.posture_of(name, T, q, share * PROPOSAL_OPENING)
             start = problem.preshape_for(name, x).q()
@@ -606,6 +618,10 @@ class Starts:
             n, d = plane
             centres = np.array([points[s] @ R.T + p for R, p in zip(rotations, shifts)])  # (rolls, spheres, 3)
             fits &= np.min(centres @ n - self._radii, axis=1, initial=np.inf) - d >= SCENE_CLEARANCE
+        problem = self.problem
+        if problem.approach is not None:  # the approach's directions only (evaluate() rejects the others)
+            axes = np.array(rotations) @ problem.approach_axis  # (rolls, 3), object frame
+            fits &= problem.approach.contains(axes @ problem.rotation_object_to_world.T)
         if not fits.any():
             return None
         # the neighbours' predicted contacts at every roll: each neighbour's

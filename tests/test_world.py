@@ -387,3 +387,40 @@ def test_a_start_on_a_table_makes_at_most_scene_proposal_attempts(mug, dlr, monk
     runs = [r for r in "".join(events).split("E") if r]
     assert runs and max(len(r) for r in runs) <= planner.SCENE_PROPOSAL_ATTEMPTS
     assert any(len(r) == planner.SCENE_PROPOSAL_ATTEMPTS and r.islower() for r in runs), runs
+
+
+def test_proposals_on_a_table_come_from_the_sides_the_approach_allows(dlr, monkeypatch):
+    """On a table a proposal's rolls reach SCENE_ROLL from the most
+    downward one and keep to the plan's approach. On the bottle standing
+    (22.5 cm tall) with approach "side": proposals, each with its approach
+    axis (world frame) within the side cone, and at 60 deg of roll fewer
+    than half as many (the palm would sit on the bottle's top or in its
+    side). With "top" every proposal comes from above; with no approach
+    some do not."""
+    import handplanner.starts as st
+    from handplanner.approach import parse
+    from handplanner.candidates import Problem
+
+    bottle = GraspObject.load("bottle")
+    world = World.on_table(bottle, 1)
+    assert np.ptp(_placed(bottle, world.transform_object_to_world)[:, 2]) > 0.2  # standing
+    R_ow = world.transform_object_to_world[:3, :3]
+
+    def approaches(approach, roll=120.0):
+        """The world-frame approach axes of the proposals of 12 calls."""
+        monkeypatch.setattr(st, "SCENE_ROLL", math.radians(roll))
+        problem = Problem(bottle, dlr, 0.5, ["precision4"], world=world, approach=approach)
+        starts = st.Starts(problem)
+        starts.prepare(seed=0)
+        rng = np.random.default_rng(0)
+        found = [starts.propose(rng, "precision4", lift=False) for _ in range(12)]
+        return np.array([R_ow @ problem.pose("precision4", x).rotation @ problem.approach_axis
+                         for x in found if x is not None]).reshape(-1, 3)
+
+    side, top = parse("side"), parse("top")
+    from_side = approaches(side)
+    assert len(from_side) and side.contains(from_side).all()
+    assert len(from_side) > 2 * len(approaches(side, roll=60.0))
+    from_top = approaches(top)
+    assert len(from_top) and top.contains(from_top).all()
+    assert not top.contains(approaches(None)).all()
