@@ -199,12 +199,14 @@ class Problem:
             x = self._draw(rng, directions, name)
         return x
 
-    def approach_allowed(self, d: np.ndarray) -> bool:
-        """Whether approach direction ``d`` (object frame) is one the
-        approach allows (always without one)."""
+    def approach_allowed(self, d: np.ndarray) -> bool | np.ndarray:
+        """Whether approach direction ``d`` (object frame; (3,), or (n, 3)
+        for an (n,) array) is one the approach allows (always without one)."""
+        d = np.asarray(d, float)
         if self.approach is None:
-            return True
-        return bool(self.approach.contains(self.rotation_object_to_world @ d))
+            return True if d.ndim == 1 else np.ones(len(d), bool)
+        allowed = self.approach.contains(d @ self.rotation_object_to_world.T)
+        return bool(allowed) if d.ndim == 1 else allowed
 
     def _draw(self, rng: np.random.Generator, directions: np.ndarray, name: str) -> np.ndarray:
         d = directions[rng.integers(len(directions))] + 0.15 * rng.normal(size=3)

@@ -618,10 +618,8 @@ class Starts:
             n, d = plane
             centres = np.array([points[s] @ R.T + p for R, p in zip(rotations, shifts)])  # (rolls, spheres, 3)
             fits &= np.min(centres @ n - self._radii, axis=1, initial=np.inf) - d >= SCENE_CLEARANCE
-        problem = self.problem
-        if problem.approach is not None:  # the approach's directions only (evaluate() rejects the others)
-            axes = np.array(rotations) @ problem.approach_axis  # (rolls, 3), object frame
-            fits &= problem.approach.contains(axes @ problem.rotation_object_to_world.T)
+        # the approach's directions only (evaluate() rejects the others)
+        fits &= self.problem.approach_allowed(np.array(rotations) @ self.problem.approach_axis)
         if not fits.any():
             return None
         # the neighbours' predicted contacts at every roll: each neighbour's
