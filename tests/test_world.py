@@ -417,10 +417,15 @@ def test_proposals_on_a_table_come_from_the_sides_the_approach_allows(dlr, monke
         return np.array([R_ow @ problem.pose("precision4", x).rotation @ problem.approach_axis
                          for x in found if x is not None]).reshape(-1, 3)
 
-    side, top = parse("side"), parse("top")
-    from_side = approaches(side)
-    assert len(from_side) and side.contains(from_side).all()
-    assert len(from_side) > 2 * len(approaches(side, roll=60.0))
-    from_top = approaches(top)
-    assert len(from_top) and top.contains(from_top).all()
-    assert not top.contains(approaches(None)).all()
+    def sideways(d):  # within 30 deg of the horizontal
+        return np.abs(d[:, 2]) <= math.sin(math.radians(30.0)) + 1e-9
+
+    def from_above(d):  # within 60 deg of straight down
+        return -d[:, 2] >= math.cos(math.radians(60.0)) - 1e-9
+
+    from_side = approaches(parse("side"))
+    assert len(from_side) and sideways(from_side).all()
+    assert len(from_side) > 2 * len(approaches(parse("side"), roll=60.0))
+    from_top = approaches(parse("top"))
+    assert len(from_top) and from_above(from_top).all()
+    assert not from_above(approaches(None)).all()
