@@ -117,11 +117,11 @@ SCENE_PUSHES = 5
 #: first: there most sets end at the table or predict fewer than three
 #: contacts, at a reach and its lifts each, and on a box lying (the bar)
 #: only two-contact sets reach clear of it. On 35 library and 90 generated
-#: object-poses (bench_scene.py; measured with walks not lifted and 3
-#: attempts a start, planner.SCENE_PROPOSAL_ATTEMPTS): a valid grasp on 29 and 82 (reaching for
-#: every set: 28 and 82; for the first 3 by rank alone: 26 and 85), at
-#: 1.47 x and 1.65 x free space's time per candidate (1.47 x and 1.76 x;
-#: 1.33 x and 1.58 x).
+#: object-poses (bench_scene.py; measured with walks not lifted, 3
+#: attempts a start (planner.SCENE_PROPOSAL_ATTEMPTS) and rolls within 60
+#: deg): a valid grasp on 29 and 82 (reaching for every set: 28 and 82; for
+#: the first 3 by rank alone: 26 and 85), at 1.47 x and 1.65 x free space's
+#: time per candidate (1.47 x and 1.76 x; 1.33 x and 1.58 x).
 SCENE_REACHES = 3
 #: Sphere-object gaps below this [m] are computed exactly (see Starts._sphere_gaps).
 SPHERE_GAP_EXACT = 0.02
