@@ -29,7 +29,8 @@ Then each measure against the share of trials held: QM_BF, the inscribed
 ball, the L1 epsilon, the force optimisation's least force (negated) and the
 kinematic re-close score (handplanner.robustness) and the rotation under the
 push of a linear compliant-grasp model (rotation_under_push): the mean within-object
-Spearman rho, and the pooled ROC-AUC for "held in at least 6 of 8 trials".
+Spearman rho, and the pooled ROC-AUC for "held in at least 6 of 8 trials";
+and why the failed trials failed (trial_failure).
 """
 
 from __future__ import annotations
@@ -50,10 +51,19 @@ from handplanner.candidates import Problem
 from handplanner.generated import irregular
 from handplanner.objects import library_objects
 from handplanner.planner import plan
-from handplanner.robustness import robust_score
+from handplanner.robustness import _finger_of, robust_score
 from handplanner.simulate import rerank, simulate
 
 MEASURES = ("qm_bf", "robust", "contact_spread", "inscribed_ball", "epsilon_l1", "least_force", "reclose", "stiff_rotation")
+
+#: Why a noise trial failed, the first that fits (trial_failure): the grasp
+#: posture penetrates the object (the simulator's start test), a finger that
+#: touches at the nominal pose is out of contact after the squeeze, the
+#: object turned or moved more than CLOSING_LIMITS while the hand closed, or
+#: else a push moved it.
+FAILURES = ("penetrates", "finger lost", "turned while closing", "a push")
+#: ... the closing's limits: 10 mm, 10 deg.
+CLOSING_LIMITS = (0.010, math.radians(10.0))
 
 #: Contact compliance [m/N] added to every contact of the compliant-grasp
 #: model (the fingertip's own give; MuJoCo's soft contacts are of this order).
@@ -89,6 +99,22 @@ def rotation_under_push(hand, obj, g, mass: float | None = None) -> float:
         G[3:, 3 * i:3 * i + 3] = _skew(p - com)
     compliance = np.linalg.inv(G @ Kc @ G.T)
     return float(10.0 * (obj.mass if mass is None else mass) * max(np.linalg.norm(compliance[3:, d]) for d in range(3)))
+
+
+def trial_failure(trial: dict, nominal_fingers: set, finger_of: dict) -> str | None:
+    """Why a noise trial (a ``SimulationResult.trials`` entry) failed, one
+    of FAILURES, or None when it held. ``nominal_fingers``: the fingers
+    touching after the squeeze at the nominal pose (``finger_of`` maps a
+    hand body to its finger, robustness._finger_of)."""
+    if trial["held"]:
+        return None
+    if "penetrates" in trial["reason"]:
+        return "penetrates"
+    if nominal_fingers - {finger_of.get(b, b) for b in trial["fingers_in_contact"]}:
+        return "finger lost"
+    if trial["closing_displacement"] > CLOSING_LIMITS[0] or trial["closing_rotation"] > CLOSING_LIMITS[1]:
+        return "turned while closing"
+    return "a push"
 
 
 def _auc(score: np.ndarray, positive: np.ndarray) -> float:
@@ -133,13 +159,17 @@ def run_object(hand, obj, args, noise) -> list[dict]:
     low = simulate(list(r), obj, hand, mass=mass, friction_scale=args.friction_scale)
     seconds = (time.perf_counter() - t0) / len(r)
     rows = []
+    finger_of = _finger_of(hand)
     for g, s, f in zip(r, sims, low):
+        nominal = {finger_of.get(b, b) for b in s.fingers_in_contact}
+        kinds = [trial_failure(t, nominal, finger_of) for t in s.trials]
         rows.append({"object": obj.name, "qm_bf": g.qualities["qm_bf"], "robust": g.qualities["robust"],
                      "contact_spread": -g.qualities["contact_spread"], "inscribed_ball": g.qualities["inscribed_ball"],
                      "epsilon_l1": g.qualities["epsilon_l1"], "least_force": -g.forces["max_force"],
                      "stiff_rotation": -rotation_under_push(hand, obj, g, mass), "preshape": g.preshape,
                      "held": bool(s.held), "held_share": float(s.held_share), "held_low_friction": bool(f.held),
-                     "seconds": seconds, "mass": obj.mass if mass is None else mass})
+                     "seconds": seconds, "mass": obj.mass if mass is None else mass,
+                     "failures": {k: kinds.count(k) for k in FAILURES}, "trials": len(kinds)})
         if args.reclose:
             rows[-1]["reclose"] = robust_score(problem, g, trials=args.trials, pose_noise=noise).score
     return rows
@@ -180,6 +210,19 @@ def report(rows: list[dict], args) -> None:
         print(f"| {s} | {len(objs)} | {len(g)} | {sum(r['held'] for r in g) / len(g):.0%} | "
               f"{np.mean([r['held_share'] for r in g]):.0%} | {np.mean([r['held_share'] >= 0.75 for r in g]):.0%} | "
               f"{np.mean([r['held_low_friction'] for r in g]):.0%} |")
+    if all("failures" in r for r in rows):  # (not in the rows of an older --json)
+        print("\n| set | trials | held | failed: a finger of the nominal grasp out of contact after the squeeze | "
+              "the object turned > 10 deg or moved > 10 mm while the hand closed | a push | the grasp posture "
+              "penetrates > 10 mm |")
+        print("|---|---:|---:|---:|---:|---:|---:|")
+        for s in sets:
+            g = [r for r in rows if r["set"] == s]
+            n = sum(r["trials"] for r in g)
+            count = {k: sum(r["failures"][k] for r in g) for k in FAILURES}
+            held = n - sum(count.values())
+            print(f"| {s} | {n} | {held} ({held / n:.0%}) | " + " | ".join(
+                f"{count[k]} ({count[k] / n:.0%})" for k in ("finger lost", "turned while closing", "a push",
+                                                             "penetrates")) + " |")
     from scipy.stats import spearmanr
 
     print("\n| measure | within-object Spearman rho vs trials held (mean) | objects | pooled ROC-AUC (held >= 6/8) |")

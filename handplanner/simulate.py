@@ -147,8 +147,10 @@ class SimulationResult:
             torque about the centre of mass, for the push time each) both
             held (0 if even a tiny one did not; None if not run).
         trials, held_share: with noise trials: each trial's outcome
-            ({"held", "held_directions", "reason"}, in order) and the share
-            of the trials that held (None without trials).
+            ({"held", "held_directions", "reason", "closing_displacement"
+            [m], "closing_rotation" [rad], "fingers_in_contact"; in a world
+            also "lifted"}, in order) and the share of the trials that held
+            (None without trials).
         reason: why it failed ("" when it held).
         lifted: in a world, the lift succeeded (None in free space).
         lift_height: in a world, how far the object's centre of mass rose
@@ -538,7 +540,10 @@ def simulate_grasp(grasp, obj=None, hand=None, *, scene: Scene | None = None, ma
             displaced = copy.copy(grasp)
             displaced.transform_hand_to_object = T
             r = _simulate_once(displaced, scene, mu, False, 0, seed, False, None)
-            outcomes.append({"held": bool(r.held), "held_directions": int(r.held_directions), "reason": r.reason})
+            outcomes.append({"held": bool(r.held), "held_directions": int(r.held_directions), "reason": r.reason,
+                             "closing_displacement": float(r.closing_displacement),
+                             "closing_rotation": float(r.closing_rotation),
+                             "fingers_in_contact": list(r.fingers_in_contact)})
             if scene.world is not None:
                 outcomes[-1]["lifted"] = bool(r.lifted)
         res.trials = outcomes

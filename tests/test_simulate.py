@@ -544,14 +544,20 @@ def test_the_rerank_replays_further_pools_until_n_hold(dlr, cylinder, monkeypatc
 
 def test_noise_trials_displace_the_object_and_scale_the_friction(dlr, cylinder, scene, grasps, capsys, tmp_path):
     """Noise trials: without noise each trial is the nominal test again
-    (the same outcome, direction for direction); the object 5 cm off puts
-    the hand into it (every trial fails); friction_scale multiplies the
-    grasp's mu in the scene; the CLI prints the trials held."""
+    (the same outcome, direction for direction, and the same closing); the
+    object 5 cm off puts the hand into it (every trial fails);
+    friction_scale multiplies the grasp's mu in the scene; the CLI prints
+    the trials held."""
     g = grasps[0]
     nominal = sim.simulate_grasp(g, scene=scene)
     r = sim.simulate_grasp(g, scene=scene, pose_noise=(0.0, 0.0), trials=2)
     assert r.held == nominal.held and len(r.trials) == 2
     assert all(t["held"] == nominal.held and t["held_directions"] == nominal.held_directions for t in r.trials)
+    # ... and its closing the nominal one: the object's motion, the hand bodies touching it
+    for t in r.trials:
+        assert t["closing_displacement"] == pytest.approx(nominal.closing_displacement, abs=1e-9)
+        assert t["closing_rotation"] == pytest.approx(nominal.closing_rotation, abs=1e-9)
+        assert t["fingers_in_contact"] == list(nominal.fingers_in_contact)
     assert r.held_share == float(nominal.held)
     far = sim.simulate_grasp(g, scene=scene, pose_noise=(0.05, 0.0), trials=2)
     assert far.held == nominal.held and far.held_share == 0.0
