@@ -56,12 +56,12 @@ from handplanner.simulate import rerank, simulate
 
 MEASURES = ("qm_bf", "robust", "contact_spread", "inscribed_ball", "epsilon_l1", "least_force", "reclose", "stiff_rotation")
 
-#: Why a noise trial failed, the first that fits (trial_failure): the grasp
-#: posture penetrates the object (the simulator's start test), a finger that
-#: touches at the nominal pose is out of contact after the squeeze, the
-#: object turned or moved more than CLOSING_LIMITS while the hand closed, or
-#: else a push moved it.
-FAILURES = ("penetrates", "finger lost", "turned while closing", "a push")
+#: Why a noise trial failed (trial_failure), in the report's order: a finger
+#: that touches at the nominal pose is out of contact after the squeeze, the
+#: object turned or moved more than CLOSING_LIMITS while the hand closed, a
+#: push moved it, the grasp posture penetrates the object (the simulator's
+#: start test, which trial_failure checks first).
+FAILURES = ("finger lost", "turned while closing", "a push", "penetrates")
 #: ... the closing's limits: 10 mm, 10 deg.
 CLOSING_LIMITS = (0.010, math.radians(10.0))
 
@@ -220,9 +220,8 @@ def report(rows: list[dict], args) -> None:
             n = sum(r["trials"] for r in g)
             count = {k: sum(r["failures"][k] for r in g) for k in FAILURES}
             held = n - sum(count.values())
-            print(f"| {s} | {n} | {held} ({held / n:.0%}) | " + " | ".join(
-                f"{count[k]} ({count[k] / n:.0%})" for k in ("finger lost", "turned while closing", "a push",
-                                                             "penetrates")) + " |")
+            print(f"| {s} | {n} | {held} ({held / n:.0%}) | "
+                  + " | ".join(f"{count[k]} ({count[k] / n:.0%})" for k in FAILURES) + " |")
     from scipy.stats import spearmanr
 
     print("\n| measure | within-object Spearman rho vs trials held (mean) | objects | pooled ROC-AUC (held >= 6/8) |")
