@@ -54,14 +54,16 @@ from handplanner.planner import plan
 from handplanner.robustness import _finger_of, robust_score
 from handplanner.simulate import rerank, simulate
 
-MEASURES = ("qm_bf", "robust", "contact_spread", "inscribed_ball", "epsilon_l1", "least_force", "reclose", "stiff_rotation")
+MEASURES = ("qm_bf", "robust", "contact_spread", "inscribed_ball", "epsilon_l1", "least_force", "reclose", "stiff_rotation",
+            "squeeze_depth")
 
-#: Why a noise trial failed (trial_failure), in the report's order: a finger
-#: that touches at the nominal pose is out of contact after the squeeze, the
-#: object turned or moved more than CLOSING_LIMITS while the hand closed, a
-#: push moved it, the grasp posture penetrates the object (the simulator's
-#: start test, which trial_failure checks first).
-FAILURES = ("finger lost", "turned while closing", "a push", "penetrates")
+#: Why a noise trial failed (trial_failure), in the report's order: the
+#: object turned or moved more than CLOSING_LIMITS while the hand closed (an
+#: object pushed out of the hand has lost every finger: the closing is
+#: looked at first), a finger that touches at the nominal pose is out of
+#: contact after the squeeze, a push moved it, the grasp posture penetrates
+#: the object (the simulator's start test, which trial_failure checks first).
+FAILURES = ("turned while closing", "finger lost", "a push", "penetrates")
 #: ... the closing's limits: 10 mm, 10 deg.
 CLOSING_LIMITS = (0.010, math.radians(10.0))
 
@@ -77,7 +79,7 @@ def _skew(v: np.ndarray) -> np.ndarray:
 def rotation_under_push(hand, obj, g, mass: float | None = None) -> float:
     """The object's rotation [rad] under the test's push (10 N/kg x mass at
     the centre of mass, worst of the 3 axes) in the linear compliant-grasp
-    model: contacts stick, each finger a joint spring (the hand's
+    model: contacts stick, each finger a joint spring (the grasp's
     ``joint_stiffness``; a joint pressed into its stop rigid) seen at its
     contacts through the contact Jacobians, C = J K^-1 J^T + c0 I; the
     object's stiffness K_o = G C^-1 G^T (G the grasp map about the centre of
@@ -87,7 +89,8 @@ def rotation_under_push(hand, obj, g, mass: float | None = None) -> float:
     cols = np.array([hand.joint_index(j) for j in hand.joint_names])
     q = hand.configuration(g.joint_values)
     J = hand.contact_jacobians(q, c.positions, c.labels, g.transform_hand_to_object)[:, :, cols].reshape(3 * len(c), -1)
-    k_inv = np.array([1.0 / hand.joint_stiffness[j] for j in hand.joint_names])
+    K = g.joint_stiffness or hand.joint_stiffness
+    k_inv = np.array([1.0 / K[j] for j in hand.joint_names])
     tau = np.array([g.joint_torques[j] for j in hand.joint_names])
     qq, lo, hi = q[cols], hand.lower_q[cols], hand.upper_q[cols]
     k_inv[((qq >= hi - 1e-6) & (tau > 0)) | ((qq <= lo + 1e-6) & (tau < 0))] = 0.0
@@ -110,10 +113,10 @@ def trial_failure(trial: dict, nominal_fingers: set, finger_of: dict) -> str | N
         return None
     if "penetrates" in trial["reason"]:
         return "penetrates"
-    if nominal_fingers - {finger_of.get(b, b) for b in trial["fingers_in_contact"]}:
-        return "finger lost"
     if trial["closing_displacement"] > CLOSING_LIMITS[0] or trial["closing_rotation"] > CLOSING_LIMITS[1]:
         return "turned while closing"
+    if nominal_fingers - {finger_of.get(b, b) for b in trial["fingers_in_contact"]}:
+        return "finger lost"
     return "a push"
 
 
@@ -167,6 +170,7 @@ def run_object(hand, obj, args, noise) -> list[dict]:
                      "contact_spread": -g.qualities["contact_spread"], "inscribed_ball": g.qualities["inscribed_ball"],
                      "epsilon_l1": g.qualities["epsilon_l1"], "least_force": -g.forces["max_force"],
                      "stiff_rotation": -rotation_under_push(hand, obj, g, mass), "preshape": g.preshape,
+                     "squeeze_depth": g.qualities["squeeze_depth"],
                      "held": bool(s.held), "held_share": float(s.held_share), "held_low_friction": bool(f.held),
                      "seconds": seconds, "mass": obj.mass if mass is None else mass,
                      "failures": {k: kinds.count(k) for k in FAILURES}, "trials": len(kinds)})
@@ -211,8 +215,8 @@ def report(rows: list[dict], args) -> None:
               f"{np.mean([r['held_share'] for r in g]):.0%} | {np.mean([r['held_share'] >= 0.75 for r in g]):.0%} | "
               f"{np.mean([r['held_low_friction'] for r in g]):.0%} |")
     if all("failures" in r for r in rows):  # (not in the rows of an older --json)
-        print("\n| set | trials | held | failed: a finger of the nominal grasp out of contact after the squeeze | "
-              "the object turned > 10 deg or moved > 10 mm while the hand closed | a push | the grasp posture "
+        print("\n| set | trials | held | failed: the object turned > 10 deg or moved > 10 mm while the hand closed | "
+              "a finger of the nominal grasp out of contact after the squeeze | a push | the grasp posture "
               "penetrates > 10 mm |")
         print("|---|---:|---:|---:|---:|---:|---:|")
         for s in sets:

@@ -45,7 +45,7 @@ from handplanner.planner import plan  # noqa: E402
 from handplanner.simulate import simulate  # noqa: E402
 
 MEASURES = ("qm_bf", "inscribed_ball", "epsilon_l1", "least_force", "contacts", "stiff_rotation",
-            "closing_rotation")
+            "squeeze_depth", "closing_rotation")
 NOISE = (0.005, math.radians(5.0))
 
 
@@ -98,6 +98,7 @@ def run_object(hand, obj, args) -> list[dict]:
                      "inscribed_ball": g.qualities["inscribed_ball"], "epsilon_l1": g.qualities["epsilon_l1"],
                      "least_force": -g.forces["max_force"], "contacts": len(g.contacts),
                      "stiff_rotation": -rotation_under_push(hand, obj, g, mass),
+                     "squeeze_depth": g.qualities["squeeze_depth"],
                      "closing_rotation": -float(s.closing_rotation)})
     return rows
 

@@ -88,6 +88,18 @@ MAX_CONTACT_SPREAD = math.radians(15.0)
 #: no grasp (docs/benchmarks.md, bench_robust.py).
 ROBUST_SHIFT = 7e-3
 ROBUST_PENALTY = 0.25
+#: ... and times ROBUST_PENALTY again when a contact's squeeze target lies
+#: less than MIN_SQUEEZE_DEPTH [m] past it at the grasp's joint stiffness
+#: ("squeeze_depth" among its qualities; :mod:`handplanner.execution`
+#: softens a lightly loaded finger to SQUEEZE_DEPTH, so what is left are
+#: heavily loaded fingers pushing along their length, stiff as struts):
+#: under a few millimetres of pose error such a finger's force changes by
+#: tens of newtons and it pushes the object out of the hand while the
+#: fingers close (irregular-5105 in MuJoCo: top grasps with a 15 N contact
+#: at 1.4-1.7 mm held 1-2 of 8 noise trials, one whose least depth is 3.8 mm
+#: held 8 of 8; the screwdriver's and the bar's share of noise trials held
+#: rose from 57 and 68 % to 93 and 95 %).
+MIN_SQUEEZE_DEPTH = 2.5e-3
 #: A power preshape's closing wraps: the joints beyond a phalanx that
 #: touches close on, in up to this many further stages
 #: (:func:`handplanner.closing.close_fingers`).
@@ -470,6 +482,7 @@ class Problem:
                 [q_pre, q_sq] + [q_pre + (closure.q - q_pre) * (k + 1) / (SWEEP + 1) for k in range(SWEEP)], T)
             if short is not None:
                 return Candidate(x, name, -2.0 - short, False, SCENE_REASON)
+        depth = execution.pop("squeeze_depth")
         grasp = Grasp(
             object_name=obj.name,
             hand_name=hand.name,
@@ -493,6 +506,7 @@ class Problem:
             score = fn(closure.contacts, self.ows.reference, tol=1e-4).lower
             grasp.qualities[self.measure] = score
         grasp.qualities["contact_spread"] = self.spread(closure, T, ROBUST_SHIFT)
+        grasp.qualities["squeeze_depth"] = depth
         grasp.qualities["robust"] = robust = self.robust_quality(grasp.qualities)
         return Candidate(x, name, robust if self.robust else score, True, "valid", grasp)
 
@@ -500,9 +514,15 @@ class Problem:
         """The robust score of a grasp's ``qualities``: its measure, times
         ROBUST_PENALTY when its ``contact_spread`` (the largest normal turn
         [rad] of a fingertip contact under ROBUST_SHIFT) passes
-        MAX_CONTACT_SPREAD."""
+        MAX_CONTACT_SPREAD, and times ROBUST_PENALTY when its
+        ``squeeze_depth`` (the least depth [m] of a squeeze target past
+        its contact) is below MIN_SQUEEZE_DEPTH."""
         value = qualities[self.measure]
-        return value * ROBUST_PENALTY if qualities["contact_spread"] > MAX_CONTACT_SPREAD else value
+        if qualities["contact_spread"] > MAX_CONTACT_SPREAD:
+            value *= ROBUST_PENALTY
+        if qualities["squeeze_depth"] < MIN_SQUEEZE_DEPTH:
+            value *= ROBUST_PENALTY
+        return value
 
     def opposition(self, closure, ps: Preshape) -> float | None:
         """None when the grasp has thumb opposition, else how far it is from
@@ -541,6 +561,7 @@ class Problem:
         exact = qm_bf(c, ows)
         grasp.qualities = {
             "contact_spread": grasp.qualities["contact_spread"],
+            "squeeze_depth": grasp.qualities["squeeze_depth"],
             "qm_bf": exact.lower,
             "inscribed_ball": inscribed_ball(c, r).lower,
             "inscribed_ball_torque_scaled": inscribed_ball(c, r, torque_scale=self.obj.longest_axis).lower,

@@ -96,7 +96,7 @@ def _pose_matrix(g: dict) -> list[list[float]]:
 
 
 #: Grasp fields stored in the ``execution`` column.
-EXECUTION_FIELDS = Grasp.EXECUTION_KEYS + ("forces",)
+EXECUTION_FIELDS = Grasp.EXECUTION_KEYS + ("joint_stiffness", "forces")
 
 
 # ---------------------------------------------------------------------------

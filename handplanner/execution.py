@@ -5,9 +5,9 @@ For a valid closure (force closure, every check of
 contact forces (the grasp force optimisation over the exact friction cones,
 :func:`handplanner.forces.optimise_forces`), the squeeze (a balanced
 internal force deep inside the cones, scaled to the hand's preload), the
-joint torques tau = sum_i J_i^T f_i, the squeeze's joint targets
-q + K^-1 tau and the pregrasp, or says why the hand cannot realise the
-grasp.
+joint torques tau = sum_i J_i^T f_i, the squeeze's joint stiffness K and
+targets q + K^-1 tau and the pregrasp, or says why the hand cannot realise
+the grasp.
 """
 
 from __future__ import annotations
@@ -43,6 +43,10 @@ MIN_NORMAL_SHARE = 0.2
 #: friction coefficient at every contact (tan of the force's angle from the
 #: normal <= SQUEEZE_FRICTION * mu): the margin that execution errors use up.
 SQUEEZE_FRICTION = 0.5
+#: ... and within this share where the grasp allows it (else within
+#: SQUEEZE_FRICTION): a squeeze deeper in its cones keeps more margin for a
+#: friction lower than modelled (bench_robust.py, friction x 0.6).
+SQUEEZE_FRICTION_PREFERRED = 0.35
 #: The pregrasp opens each finger this far back along its closing motion
 #: [rad of joint travel], or to the preshape when that is not clear.
 PREGRASP_OPENING = 0.3
@@ -56,6 +60,15 @@ GRAVITY = 9.81
 #: 16-39 deg, none of its 4 grasps lifts it; at a quarter of the preload
 #: 5-10 deg, all 4 lift).
 PRELOAD_PER_WEIGHT = 15.0
+#: Each contact's squeeze target lies at least this far [m] past the
+#: contact, along the object's inward normal: the joints of a finger whose
+#: contact would lie closer at the hand's ``joint_stiffness`` are softened
+#: (the same torques, a deeper target), so that a pose error of the
+#: object's size does not lift the finger off (the execution errors of
+#: bench_robust: 5 mm and 5 deg move a contact about 7 mm).
+SQUEEZE_DEPTH = 0.007
+#: ... but a joint keeps at least this share of its ``joint_stiffness``.
+MIN_STIFFNESS_SHARE = 0.25
 
 
 class Execution:
@@ -113,15 +126,19 @@ class Execution:
         ``f_min`` (MIN_NORMAL_FORCE, MIN_NORMAL_SHARE), within the hand's
         ``max_finger_force`` and joint torque limits, least maximum contact
         force. The squeeze forces: a balanced internal force (G f = 0, the
-        same force optimisation with no disturbance) within SQUEEZE_FRICTION
-        of the friction coefficient, every contact loaded with ``f_min``,
+        same force optimisation with no disturbance) within
+        SQUEEZE_FRICTION_PREFERRED of the friction coefficient where the
+        grasp allows it, else within SQUEEZE_FRICTION, every contact loaded
+        with ``f_min``,
         scaled up to the preload (the hand's ``squeeze_force``; in a scene
         at most PRELOAD_PER_WEIGHT m g), within the torque and joint limits; in a scene (``up`` given) plus the forces
         that carry the weight (G f_w = -w_g inside the friction cones, least
         maximal force), the sum within the hand's force and torque limits.
         The joint torques tau = sum_i J_i^T f_i
-        (contact-point Jacobians, mimics folded in); the squeeze targets
-        q + K^-1 tau, within the joint limits except for a joint at a limit
+        (contact-point Jacobians, mimics folded in); the squeeze's joint
+        stiffness K (:meth:`squeeze_stiffness`: the hand's, softened on a
+        finger whose contact would lie less than SQUEEZE_DEPTH past its
+        target) and targets q + K^-1 tau, within the joint limits except for a joint at a limit
         whose torque pushes into its stop (its target lies beyond it); the
         pregrasp opened by PREGRASP_OPENING along the closing
         motion (the preshape itself when that is not clear of the object).
@@ -152,15 +169,19 @@ class Execution:
         # membership exactly.
         # the squeeze: a balanced internal force (G f = 0) deep inside the
         # friction cones, the least maximal force with every contact loaded
-        # and SQUEEZE_FRICTION of the friction coefficient at most. A squeeze
+        # and SQUEEZE_FRICTION_PREFERRED of the friction coefficient at most
+        # where the grasp allows it, else SQUEEZE_FRICTION. A squeeze
         # that leans on the edge of its cones slips under the millimetre
         # errors of execution and turns the object while the fingers close
         # (MuJoCo, DexGraspBench's test: 30-50 deg on the first generated
         # objects when the squeeze was the mean of the disturbance solutions,
         # whose forces used 20-26 deg of the 27 deg cones)
-        sq = optimise_forces(c.positions, c.normals, SQUEEZE_FRICTION * np.asarray(c.mu, float), self.com,
-                             np.zeros((1, 6)), f_min=self.f_min, f_max=hand.max_finger_force, jacobians=J,
-                             tau_max=self.tau_max, joint_names=hand.joint_names)
+        for share in (SQUEEZE_FRICTION_PREFERRED, SQUEEZE_FRICTION):
+            sq = optimise_forces(c.positions, c.normals, share * np.asarray(c.mu, float), self.com,
+                                 np.zeros((1, 6)), f_min=self.f_min, f_max=hand.max_finger_force, jacobians=J,
+                                 tau_max=self.tau_max, joint_names=hand.joint_names)
+            if sq.feasible:
+                break
         if not sq.feasible:
             return f"squeeze needs more than {SQUEEZE_FRICTION:.0%} of the friction: {sq.reason}", 0.5
         forces = np.asarray(sq.forces, float)
@@ -210,7 +231,10 @@ class Execution:
             forces, tau = scale * forces + f_w, scale * tau + tau_w
         else:
             forces, tau = scale * forces, scale * tau
-        target = q + tau / self.stiffness
+        stiffness = self.squeeze_stiffness(J, c.normals, forces, tau, q, lo, hi)
+        target = q + tau / stiffness
+        # how far each contact's target lies past it, at that stiffness [m]
+        depth = -np.einsum("ij,ijk,k->i", np.asarray(c.normals, float), J, tau / stiffness)
         # a joint at a limit whose torque pushes into its stop (the opposed
         # thumb's palm joint, a finger splayed to its abduction limit): its
         # target lies beyond the limit by tau / K, so that the actuator
@@ -234,8 +258,45 @@ class Execution:
             "squeeze": hand.joint_values(q_squeeze),
             "contact_forces": forces,
             "joint_torques": {j: float(v) for j, v in zip(hand.joint_names, tau)},
+            "joint_stiffness": {j: float(v) for j, v in zip(hand.joint_names, stiffness)},
+            "squeeze_depth": float(np.min(depth)),
             "forces": {"max_force": float(res.max_force),
                        "squeeze_force": scale * largest if self.weight is None else float(np.max(np.linalg.norm(forces, axis=1))),
                        "disturbance": self.disturbance,
                        "min_normal_force": self.f_min, "elapsed": float(res.elapsed)},
         }
+
+    def squeeze_stiffness(self, J: np.ndarray, normals: np.ndarray, forces: np.ndarray, tau: np.ndarray,
+                          q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """The joint stiffness [N m/rad] of the squeeze, by joint.
+
+        At the hand's stiffness K the squeeze's targets move contact i by
+        d_i = -n_i . J_i K^-1 tau into the object (J_i its (3, nv) contact
+        Jacobian, n_i its outward normal): a lightly loaded finger, or one
+        pushing along its length, by a millimetre or less, and it lets go
+        when the object sits that much further from it. Each contact asks
+        for the share s_i = clip(max(d_i / SQUEEZE_DEPTH, |f_i| / max_k
+        |f_k|), MIN_STIFFNESS_SHARE, 1) of K: a contact carrying the
+        squeeze's largest force keeps its finger's stiffness (softening a
+        heavily loaded finger lets a thin object turn in the hand: the
+        torus in MuJoCo, 85 % of noise trials held at K, 57 % by the depth
+        alone). A joint takes the largest share its contacts ask for (a
+        joint that moves no contact keeps K), and no less than keeps its
+        target within the joint's limits. The torques are unchanged, so the
+        forces at the nominal pose are too; the targets lie deeper by (1/s
+        - 1) K^-1 tau.
+        """
+        K = self.stiffness
+        depth = -np.einsum("ij,ijk,k->i", np.asarray(normals, float), J, tau / K)
+        f = np.linalg.norm(forces, axis=1)
+        share = np.clip(np.maximum(depth / SQUEEZE_DEPTH, f / max(float(f.max()), 1e-12)), MIN_STIFFNESS_SHARE, 1.0)
+        moves = np.linalg.norm(J, axis=1) > 1e-9  # (k, nv): contact i moves with joint j
+        s = np.where(moves, share[:, None], 0.0).max(axis=0)
+        s[~moves.any(axis=0)] = 1.0
+        # within the joint limits (a joint at a limit pushing into its stop keeps K)
+        room = np.where(tau > 0, hi - q, q - lo)
+        free = (np.abs(tau) > 1e-12) & (room > 1e-6)
+        need = np.zeros_like(s)
+        need[free] = np.abs(tau[free]) / (K[free] * room[free])
+        s = np.where(free, np.maximum(s, np.minimum(need, 1.0)), 1.0)
+        return K * s

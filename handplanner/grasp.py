@@ -29,7 +29,12 @@ class Grasp:
             motion, clear of the object: where a controller starts closing.
         squeeze: joint targets [rad] of the hand's joint impedance
             controller that realise ``contact_forces``:
-            q_squeeze = q_grasp + K^-1 tau (K the hand's ``joint_stiffness``).
+            q_squeeze = q_grasp + K^-1 tau (K the grasp's ``joint_stiffness``).
+        joint_stiffness: the impedance K [N m/rad] by joint name that the
+            squeeze's targets are for: the hand's ``joint_stiffness``, lowered
+            on the joints of a finger whose contact would lie less than
+            :data:`handplanner.execution.SQUEEZE_DEPTH` past its target
+            (a controller sets it with the targets); None: the hand's.
         contact_forces: (k, 3) forces the hand applies on the object at the
             contacts [N, object frame]: the balanced squeeze of the grasp
             force optimisation (:mod:`handplanner.forces`), preloaded to the
@@ -50,9 +55,12 @@ class Grasp:
             "inscribed_ball" (raw units), "inscribed_ball_torque_scaled"
             (Pollard), "epsilon_l1" (GraspIt!/Dex-Net), all for unit finger
             forces about the object's centre of mass; "contact_spread" [rad]
-            (the largest fingertip normal turn under a 7 mm pose error) and
-            "robust" (the ranking measure, x 0.25 when that passes 15 deg:
-            the default ranking, :data:`handplanner.candidates.ROBUST_SHIFT`).
+            (the largest fingertip normal turn under a 7 mm pose error),
+            "squeeze_depth" [m] (the least distance of a squeeze target past
+            its contact along the normal, at ``joint_stiffness``) and
+            "robust" (the ranking measure, x 0.25 when the spread passes 15
+            deg and x 0.25 when the depth is under 2.5 mm: the default
+            ranking, :data:`handplanner.candidates.ROBUST_SHIFT`).
         force_closure: certified by the quality module.
         preshape: the preshape that was closed.
         stats: search statistics (candidates evaluated, time to this grasp...).
@@ -86,6 +94,7 @@ class Grasp:
     squeeze: dict[str, float] | None = None
     contact_forces: np.ndarray | None = None
     joint_torques: dict[str, float] | None = None
+    joint_stiffness: dict[str, float] | None = None
     forces: dict[str, float] = field(default_factory=dict)
     simulation: dict | None = None
     tws: dict | None = None
@@ -131,6 +140,7 @@ class Grasp:
             "squeeze": _joint_dict(self.squeeze),
             "contact_forces": None if self.contact_forces is None else np.asarray(self.contact_forces, float).tolist(),
             "joint_torques": _joint_dict(self.joint_torques),
+            "joint_stiffness": _joint_dict(self.joint_stiffness),
             "forces": {k: float(v) for k, v in self.forces.items()},
             "simulation": self.simulation,
             "tws": self.tws,
@@ -170,6 +180,7 @@ class Grasp:
                 squeeze=_read_joint_dict(data.get("squeeze"), "squeeze"),
                 contact_forces=_read_forces(data.get("contact_forces"), len(data["contacts"].get("positions", []))),
                 joint_torques=_read_joint_dict(data.get("joint_torques"), "joint_torques"),
+                joint_stiffness=_read_stiffness(data.get("joint_stiffness")),
                 forces={str(k): float(v) for k, v in (data.get("forces") or {}).items()},
                 simulation=_read_simulation(data.get("simulation")),
                 tws=_read_tws(data.get("tws")),
@@ -210,6 +221,14 @@ def _read_joint_dict(values, key: str) -> dict[str, float] | None:
     if not isinstance(values, dict):
         raise InputError(f"Grasp.from_dict: {key} must be a dict of joint values by joint name, got {type(values).__name__}")
     return {str(k): float(v) for k, v in values.items()}
+
+
+def _read_stiffness(values) -> dict[str, float] | None:
+    out = _read_joint_dict(values, "joint_stiffness")
+    bad = {k: v for k, v in (out or {}).items() if not (np.isfinite(v) and v > 0)}
+    if bad:
+        raise InputError(f"Grasp.from_dict: joint_stiffness must be positive [N m/rad], got {bad}")
+    return out
 
 
 def _read_forces(values, k: int) -> np.ndarray | None:

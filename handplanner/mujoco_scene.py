@@ -351,6 +351,13 @@ class Scene:
             self.model.jnt_axis[self.slide_jnt] = R  # row k of R: the world's axis k in the root's frame
         self.model.body_pos[self.root_id] = p
         self.model.body_quat[self.root_id] = _quat(R)
+        # the joint impedance the squeeze's targets are for (the grasp's, else the hand's)
+        K = getattr(grasp, "joint_stiffness", None) or self.hand.joint_stiffness
+        kp = np.array([float(K.get(j, self.hand.joint_stiffness[j])) for j in self.joint_names])
+        m = self.model
+        m.actuator_gainprm[self.hand_ctrl, 0] = kp
+        m.actuator_biasprm[self.hand_ctrl, 1] = -kp
+        m.actuator_biasprm[self.hand_ctrl, 2] = -self.options.damping_time * kp
         mu = float(grasp.contacts.mu) if mu is None else as_number(mu, "simulate: mu", positive=True)
         self.model.geom_friction[:, 0] = mu
         self.mu = mu

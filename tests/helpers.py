@@ -16,7 +16,8 @@ import trimesh
 from scipy.spatial import ConvexHull, QhullError
 
 from handplanner import GraspObject, Hand
-from handplanner.execution import MIN_NORMAL_FORCE, MIN_NORMAL_SHARE, SQUEEZE_FRICTION
+from handplanner.execution import (MIN_NORMAL_FORCE, MIN_NORMAL_SHARE, MIN_STIFFNESS_SHARE, SQUEEZE_DEPTH,
+                                   SQUEEZE_FRICTION)
 from handplanner.grasp import Grasp
 
 
@@ -169,15 +170,16 @@ def recheck_execution(grasp: Grasp, hand: Hand, obj: GraspObject):
     q = hand.configuration(grasp.joint_values)
     names = [fg.name for fg in hand.fingers]
     tau = np.zeros(len(hand.joint_names))
-    for p, label, fi in zip(c.positions, c.labels, f):
+    J = np.zeros((len(c), 3, len(hand.joint_names)))  # contact point motion per joint [m/rad]
+    for i, (p, label, fi) in enumerate(zip(c.positions, c.labels, f)):
         frame = hand.fingers[names.index(label)].tip_frame if label in names else label
         local = hand.frame_placement(q, frame).actInv(T.actInv(p))
         for k, j in enumerate(hand.joint_names):
             dq = np.zeros(hand.nq)
             dq[hand.joint_index(j)] = 1e-6
-            dp = (T.act(hand.frame_placement(q + dq, frame).act(local))
-                  - T.act(hand.frame_placement(q - dq, frame).act(local))) / 2e-6
-            tau[k] += dp @ fi
+            J[i, :, k] = (T.act(hand.frame_placement(q + dq, frame).act(local))
+                          - T.act(hand.frame_placement(q - dq, frame).act(local))) / 2e-6
+            tau[k] += J[i, :, k] @ fi
     got = np.array([grasp.joint_torques[j] for j in hand.joint_names])
     np.testing.assert_allclose(got, tau, atol=1e-5 * max(1.0, np.abs(tau).max()))
     assert np.all(np.abs(got) <= np.array([hand.torque_limits[j] for j in hand.joint_names]) + 1e-6)
@@ -191,11 +193,34 @@ def recheck_execution(grasp: Grasp, hand: Hand, obj: GraspObject):
         at_joint = [min(abs(grasp.squeeze[j] - hand.upper[j]), abs(grasp.squeeze[j] - hand.lower[j])) < 1e-7
                     for j in hand.joint_names]
         assert at_torque.any() or any(at_joint), (largest, hand.squeeze_force)
+    # the squeeze's stiffness: each contact i asks for the share
+    # clip(max(d_i / SQUEEZE_DEPTH, |f_i| / max |f|), MIN_STIFFNESS_SHARE, 1)
+    # of the hand's K (d_i its depth -n_i . J_i K^-1 tau), each joint takes
+    # the largest share of the contacts it moves, or what keeps its target
+    # within its limits
+    K = np.array([hand.joint_stiffness[j] for j in hand.joint_names])
+    depth = -np.einsum("ij,ijk,k->i", c.normals, J, got / K)
+    fn_all = np.linalg.norm(f, axis=1)
+    ask = np.clip(np.maximum(depth / SQUEEZE_DEPTH, fn_all / fn_all.max()), MIN_STIFFNESS_SHARE, 1.0)
+    K_grasp = np.array([grasp.joint_stiffness[j] for j in hand.joint_names])
+    for k, j in enumerate(hand.joint_names):
+        v, t = grasp.joint_values[j], got[k]
+        moved = [ask[i] for i in range(len(c)) if np.linalg.norm(J[i, :, k]) > 1e-6]
+        room = (hand.upper[j] - v) if t > 0 else (v - hand.lower[j])
+        if abs(t) < 1e-9 or room <= 1e-6 or not moved:
+            assert K_grasp[k] == pytest.approx(K[k], rel=1e-9), j
+        else:
+            share = max(max(moved), min(abs(t) / (K[k] * room), 1.0))
+            assert K_grasp[k] == pytest.approx(share * K[k], rel=1e-5, abs=1e-6), (j, moved)
+    # the squeeze's least depth: how far a target lies past its contact at that stiffness
+    if "squeeze_depth" in grasp.qualities:
+        assert grasp.qualities["squeeze_depth"] == pytest.approx(
+            np.min(-np.einsum("ij,ijk,k->i", c.normals, J, got / K_grasp)), abs=1e-6)
     # squeeze = grasp + tau / K, within the joint limits, except for a joint
     # at a limit whose torque pushes into its stop (its target lies beyond)
     for j in hand.joint_names:
         v, t = grasp.joint_values[j], grasp.joint_torques[j]
-        assert grasp.squeeze[j] == pytest.approx(v + t / hand.joint_stiffness[j], abs=1e-9)
+        assert grasp.squeeze[j] == pytest.approx(v + t / grasp.joint_stiffness[j], abs=1e-9)
         if not ((v >= hand.upper[j] - 1e-6 and t > 0) or (v <= hand.lower[j] + 1e-6 and t < 0)):
             assert hand.lower[j] - 1e-9 <= grasp.squeeze[j] <= hand.upper[j] + 1e-9
         assert hand.lower[j] - 1e-9 <= grasp.pregrasp[j] <= hand.upper[j] + 1e-9

@@ -230,6 +230,7 @@ def test_cli_query_and_export(reference, tmp_path, capsys):
     rows = json.load(open(exported))
     assert len(rows) == n_all
     g = Grasp.from_dict(rows[0])
+    assert g.joint_stiffness and set(g.joint_stiffness) == set(g.squeeze)  # the squeeze's impedance kept
     assert g.quality == best and all(isinstance(v, float) for v in rows[0]["joint_values"].values())
 
 

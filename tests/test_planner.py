@@ -145,6 +145,9 @@ def test_grasp_json_round_trip(hands):
     assert back.pregrasp == g.pregrasp and back.squeeze == g.squeeze and back.joint_torques == g.joint_torques
     np.testing.assert_array_equal(back.contact_forces, g.contact_forces)
     assert back.forces == g.forces
+    assert back.joint_stiffness == g.joint_stiffness and set(g.joint_stiffness) == set(hands["dlr_hand_ii"].joint_names)
+    with pytest.raises(InputError, match="joint_stiffness must be positive"):
+        Grasp.from_dict({**g.to_dict(), "joint_stiffness": {**g.joint_stiffness, "index_abduction": -1.0}})
     # a file from before grasps were executable loads, and says what it lacks
     old = {k: v for k, v in g.to_dict().items() if k not in Grasp.EXECUTION_KEYS + ("forces",)}
     with pytest.warns(UserWarning, match="no pregrasp, squeeze, contact_forces, joint_torques"):
@@ -437,7 +440,7 @@ def test_robust_score_puts_tolerant_contacts_first(hands):
     when that passes 15 deg, and the grasps come in the order of it. On the
     cube, where the measure alone prefers contacts near the edges, the
     robust search returns tolerant ones first."""
-    from handplanner.candidates import ROBUST_PENALTY, ROBUST_SHIFT
+    from handplanner.candidates import MIN_SQUEEZE_DEPTH, ROBUST_PENALTY, ROBUST_SHIFT
     from handplanner.closing import contact_spread
 
     hand = hands["dlr_hand_ii"]
@@ -454,6 +457,7 @@ def test_robust_score_puts_tolerant_contacts_first(hands):
             spread = float(np.max(contact_spread(cube, centres, c.normals[rows], ROBUST_SHIFT)))
             assert g.qualities["contact_spread"] == pytest.approx(spread, abs=np.radians(0.5))
             factor = ROBUST_PENALTY if g.qualities["contact_spread"] > MAX_CONTACT_SPREAD else 1.0
+            factor *= ROBUST_PENALTY if g.qualities["squeeze_depth"] < MIN_SQUEEZE_DEPTH else 1.0
             assert g.qualities["robust"] == pytest.approx(factor * g.qualities["qm_bf"], rel=1e-12)
         key = "robust" if robust else "qm_bf"
         assert [g.qualities[key] for g in res] == sorted((g.qualities[key] for g in res), reverse=True)

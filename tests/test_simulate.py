@@ -5,6 +5,7 @@ grasps made to fail, and the command line / database paths."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 import os
@@ -83,6 +84,18 @@ def test_scene_matches_the_hand_and_object(dlr, cylinder, scene, grasps):
     for f, p in zip(dlr.fingers, tips):
         assert scene.data.xpos[m.body(f.tip_frame).id] == pytest.approx(p, abs=1e-9)
     assert np.all(m.geom_friction[:, 0] == g.contacts.mu)
+    # the actuators at the grasp's joint_stiffness (its squeeze's targets
+    # are for it), the damping time the options'; a grasp without one at the hand's
+    assert g.joint_stiffness is not None
+    assert any(g.joint_stiffness[j] < dlr.joint_stiffness[j] for j in dlr.joint_names)
+    for i in range(m.nu):
+        j = m.actuator(i).name
+        assert m.actuator_gainprm[i, 0] == pytest.approx(g.joint_stiffness[j])
+        assert m.actuator_biasprm[i, 1] == pytest.approx(-g.joint_stiffness[j])
+        assert m.actuator_biasprm[i, 2] == pytest.approx(-scene.options.damping_time * g.joint_stiffness[j])
+    scene.set_grasp(dataclasses.replace(g, joint_stiffness=None))
+    assert [m.actuator_gainprm[i, 0] for i in range(m.nu)] == pytest.approx(
+        [dlr.joint_stiffness[m.actuator(i).name] for i in range(m.nu)])
 
 
 def test_a_free_object_follows_newton(dlr, cylinder, grasps):
