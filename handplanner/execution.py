@@ -177,13 +177,38 @@ class Execution:
         # objects when the squeeze was the mean of the disturbance solutions,
         # whose forces used 20-26 deg of the 27 deg cones)
         for share in (SQUEEZE_FRICTION_PREFERRED, SQUEEZE_FRICTION):
-            sq = optimise_forces(c.positions, c.normals, share * np.asarray(c.mu, float), self.com,
-                                 np.zeros((1, 6)), f_min=self.f_min, f_max=hand.max_finger_force, jacobians=J,
-                                 tau_max=self.tau_max, joint_names=hand.joint_names)
-            if sq.feasible:
+            squeeze = self._squeeze(closure, J, share)
+            if not isinstance(squeeze[0], str):
                 break
+        else:
+            return squeeze  # why the squeeze within SQUEEZE_FRICTION fails
+        forces, tau, stiffness, depth, q_squeeze = squeeze
+        q_pre = ps.q_at({n: max(0.0, t - PREGRASP_OPENING) for n, t in closure.t.items()})
+        if np.min(self.distance.compute(q_pre, T, max_distance=0.005)) <= 0.0 or hand.self_collision(q_pre):
+            q_pre = ps.q()  # clear of the object: checked before closing
+        return {
+            "pregrasp": hand.joint_values(q_pre),
+            "squeeze": hand.joint_values(q_squeeze),
+            "contact_forces": forces,
+            "joint_torques": {j: float(v) for j, v in zip(hand.joint_names, tau)},
+            "joint_stiffness": {j: float(v) for j, v in zip(hand.joint_names, stiffness)},
+            "squeeze_depth": float(np.min(depth)),
+            "forces": {"max_force": float(res.max_force),
+                       "squeeze_force": float(np.max(np.linalg.norm(forces, axis=1))),
+                       "disturbance": self.disturbance,
+                       "min_normal_force": self.f_min, "elapsed": float(res.elapsed)},
+        }
+
+    def _squeeze(self, closure, J: np.ndarray, share: float) -> tuple:
+        """The squeeze within ``share`` of the friction coefficient
+        (:meth:`synthesise`): (forces, torques, stiffness, depths, q), or
+        (why not, the share of the needed force the hand covers)."""
+        hand, c = self.hand, closure.contacts
+        sq = optimise_forces(c.positions, c.normals, share * np.asarray(c.mu, float), self.com,
+                             np.zeros((1, 6)), f_min=self.f_min, f_max=hand.max_finger_force, jacobians=J,
+                             tau_max=self.tau_max, joint_names=hand.joint_names)
         if not sq.feasible:
-            return f"squeeze needs more than {SQUEEZE_FRICTION:.0%} of the friction: {sq.reason}", 0.5
+            return f"squeeze needs more than {share:.0%} of the friction: {sq.reason}", 0.5
         forces = np.asarray(sq.forces, float)
         tau = np.asarray(sq.torques, float)
         largest = float(np.max(np.linalg.norm(forces, axis=1)))
@@ -250,21 +275,7 @@ class Execution:
             j = hand.joint_names[k]
             return (f"squeeze beyond joint limits: {j} target {target[k]:.3f} rad outside "
                     f"[{hand.lower[j]:.3f}, {hand.upper[j]:.3f}]"), 1.0
-        q_pre = ps.q_at({n: max(0.0, t - PREGRASP_OPENING) for n, t in closure.t.items()})
-        if np.min(self.distance.compute(q_pre, T, max_distance=0.005)) <= 0.0 or hand.self_collision(q_pre):
-            q_pre = ps.q()  # clear of the object: checked before closing
-        return {
-            "pregrasp": hand.joint_values(q_pre),
-            "squeeze": hand.joint_values(q_squeeze),
-            "contact_forces": forces,
-            "joint_torques": {j: float(v) for j, v in zip(hand.joint_names, tau)},
-            "joint_stiffness": {j: float(v) for j, v in zip(hand.joint_names, stiffness)},
-            "squeeze_depth": float(np.min(depth)),
-            "forces": {"max_force": float(res.max_force),
-                       "squeeze_force": scale * largest if self.weight is None else float(np.max(np.linalg.norm(forces, axis=1))),
-                       "disturbance": self.disturbance,
-                       "min_normal_force": self.f_min, "elapsed": float(res.elapsed)},
-        }
+        return forces, tau, stiffness, depth, q_squeeze
 
     def squeeze_stiffness(self, J: np.ndarray, normals: np.ndarray, forces: np.ndarray, tau: np.ndarray,
                           q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -463,3 +463,37 @@ def test_robust_score_puts_tolerant_contacts_first(hands):
         assert [g.qualities[key] for g in res] == sorted((g.qualities[key] for g in res), reverse=True)
     tolerant = {k: sum(g.qualities["contact_spread"] <= MAX_CONTACT_SPREAD for g in v) for k, v in got.items()}
     assert got[True][0].qualities["contact_spread"] <= MAX_CONTACT_SPREAD and tolerant[True] > tolerant[False]
+
+
+def test_the_squeeze_prefers_less_friction_and_falls_back(hands, monkeypatch):
+    """The squeeze lies within SQUEEZE_FRICTION_PREFERRED of mu where the
+    grasp allows it; where it does not (here: a preferred share no squeeze
+    meets) the synthesis is the one within SQUEEZE_FRICTION, whatever step
+    of it the preferred share failed at: the same grasps as a planner
+    without the preference."""
+    from handplanner import execution
+
+    hand = hands["dlr_hand_ii"]
+    preferred = execution.SQUEEZE_FRICTION_PREFERRED
+
+    def run():
+        return plan("cylinder", hand, n=3, time_budget=1e9, seed=0, evaluations=40)
+
+    default = run()
+    monkeypatch.setattr(execution, "SQUEEZE_FRICTION_PREFERRED", 1e-3)
+    fallback = run()
+    monkeypatch.setattr(execution, "SQUEEZE_FRICTION_PREFERRED", execution.SQUEEZE_FRICTION)
+    without = run()
+    assert fallback and [g.squeeze for g in fallback] == [g.squeeze for g in without]
+    assert [g.qualities for g in fallback] == [g.qualities for g in without]
+
+    def share(g):  # the largest tan(angle from the normal) / mu of the squeeze's forces
+        c, f = g.contacts, np.asarray(g.contact_forces)
+        fn = -np.einsum("ij,ij->i", f, c.normals)
+        return float(np.max(np.linalg.norm(f + fn[:, None] * c.normals, axis=1) / (c.mu * fn)))
+
+    assert all(share(g) <= execution.SQUEEZE_FRICTION + 1e-4 for g in without)
+    # on the cylinder every grasp's squeeze meets the preferred share, and
+    # without the preference some use more of the friction
+    assert all(share(g) <= preferred + 1e-4 for g in default)
+    assert any(share(g) > preferred + 1e-3 for g in without)
