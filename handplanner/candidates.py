@@ -97,8 +97,7 @@ ROBUST_PENALTY = 0.25
 #: tens of newtons and it pushes the object out of the hand while the
 #: fingers close (irregular-5105 in MuJoCo: top grasps with a 15 N contact
 #: at 1.4-1.7 mm held 1-2 of 8 noise trials, one whose least depth is 3.8 mm
-#: held 8 of 8; the screwdriver's and the bar's share of noise trials held
-#: rose from 57 and 68 % to 93 and 95 %).
+#: held 8 of 8; docs/benchmarks.md, bench_robust.py).
 MIN_SQUEEZE_DEPTH = 2.5e-3
 #: A power preshape's closing wraps: the joints beyond a phalanx that
 #: touches close on, in up to this many further stages
