@@ -97,7 +97,10 @@ ROBUST_PENALTY = 0.25
 #: tens of newtons and it pushes the object out of the hand while the
 #: fingers close (irregular-5105 in MuJoCo: top grasps with a 15 N contact
 #: at 1.4-1.7 mm held 1-2 of 8 noise trials, one whose least depth is 3.8 mm
-#: held 8 of 8; docs/benchmarks.md, bench_robust.py).
+#: held 8 of 8). Over 50 generated objects the share of noise trials held
+#: is the same with and without it (82.0 / 82.4 %); it gains at 0.6 x the
+#: friction (91.0 / 89.6 %) and moves single objects (the bar 68 -> 95 %,
+#: the torus 80 -> 62 %): docs/benchmarks.md, bench_robust.py.
 MIN_SQUEEZE_DEPTH = 2.5e-3
 #: A power preshape's closing wraps: the joints beyond a phalanx that
 #: touches close on, in up to this many further stages
