@@ -137,8 +137,8 @@ class Execution:
         The joint torques tau = sum_i J_i^T f_i
         (contact-point Jacobians, mimics folded in); the squeeze's joint
         stiffness K (:meth:`squeeze_stiffness`: the hand's, softened on a
-        finger whose contact would lie less than SQUEEZE_DEPTH past its
-        target) and targets q + K^-1 tau, within the joint limits except for a joint at a limit
+        finger whose target would lie less than SQUEEZE_DEPTH past its
+        contact) and targets q + K^-1 tau, within the joint limits except for a joint at a limit
         whose torque pushes into its stop (its target lies beyond it); the
         pregrasp opened by PREGRASP_OPENING along the closing
         motion (the preshape itself when that is not clear of the object).

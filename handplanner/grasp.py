@@ -32,8 +32,8 @@ class Grasp:
             q_squeeze = q_grasp + K^-1 tau (K the grasp's ``joint_stiffness``).
         joint_stiffness: the impedance K [N m/rad] by joint name that the
             squeeze's targets are for: the hand's ``joint_stiffness``, lowered
-            on the joints of a finger whose contact would lie less than
-            :data:`handplanner.execution.SQUEEZE_DEPTH` past its target
+            on the joints of a finger whose target would lie less than
+            :data:`handplanner.execution.SQUEEZE_DEPTH` past its contact
             (a controller sets it with the targets); None: the hand's.
         contact_forces: (k, 3) forces the hand applies on the object at the
             contacts [N, object frame]: the balanced squeeze of the grasp
