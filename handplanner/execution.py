@@ -259,7 +259,7 @@ class Execution:
         stiffness = self.squeeze_stiffness(J, c.normals, forces, tau, q, lo, hi)
         target = q + tau / stiffness
         # how far each contact's target lies past it, at that stiffness [m]
-        depth = -np.einsum("ij,ijk,k->i", np.asarray(c.normals, float), J, tau / stiffness)
+        depth = _target_depths(c.normals, J, tau, stiffness)
         # a joint at a limit whose torque pushes into its stop (the opposed
         # thumb's palm joint, a finger splayed to its abduction limit): its
         # target lies beyond the limit by tau / K, so that the actuator
@@ -298,7 +298,7 @@ class Execution:
         - 1) K^-1 tau.
         """
         K = self.stiffness
-        depth = -np.einsum("ij,ijk,k->i", np.asarray(normals, float), J, tau / K)
+        depth = _target_depths(normals, J, tau, K)
         f = np.linalg.norm(forces, axis=1)
         share = np.clip(np.maximum(depth / SQUEEZE_DEPTH, f / max(float(f.max()), 1e-12)), MIN_STIFFNESS_SHARE, 1.0)
         moves = np.linalg.norm(J, axis=1) > 1e-9  # (k, nv): contact i moves with joint j
@@ -311,3 +311,10 @@ class Execution:
         need[free] = np.abs(tau[free]) / (K[free] * room[free])
         s = np.where(free, np.maximum(s, np.minimum(need, 1.0)), 1.0)
         return K * s
+
+
+def _target_depths(normals: np.ndarray, J: np.ndarray, tau: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
+    """How far [m] each contact's squeeze target lies past it into the
+    object at the joint ``stiffness``: d_i = -n_i . J_i K^-1 tau (n_i the
+    outward normal, J_i the contact's (3, nv) Jacobian)."""
+    return -np.einsum("ij,ijk,k->i", np.asarray(normals, float), J, tau / stiffness)
